@@ -1,0 +1,43 @@
+# Every target creates .venv itself; nothing needs installing by hand.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+# torch is pinned here (the CPU build); pyproject keeps the range torch>=2.3.
+TORCH_PIN := torch==2.13.0
+
+.PHONY: demo test lint bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+$(VENV)/.core: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q $(TORCH_PIN)
+	$(BIN)/pip install -q -e .
+	touch $@
+
+$(VENV)/.dev: pyproject.toml $(VENV)/.core
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+$(VENV)/.bench: pyproject.toml $(VENV)/.core
+	$(BIN)/pip install -q -e '.[bench]'
+	touch $@
+
+demo: $(VENV)/.core
+	$(BIN)/asrl train --env CartPole --method trpo --preset tuned --steps 100000 --seed 0 --out runs/demo
+
+test: $(VENV)/.dev
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest
+
+lint: $(VENV)/.dev
+	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy
+
+bench: $(VENV)/.bench
+	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/throughput.py
+	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/vs_sb3.py --quick
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

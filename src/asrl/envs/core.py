@@ -1,0 +1,118 @@
+"""MultiRewardVecEnv: the interface every asrl environment implements.
+
+A vector of ``num_envs`` environments stepped together, with a reward *vector* of K columns per
+step (``rewards`` is float32 of shape ``(num_envs, K)``; column 0 is the original reward).
+
+Autoreset happens in the same step (Gymnasium's ``AutoresetMode.SAME_STEP``): when an episode
+ends, the returned observation is the first of the next episode, and the true final observation
+is kept in ``info["final_obs"]`` for value bootstrapping. ``info["final_obs"]`` is present at every
+step and holds, for every row, the observation that followed the action (so rows that did not end
+equal ``obs``); ``info["_final_obs"]`` masks the rows whose episode ended.
+
+When an episode ends its *original* return and length are reported in
+``info["episode"] = {"r": float64 (N,), "l": int64 (N,)}`` with the mask ``info["_episode"]``
+(the layout of Gymnasium's ``RecordEpisodeStatistics`` for vector envs).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
+
+
+class MultiRewardVecEnv(ABC):
+    """Base class: spaces, names and seeding; subclasses implement ``reset`` and ``step``."""
+
+    num_envs: int
+    reward_names: tuple[str, ...]
+    single_observation_space: spaces.Space
+    single_action_space: spaces.Space
+    gamma: float
+    name: str = "env"
+
+    def __init__(
+        self,
+        num_envs: int,
+        reward_names: tuple[str, ...],
+        single_observation_space: spaces.Space,
+        single_action_space: spaces.Space,
+        gamma: float,
+        seed: int | None,
+    ) -> None:
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        self.num_envs = int(num_envs)
+        self.reward_names = tuple(reward_names)
+        self.single_observation_space = single_observation_space
+        self.single_action_space = single_action_space
+        self.gamma = float(gamma)
+        self._default_seed = seed
+        self._rng: np.random.Generator | None = None
+        self.reward_space = spaces.Box(
+            -np.inf, np.inf, shape=(len(self.reward_names),), dtype=np.float32
+        )
+        self.observation_space = batch_space(single_observation_space, self.num_envs)
+        self.action_space = batch_space(single_action_space, self.num_envs)
+
+    @property
+    def num_rewards(self) -> int:
+        """K, the number of reward columns."""
+        return len(self.reward_names)
+
+    def _seed_rng(self, seed: int | None) -> np.random.Generator:
+        """Seed on an explicit ``reset(seed=...)``, else on the first reset from ``make(seed=...)``."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        elif self._rng is None:
+            self._rng = np.random.default_rng(self._default_seed)
+        return self._rng
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            raise ValueError(
+                f"{self.name}: actions must have shape ({self.num_envs},), got {a.shape}"
+            )
+        if a.dtype.kind not in "iu":
+            if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+                a = a.astype(np.int64)
+            else:
+                raise ValueError(f"{self.name}: actions must be integers, got dtype {a.dtype}")
+        return a.astype(np.int64, copy=False)
+
+    @abstractmethod
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env; returns ``(obs, info)``."""
+
+    @abstractmethod
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every env; returns ``(obs, rewards (N, K), terminated, truncated, info)``."""
+
+    def close(self) -> None:
+        """Release resources (nothing for the numpy envs)."""
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}({self.name!r}, num_envs={self.num_envs}, "
+            f"rewards={self.reward_names})"
+        )
+
+
+def episode_info(
+    info: dict[str, Any], done: np.ndarray, returns: np.ndarray, lengths: np.ndarray
+) -> dict[str, Any]:
+    """Add the finished episodes' statistics to ``info`` (only when some episode ended)."""
+    if done.any():
+        info["episode"] = {"r": returns, "l": lengths}
+        info["_episode"] = done
+    return info

@@ -1,0 +1,64 @@
+"""Name -> env factory. ``make`` accepts our built-in names, any Gymnasium id, any MO-Gymnasium id."""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+from asrl.envs.classic import CLASSIC_SPECS, ClassicVecEnv
+from asrl.envs.core import MultiRewardVecEnv
+
+BUILTIN_OPTIONS = ("scale", "potentials", "max_episode_steps")
+
+
+def env_names() -> tuple[str, ...]:
+    """The built-in env names."""
+    return tuple(CLASSIC_SPECS)
+
+
+def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
+    """(name, reward names, description) for every built-in env."""
+    out = []
+    for name, spec in CLASSIC_SPECS.items():
+        out.append((name, ("original", *spec.potential_names), f"{spec.gym_id} dynamics"))
+    return out
+
+
+def make(
+    name: str, num_envs: int = 1, seed: int | None = None, gamma: float = 0.99, **options: Any
+) -> MultiRewardVecEnv:
+    """Make a multi-reward vector env.
+
+    Args:
+        name: a built-in name (``asrl envs`` lists them), a Gymnasium id (``"LunarLander-v3"``;
+            pass ``potentials={"name": fn}``) or an MO-Gymnasium id (``"mo-mountaincar-v0"``,
+            its vector reward used as the K columns; needs the ``mo`` extra).
+        num_envs: envs stepped together.
+        seed: seed of the first reset.
+        gamma: the shaping's discount (the learner's gamma).
+        **options: env options, e.g. ``scale``, ``potentials``, ``max_episode_steps``.
+
+    Example:
+        >>> env = make("MountainCar", num_envs=4, seed=0)
+        >>> env.reward_names
+        ('original', 'height', 'speed', 'position')
+    """
+    if name in CLASSIC_SPECS:
+        _check_options(name, options, BUILTIN_OPTIONS)
+        return ClassicVecEnv(CLASSIC_SPECS[name], num_envs, seed, gamma, **options)
+    from asrl.envs import adapters
+
+    return adapters.make_external(name, num_envs, seed, gamma, **options)
+
+
+def _check_options(name: str, options: dict[str, Any], valid: tuple[str, ...]) -> None:
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(
+            f"unknown option(s) {unknown} for env {name!r}; valid options: {list(valid)}"
+        )
+
+
+def signature_options(fn: Any) -> tuple[str, ...]:
+    """The keyword options a factory takes (for error messages)."""
+    return tuple(p for p in inspect.signature(fn).parameters if p not in ("self",))

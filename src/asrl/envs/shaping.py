@@ -1,0 +1,85 @@
+"""Potential-based reward shaping (Ng, Harada and Russell 1999) into a reward vector.
+
+Column 0 of the reward vector is the original reward R; column k >= 1 is R + F_k with
+F_k(s, s') = gamma * Phi_k(s') - Phi_k(s)  (ASR paper, section 4; DESIGN section 2).
+
+Conventions at episode ends:
+- termination: Phi(s_terminal) = 0, so the shaping keeps the optimal policy (Ng et al.);
+- truncation (time limit): the real final state's Phi is used, as it is for value bootstrapping.
+
+Along a whole episode the shaping telescopes: sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0),
+with Phi(s_T) = 0 when the episode terminated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+PotentialFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Potential:
+    """A named potential Phi: a batch of features (N, ...) -> a batch of floats (N,).
+
+    ``scale`` multiplies the function's value; built-in potentials are normalised to [0, 1]
+    over the state bounds, so ``scale`` is the potential's range.
+    """
+
+    name: str
+    fn: PotentialFn
+    scale: float = 1.0
+
+    def __call__(self, features: np.ndarray) -> np.ndarray:
+        values = np.asarray(self.fn(features), dtype=np.float64)
+        if values.shape != (len(features),):
+            raise ValueError(
+                f"potential {self.name!r} returned shape {values.shape} for a batch of "
+                f"{len(features)} observations; it must return one float per observation"
+            )
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"potential {self.name!r} returned a non-finite value: {values}")
+        return values * self.scale
+
+
+def potentials_from_mapping(
+    potentials: Mapping[str, PotentialFn | Potential], scale: float | Mapping[str, float] = 1.0
+) -> tuple[Potential, ...]:
+    """Turn ``{"name": fn}`` into ``Potential`` objects, applying a global or per-name scale."""
+    out = []
+    for name, fn in potentials.items():
+        if not callable(fn):
+            raise TypeError(f"potential {name!r} is not callable: {fn!r}")
+        if name == "original":
+            raise ValueError("'original' is reserved for column 0 (the unshaped reward)")
+        s = scale.get(name, 1.0) if isinstance(scale, Mapping) else float(scale)
+        if isinstance(fn, Potential):
+            out.append(Potential(name, fn.fn, fn.scale * s))
+        else:
+            out.append(Potential(name, fn, s))
+    return tuple(out)
+
+
+def shaped_rewards(
+    reward: np.ndarray,
+    phi: np.ndarray,
+    phi_next: np.ndarray,
+    terminated: np.ndarray,
+    gamma: float,
+) -> np.ndarray:
+    """The reward vector ``(N, 1 + P)``: R, then R + gamma*Phi_k(s') - Phi_k(s) for each potential.
+
+    ``phi`` and ``phi_next`` are ``(N, P)``: the potentials of s and of the true next state s'
+    (the real final state at a truncation). Terminated rows use Phi(s') = 0.
+    Pure: nothing given is modified.
+    """
+    reward = np.asarray(reward, dtype=np.float64)
+    live = ~np.asarray(terminated, dtype=bool)
+    shaping = gamma * phi_next * live[:, None] - phi
+    out = np.empty((reward.shape[0], 1 + phi.shape[1]), dtype=np.float32)
+    out[:, 0] = reward
+    out[:, 1:] = reward[:, None] + shaping
+    return out

@@ -21,7 +21,7 @@ the float32 observations, as for any Gymnasium env.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -236,62 +236,106 @@ def _acrobot_reset(s: np.ndarray, u: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- batched kernel
-def _make_kernel(phys: Any, obs_fn: Any, pot_fn: Any, reset_fn: Any, num_pot: int) -> Any:
-    """One compiled step over all rows: dynamics, time limit, shaping, autoreset, statistics."""
+# One kernel for all envs, dispatching on an integer id, so that numba can cache it on disk
+# (closures over jitted functions cannot be cached, and compiling costs ~1.5 s per process).
+CARTPOLE, MOUNTAINCAR, ACROBOT = 0, 1, 2
 
-    @numba.njit(nogil=True)
-    def kernel(
-        state, actions, n_actions, elapsed, max_steps, noise, phi, scales, gamma, builtin,
-        obs, final_obs, rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
-    ):  # fmt: skip
-        tmp = np.empty(max(num_pot, 1))
-        for i in range(state.shape[0]):
-            a = actions[i]
-            if a < 0 or a >= n_actions:
-                return i
-            r, term = phys(state[i], a)
-            elapsed[i] += 1
-            trunc = (not term) and elapsed[i] >= max_steps
-            obs_fn(state[i], final_obs[i])
-            rewards[i, 0] = r
-            if builtin:
-                pot_fn(state[i], tmp)
-                for k in range(num_pot):
-                    nxt = 0.0 if term else scales[k] * tmp[k]
-                    rewards[i, 1 + k] = r + (gamma * nxt - phi[i, k])
-                    phi[i, k] = nxt
-            ep_ret[i] += r
-            ep_len[i] += 1
-            terminated[i] = term
-            truncated[i] = trunc
-            if term or trunc:
-                done_ret[i] = ep_ret[i]
-                done_len[i] = ep_len[i]
-                ep_ret[i] = 0.0
-                ep_len[i] = 0
-                elapsed[i] = 0
-                reset_fn(state[i], noise[i])
-                obs_fn(state[i], obs[i])
-                if builtin:
-                    pot_fn(state[i], tmp)
-                    for k in range(num_pot):
-                        phi[i, k] = scales[k] * tmp[k]
-            else:
-                for j in range(obs.shape[1]):
-                    obs[i, j] = final_obs[i, j]
-        return -1
 
-    @numba.njit(nogil=True)
-    def reset_all(state, noise, phi, scales, obs):
-        tmp = np.empty(max(num_pot, 1))
-        for i in range(state.shape[0]):
-            reset_fn(state[i], noise[i])
-            obs_fn(state[i], obs[i])
-            pot_fn(state[i], tmp)
+@njit
+def _phys(env_id: int, s: np.ndarray, a: int) -> tuple[float, bool]:
+    if env_id == CARTPOLE:
+        return _cartpole_phys(s, a)
+    if env_id == MOUNTAINCAR:
+        return _mountaincar_phys(s, a)
+    return _acrobot_phys(s, a)
+
+
+@njit
+def _obs(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_obs(s, out)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_obs(s, out)
+    else:
+        _acrobot_obs(s, out)
+
+
+@njit
+def _pot(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_pot(s, out)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_pot(s, out)
+    else:
+        _acrobot_pot(s, out)
+
+
+@njit
+def _reset(env_id: int, s: np.ndarray, u: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_reset(s, u)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_reset(s, u)
+    else:
+        _acrobot_reset(s, u)
+
+
+@njit
+def _step_kernel(
+    env_id, state, actions, n_actions, elapsed, max_steps, noise, phi, scales, gamma, builtin,
+    obs, final_obs, rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
+):  # fmt: skip
+    """Dynamics, time limit, shaping, autoreset and statistics of every row; returns the index of
+    the first invalid action, or -1."""
+    num_pot = phi.shape[1]
+    tmp = np.empty(max(num_pot, 1))
+    for i in range(state.shape[0]):
+        a = actions[i]
+        if a < 0 or a >= n_actions:
+            return i
+        r, term = _phys(env_id, state[i], a)
+        elapsed[i] += 1
+        trunc = (not term) and elapsed[i] >= max_steps
+        _obs(env_id, state[i], final_obs[i])
+        rewards[i, 0] = r
+        if builtin:
+            _pot(env_id, state[i], tmp)
             for k in range(num_pot):
-                phi[i, k] = scales[k] * tmp[k]
+                nxt = 0.0 if term else scales[k] * tmp[k]
+                rewards[i, 1 + k] = r + (gamma * nxt - phi[i, k])
+                phi[i, k] = nxt
+        ep_ret[i] += r
+        ep_len[i] += 1
+        terminated[i] = term
+        truncated[i] = trunc
+        if term or trunc:
+            done_ret[i] = ep_ret[i]
+            done_len[i] = ep_len[i]
+            ep_ret[i] = 0.0
+            ep_len[i] = 0
+            elapsed[i] = 0
+            _reset(env_id, state[i], noise[i])
+            _obs(env_id, state[i], obs[i])
+            if builtin:
+                _pot(env_id, state[i], tmp)
+                for k in range(num_pot):
+                    phi[i, k] = scales[k] * tmp[k]
+        else:
+            for j in range(obs.shape[1]):
+                obs[i, j] = final_obs[i, j]
+    return -1
 
-    return kernel, reset_all
+
+@njit
+def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
+    num_pot = phi.shape[1]
+    tmp = np.empty(max(num_pot, 1))
+    for i in range(state.shape[0]):
+        _reset(env_id, state[i], noise[i])
+        _obs(env_id, state[i], obs[i])
+        _pot(env_id, state[i], tmp)
+        for k in range(num_pot):
+            phi[i, k] = scales[k] * tmp[k]
 
 
 @dataclass(frozen=True)
@@ -305,7 +349,7 @@ class ClassicSpec:
     num_actions: int
     max_episode_steps: int
     potential_names: tuple[str, ...]
-    kernels: Callable[[], tuple[Any, Any]]
+    env_id: int
 
 
 def _cartpole_space() -> spaces.Box:
@@ -322,36 +366,21 @@ def _acrobot_space() -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float32)
 
 
-class _KernelCache:
-    """Compiled kernels, built on first use (numba compiles closures once per process)."""
-
-    def __init__(self, *fns: Any, num_pot: int) -> None:
-        self._fns = fns
-        self._num_pot = num_pot
-        self._kernels: tuple[Any, Any] | None = None
-
-    def __call__(self) -> tuple[Any, Any]:
-        if self._kernels is None:
-            self._kernels = _make_kernel(*self._fns, num_pot=self._num_pot)
-        return self._kernels
-
-
 CLASSIC_SPECS: dict[str, ClassicSpec] = {
     "CartPole": ClassicSpec(
         "CartPole", "CartPole-v1", 4, _cartpole_space(), 2, 500, ("position", "angle"),
-        _KernelCache(_cartpole_phys, _cartpole_obs, _cartpole_pot, _cartpole_reset, num_pot=2),
+        CARTPOLE,
     ),
     "MountainCar": ClassicSpec(
         "MountainCar", "MountainCar-v0", 2,
         spaces.Box(np.array([MC_MIN_POSITION, -MC_MAX_SPEED], dtype=np.float32),
                    np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32), dtype=np.float32),
         3, 200, ("height", "speed", "position"),
-        _KernelCache(_mountaincar_phys, _mountaincar_obs, _mountaincar_pot, _mountaincar_reset,
-                     num_pot=3),
+        MOUNTAINCAR,
     ),
     "Acrobot": ClassicSpec(
         "Acrobot", "Acrobot-v1", 4, _acrobot_space(), 3, 500, ("height",),
-        _KernelCache(_acrobot_phys, _acrobot_obs, _acrobot_pot, _acrobot_reset, num_pot=1),
+        ACROBOT,
     ),
 }  # fmt: skip
 
@@ -409,7 +438,6 @@ class ClassicVecEnv(MultiRewardVecEnv):
         self.max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
-        self._kernel, self._reset_all = spec.kernels()
         n, p = self.num_envs, len(spec.potential_names)
         self._scales = np.asarray(scales if self._user_pots is None else [1.0] * p, np.float64)
         self.state = np.zeros((n, spec.state_dim))
@@ -427,7 +455,7 @@ class ClassicVecEnv(MultiRewardVecEnv):
         rng = self._seed_rng(seed)
         n = self.num_envs
         obs = np.empty((n, self._obs_dim), dtype=np.float32)
-        self._reset_all(self.state, rng.random((n, self.spec.state_dim)), self._phi,
+        _reset_kernel(self.spec.env_id, self.state, rng.random((n, self.spec.state_dim)), self._phi,
                         self._scales, obs)  # fmt: skip
         if self._user_pots is not None:
             self._user_phi = self._eval_user(obs)
@@ -458,8 +486,8 @@ class ClassicVecEnv(MultiRewardVecEnv):
         trunc = np.empty(n, dtype=np.bool_)
         done_ret = np.zeros(n)
         done_len = np.zeros(n, dtype=np.int64)
-        bad = self._kernel(
-            self.state, a, self.spec.num_actions, self.elapsed, self.max_episode_steps, noise,
+        bad = _step_kernel(
+            self.spec.env_id, self.state, a, self.spec.num_actions, self.elapsed, self.max_episode_steps, noise,
             self._phi, self._scales, self.gamma, builtin, obs, final_obs, rewards, term, trunc,
             self._ep_ret, self._ep_len, done_ret, done_len,
         )  # fmt: skip

@@ -1,0 +1,173 @@
+"""Command line: ``asrl train | envs``.
+
+Bad input (unknown env, method, option or value) prints one line naming the problem and the
+valid choices, and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import types
+import typing
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but errors are a single line."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _fail(message: str) -> NoReturn:
+    one_line = "; ".join(part.strip() for part in str(message).splitlines() if part.strip())
+    sys.stderr.write(f"asrl: error: {one_line}\n")
+    raise SystemExit(2)
+
+
+def _literal(text: str) -> Any:
+    """'3' -> 3, '0.5' -> 0.5, 'true' -> True, 'a,b' -> ('a', 'b'), else the string."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("none", "null"):
+        return None
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if "," in text:
+        return tuple(_literal(t) for t in text.split(",") if t)
+    return text
+
+
+def _pairs(items: Sequence[str], what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            _fail(f"{what} must look like key=value, got {item!r}")
+        out[key.strip().replace("-", "_")] = _literal(value.strip())
+    return out
+
+
+def _coerce(cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Convert override values to the config fields' declared types."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    out = {}
+    for key, value in overrides.items():
+        if key not in fields:
+            _fail(f"unknown option {key!r}; valid: {', '.join(sorted(fields))}")
+        out[key] = _to_type(key, value, hints[key])
+    return out
+
+
+def _to_type(key: str, value: Any, hint: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        hint = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+    try:
+        if origin is tuple:
+            items = value if isinstance(value, tuple) else (value,)
+            return tuple(args[0](v) for v in items)
+        if hint is bool:
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if hint is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if hint is str:
+            return str(value)
+    except (TypeError, ValueError):
+        pass
+    _fail(f"option {key!r} needs a value of type {getattr(hint, '__name__', hint)}, got {value!r}")
+
+
+def _cmd_envs(_: argparse.Namespace) -> int:
+    from asrl.envs import list_envs
+
+    width = max(len(name) for name, _, _ in list_envs())
+    for name, rewards, desc in list_envs():
+        print(f"{name:<{width}}  rewards: {', '.join(rewards):<40}  {desc}")
+    print("Also: any Gymnasium id with potentials={...} (Python API), any MO-Gymnasium id.")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from asrl.algos import METHODS
+    from asrl.envs import env_names
+    from asrl.experiments.runner import RunExistsError, train_run
+
+    if args.method not in METHODS:
+        _fail(f"unknown method {args.method!r}; valid methods: {', '.join(sorted(METHODS))}")
+    if args.env not in env_names() and "-v" not in args.env:
+        _fail(f"unknown env {args.env!r}; valid envs: {', '.join(env_names())} "
+              "(or a Gymnasium / MO-Gymnasium id such as CartPole-v1)")  # fmt: skip
+    if args.steps <= 0:
+        _fail(f"--steps must be positive, got {args.steps}")
+    cls = METHODS[args.method].config_cls
+    overrides = _coerce(cls, _pairs(args.set, "--set"))
+    if args.num_envs is not None:
+        overrides["num_envs"] = args.num_envs
+    if args.device is not None:
+        overrides["device"] = args.device
+    env_options = _pairs(args.env_opt, "--env-opt")
+    try:
+        summary = train_run(
+            args.env, args.method, args.seed, args.steps, args.out, preset=args.preset,
+            overrides=overrides, env_options=env_options, progress=not args.no_progress,
+            tensorboard=args.tensorboard, force=args.force,
+        )  # fmt: skip
+    except (ValueError, TypeError, ImportError, RunExistsError) as e:
+        _fail(str(e))
+    print(
+        f"{args.method} on {args.env}: {summary['steps']} steps, {summary['episodes']} episodes, "
+        f"last-20 mean return {summary['last20_return']:.1f}, {summary['wall_time_s']:.1f} s"
+    )
+    print(f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="asrl", description="Reinforcement learning with several rewards at once.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    t = sub.add_parser("train", help="train one method on one env")
+    t.add_argument("--env", required=True, help="env name (see `asrl envs`)")
+    t.add_argument("--method", required=True, help="method name, e.g. trpo, lsrh")
+    t.add_argument("--steps", type=int, default=100_000, help="env steps over all envs")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", required=True, help="results folder")
+    t.add_argument("--preset", default="paper", choices=("paper", "tuned"))
+    t.add_argument("--num-envs", type=int, default=None)
+    t.add_argument("--device", default=None, help="cpu (default), cuda or auto")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, e.g. --set max_kl=0.01")  # fmt: skip
+    t.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="env option, e.g. --env-opt scale=100")  # fmt: skip
+    t.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--force", action="store_true", help="replace results already in --out")
+    t.set_defaults(func=_cmd_train)
+    e = sub.add_parser("envs", help="list the built-in envs and their rewards")
+    e.set_defaults(func=_cmd_envs)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,411 @@
+"""Any Gymnasium or MO-Gymnasium id as a :class:`MultiRewardVecEnv`.
+
+``make_external(name, num_envs, seed, gamma, **options)`` (what ``asrl.envs.make`` calls for any
+name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (each with its own
+``TimeLimit``) and steps them one after another in Python, with same-step autoreset.
+
+- A scalar-reward id (``"CartPole-v1"``, ``"LunarLander-v3"``): the reward columns are
+  ``("original", *potential names)``, the shaping of :mod:`asrl.envs.shaping` with your
+  ``potentials={"name": fn}`` (fn: a batch of observations ``(N, *obs_shape)`` -> ``(N,)``).
+- A vector-reward id (``"mo-mountaincar-v0"``, or any env whose ``unwrapped`` has a 1-d
+  ``reward_space`` or whose step returns a vector reward): its K objectives are the K columns,
+  named from ``env.unwrapped.reward_names`` (or ``objective_names``) when it has them, else
+  ``"r0".."r{K-1}"``. No potentials are added. Needs ``pip install 'asrl[mo]'`` for MO-Gymnasium.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import concatenate, create_empty_array, iterate
+
+from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.shaping import Potential, PotentialFn, potentials_from_mapping, shaped_rewards
+
+EXTERNAL_OPTIONS = ("scale", "potentials", "max_episode_steps", "env_kwargs")
+MO_OPTIONS = ("max_episode_steps", "env_kwargs")
+_RESERVED_INFO = ("final_obs", "_final_obs", "episode", "_episode")
+_NAME_ATTRS = ("reward_names", "objective_names")
+
+
+def make_external(
+    name: str, num_envs: int = 1, seed: int | None = None, gamma: float = 0.99, **options: Any
+) -> ExternalVecEnv:
+    """Make a multi-reward vector env from a Gymnasium or MO-Gymnasium id.
+
+    Args:
+        name: a Gymnasium id (``"CartPole-v1"``, ``"pkg.module:Env-v0"``) or an MO-Gymnasium id
+            (``"mo-mountaincar-v0"``).
+        num_envs: envs stepped together (env ``i`` is reset with seed ``seed + i``).
+        seed: seed of the first reset.
+        gamma: the shaping's discount (the learner's gamma).
+        **options: ``potentials`` (``{"name": fn}``), ``scale`` (float or per-name mapping),
+            ``max_episode_steps`` and ``env_kwargs`` (both passed to ``gymnasium.make``).
+            Vector-reward envs take only ``max_episode_steps`` and ``env_kwargs``.
+
+    Raises:
+        ValueError: unknown id, unknown option, or potentials/scale for a vector-reward env.
+        ImportError: an ``mo-`` id without MO-Gymnasium installed.
+    """
+    unknown = sorted(set(options) - set(EXTERNAL_OPTIONS))
+    if unknown:
+        raise ValueError(
+            f"unknown option(s) {unknown} for env {name!r}; valid options: {list(EXTERNAL_OPTIONS)}"
+        )
+    _resolve_id(name)
+    return ExternalVecEnv(name, num_envs, seed, gamma, **options)
+
+
+def _import_mo(required: bool) -> bool:
+    """Import mo_gymnasium (which registers the ``mo-`` ids); True if it is installed."""
+    try:
+        importlib.import_module("mo_gymnasium")
+    except ImportError as e:
+        if required:
+            raise ImportError(
+                f"MO-Gymnasium is needed for multi-objective envs: pip install 'asrl[mo]' ({e})"
+            ) from e
+        return False
+    return True
+
+
+def _lookup(name: str) -> gym.error.Error | None:
+    """None if ``name`` is a registered id (importing ``module:`` first), else the error."""
+    env_id = name
+    if ":" in name:
+        module, env_id = name.split(":", 1)
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            return gym.error.NameNotFound(f"module {module!r} could not be imported: {e}")
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as e:
+        return e
+    return None
+
+
+def _resolve_id(name: str) -> None:
+    """Check that ``name`` is a known id, importing MO-Gymnasium when it may register it."""
+    from asrl.envs.registry import env_names
+
+    if not isinstance(name, str):
+        raise ValueError(f"env name must be a string, got {name!r}")
+    is_mo = name.split(":")[-1].startswith("mo-")
+    if is_mo:
+        _import_mo(required=True)
+    err = _lookup(name)
+    if err is not None and not is_mo and _import_mo(required=False):
+        err = _lookup(name)
+    if err is not None:
+        raise ValueError(
+            f"unknown env {name!r}: it is not a built-in name ({', '.join(env_names())}) and "
+            f"Gymnasium does not know it ({err}). Any Gymnasium or MO-Gymnasium id is accepted "
+            "(MO-Gymnasium ids need pip install 'asrl[mo]')."
+        )
+
+
+def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int) -> None:
+    """Batch one env's info into ``infos`` with ``_key`` masks (as Gymnasium's vector envs)."""
+    for key, value in env_info.items():
+        if key in _RESERVED_INFO:
+            continue
+        if isinstance(value, dict):
+            sub = infos.get(key, {})
+            _add_info(sub, value, i, n)
+            array: Any = sub
+        else:
+            array = infos.get(key)
+            if array is None:
+                if type(value) in (int, float, bool) or isinstance(value, np.number):
+                    array = np.zeros(n, dtype=type(value))
+                elif isinstance(value, np.ndarray):
+                    array = np.zeros((n, *value.shape), dtype=value.dtype)
+                else:
+                    array = np.full(n, None, dtype=object)
+            array[i] = value
+        mask = infos.get(f"_{key}")
+        if mask is None:
+            mask = np.zeros(n, dtype=bool)
+        mask[i] = True
+        infos[key], infos[f"_{key}"] = array, mask
+
+
+def _reward_names(env: gym.Env, k: int) -> tuple[str, ...]:
+    """The env's own objective names when it has ``k`` distinct strings, else r0..r{k-1}."""
+    for attr in _NAME_ATTRS:
+        names = getattr(env.unwrapped, attr, None)
+        if (
+            isinstance(names, Sequence)
+            and not isinstance(names, str)
+            and len(names) == k
+            and all(isinstance(s, str) for s in names)
+            and len(set(names)) == k
+        ):
+            return tuple(names)
+    return tuple(f"r{j}" for j in range(k))
+
+
+def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any]) -> int | None:
+    """K if the env's reward is a vector (declared ``reward_space`` or a probe step), else None."""
+    rs = getattr(env.unwrapped, "reward_space", None)
+    if isinstance(rs, spaces.Box) and len(rs.shape) == 1:
+        return int(rs.shape[0])
+    if rs is not None:
+        return None
+    # Nothing declared: step a throwaway copy once (no effect on the envs we return).
+    probe = gym.make(name, **{**make_kwargs, "disable_env_checker": True})
+    try:
+        probe.reset(seed=0)
+        probe.action_space.seed(0)
+        reward: Any = probe.step(probe.action_space.sample())[1]
+    finally:
+        probe.close()
+    shape = np.shape(reward)
+    return int(shape[0]) if len(shape) == 1 else None
+
+
+class ExternalVecEnv(MultiRewardVecEnv):
+    """``num_envs`` Gymnasium envs stepped in a Python loop, with a reward vector.
+
+    Scalar-reward envs: columns ``("original", *potentials)``, column k being
+    R + gamma * Phi_k(s') - Phi_k(s) with Phi(s') = 0 at termination and the real final
+    observation's Phi at truncation. Vector-reward (MO) envs: the env's K objectives as the
+    columns; ``info["episode"]["r"]`` is then the return of column 0.
+
+    ``reset(seed=s)`` resets env ``i`` with seed ``s + i``; ``make(seed=...)`` is the seed of the
+    first reset. Autoresets are unseeded (each env's own RNG continues). Step infos of the envs
+    are batched with ``_key`` masks; for rows that ended, the step's info is in
+    ``info["final_info"]`` and the reset's info at the top level (as Gymnasium's vector envs).
+
+    Args:
+        name: a Gymnasium or MO-Gymnasium id.
+        num_envs: envs stepped together.
+        seed: seed of the first reset.
+        gamma: discount of the shaping.
+        scale: multiplier of every potential (a float), or per potential name (a mapping).
+        potentials: ``{"name": fn}``, fn: observations ``(N, *obs_shape)`` -> ``(N,)``.
+        max_episode_steps: the time limit passed to ``gymnasium.make`` (default: the id's).
+        env_kwargs: keyword arguments for ``gymnasium.make``.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        num_envs: int = 1,
+        seed: int | None = None,
+        gamma: float = 0.99,
+        scale: float | Mapping[str, float] | None = None,
+        potentials: Mapping[str, PotentialFn | Potential] | None = None,
+        max_episode_steps: int | None = None,
+        env_kwargs: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.name = name
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
+            raise ValueError(f"{name}: env_kwargs must be a mapping, got {env_kwargs!r}")
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, int | np.integer) or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
+            )
+        if potentials is not None and not isinstance(potentials, Mapping):
+            raise ValueError(f"{name}: potentials must be a mapping name -> fn, got {potentials!r}")
+        make_kwargs: dict[str, Any] = dict(env_kwargs or {})
+        if max_episode_steps is not None:
+            make_kwargs["max_episode_steps"] = int(max_episode_steps)
+
+        first = gym.make(name, **make_kwargs)
+        try:
+            k_vec = _vector_reward_dim(first, name, make_kwargs)
+            self.is_multi_objective = k_vec is not None
+            if k_vec is not None:
+                self._check_mo_options(potentials, scale)
+                names = _reward_names(first, k_vec)
+                self._pots: tuple[Potential, ...] = ()
+                # Gymnasium's env checker wants scalar rewards.
+                make_kwargs["disable_env_checker"] = True
+                first.close()
+                first = gym.make(name, **make_kwargs)
+            else:
+                self._pots = self._make_potentials(potentials, scale)
+                if self._pots and first.observation_space.shape is None:
+                    raise ValueError(
+                        f"{name}: potentials need array observations, but the observation "
+                        f"space is {first.observation_space}"
+                    )
+                names = ("original", *(p.name for p in self._pots))
+            self.envs: list[gym.Env] = [first]
+            for _ in range(int(num_envs) - 1):
+                self.envs.append(gym.make(name, **make_kwargs))
+        except BaseException:
+            first.close()
+            for env in getattr(self, "envs", [])[1:]:
+                env.close()
+            raise
+        super().__init__(num_envs, names, first.observation_space, first.action_space, gamma, seed)
+        self._first_reset = True
+        self._needs_reset = True
+        self._phi = np.zeros((self.num_envs, len(self._pots)))
+        self._ep_ret = np.zeros(self.num_envs)
+        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+
+    def _check_mo_options(self, potentials: Any, scale: Any) -> None:
+        if potentials is not None:
+            raise ValueError(
+                f"{self.name}: potentials are not supported for a vector-reward (MO) env: its "
+                f"objectives are the reward columns; valid options: {list(MO_OPTIONS)}"
+            )
+        if scale is not None:
+            raise ValueError(
+                f"{self.name}: scale applies to potentials, which a vector-reward (MO) env does "
+                f"not have; valid options: {list(MO_OPTIONS)}"
+            )
+
+    def _make_potentials(
+        self, potentials: Mapping[str, PotentialFn | Potential] | None, scale: Any
+    ) -> tuple[Potential, ...]:
+        scale = 1.0 if scale is None else scale
+        names = list(potentials or {})
+        if isinstance(scale, Mapping):
+            unknown = sorted(set(scale) - set(names))
+            if unknown:
+                raise ValueError(
+                    f"{self.name}: unknown potential(s) in scale: {unknown}; valid: {names}"
+                )
+            values = [float(v) for v in scale.values()]
+        else:
+            values = [float(scale)]
+        if not all(np.isfinite(values)):
+            raise ValueError(f"{self.name}: scale must be finite, got {scale!r}")
+        return potentials_from_mapping(potentials or {}, scale)
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _batch_obs(self, items: list[Any]) -> Any:
+        """A freshly allocated batch of single observations."""
+        out: Any = create_empty_array(self.single_observation_space, self.num_envs)
+        return concatenate(self.single_observation_space, items, out)
+
+    def _eval_pots(self, obs: Any) -> np.ndarray:
+        """Phi of a batch of observations: ``(len(obs), P)``."""
+        if not self._pots:
+            return np.zeros((len(obs), 0))
+        return np.stack([p(obs) for p in self._pots], axis=1)
+
+    def _split_actions(self, actions: Any) -> list[Any]:
+        space = self.single_action_space
+        n = self.num_envs
+        if space.shape is None:  # Dict / Tuple action spaces
+            return list(iterate(self.action_space, actions))
+        a = np.asarray(actions)
+        if a.shape != (n, *space.shape):
+            raise ValueError(
+                f"{self.name}: actions must have shape {(n, *space.shape)}, got {a.shape}"
+            )
+        if isinstance(space, spaces.Discrete):
+            if a.dtype.kind not in "iu":
+                if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+                    a = a.astype(np.int64)
+                else:
+                    raise ValueError(f"{self.name}: actions must be integers, got dtype {a.dtype}")
+            a = a.astype(np.int64, copy=False)
+            lo, hi = int(space.start), int(space.start + space.n)
+            bad = np.flatnonzero((a < lo) | (a >= hi))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(
+                    f"{self.name}: action {a[i]} of env {i} is not in {{{lo}..{hi - 1}}}"
+                )
+        return [a[i] for i in range(n)]
+
+    def _reward_row(self, reward: Any, i: int) -> np.ndarray:
+        r = np.asarray(reward, dtype=np.float64)
+        want = (self.num_rewards,) if self.is_multi_objective else ()
+        if r.shape != want:
+            raise ValueError(
+                f"{self.name}: env {i} returned a reward of shape {r.shape}, expected {want}"
+            )
+        return r
+
+    # -- interface ---------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        if seed is None and self._first_reset:
+            seed = self._default_seed
+        self._first_reset = False
+        n = self.num_envs
+        items: list[Any] = []
+        infos: dict[str, Any] = {}
+        for i, env in enumerate(self.envs):
+            o, env_info = env.reset(seed=None if seed is None else int(seed) + i, options=options)
+            items.append(o)
+            _add_info(infos, env_info, i, n)
+        obs = self._batch_obs(items)
+        self._phi = self._eval_pots(obs)
+        self._ep_ret = np.zeros(n)
+        self._ep_len = np.zeros(n, dtype=np.int64)
+        self._needs_reset = False
+        return obs, infos
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError(f"{self.name}: call reset() before step()")
+        acts = self._split_actions(actions)
+        n = self.num_envs
+        raw = np.empty((n, self.num_rewards if self.is_multi_objective else 1))
+        term = np.zeros(n, dtype=bool)
+        trunc = np.zeros(n, dtype=bool)
+        final_items, obs_items = [], []
+        infos: dict[str, Any] = {}
+        final_infos: dict[str, Any] = {}
+        ep_ret, ep_len = self._ep_ret.copy(), self._ep_len.copy()
+        done_ret, done_len = np.zeros(n), np.zeros(n, dtype=np.int64)
+        try:
+            for i, (env, a) in enumerate(zip(self.envs, acts, strict=True)):
+                o, r, te, tr, env_info = env.step(a)
+                raw[i] = self._reward_row(r, i)
+                term[i], trunc[i] = bool(te), bool(tr)
+                final_items.append(o)
+                ep_ret[i] += raw[i, 0]
+                ep_len[i] += 1
+                if te or tr:
+                    done_ret[i], done_len[i] = ep_ret[i], ep_len[i]
+                    ep_ret[i], ep_len[i] = 0.0, 0
+                    _add_info(final_infos, env_info, i, n)
+                    o, env_info = env.reset()
+                obs_items.append(o)
+                _add_info(infos, env_info, i, n)
+        except BaseException:
+            self._needs_reset = True  # some envs stepped, others not: the batch is inconsistent
+            raise
+        done = term | trunc
+        final_obs = self._batch_obs(final_items)
+        obs = self._batch_obs(obs_items)
+        if self.is_multi_objective:
+            rewards = raw.astype(np.float32)
+        else:
+            phi_next = self._eval_pots(final_obs)
+            rewards = shaped_rewards(raw[:, 0], self._phi, phi_next, term, self.gamma)
+            if done.any() and self._pots:
+                phi_next[done] = self._eval_pots(obs[done])
+            self._phi = phi_next
+        self._ep_ret, self._ep_len = ep_ret, ep_len
+        infos["final_obs"], infos["_final_obs"] = final_obs, done
+        if done.any():
+            infos["final_info"], infos["_final_info"] = final_infos, done.copy()
+        return obs, rewards, term, trunc, episode_info(infos, done, done_ret, done_len)
+
+    def close(self) -> None:
+        """Close every env."""
+        for env in self.envs:
+            env.close()

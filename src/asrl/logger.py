@@ -1,0 +1,136 @@
+"""One logger, several sinks: memory (always), CSV files, TensorBoard (optional).
+
+Episodes are logged as ``(step, episode, return, length)`` with the *original* return; updates as a
+flat dict of namespaced keys (``train/kl``, ``asr/weight/height``, ...), whose first row fixes the
+CSV header.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any, Protocol
+
+EPISODE_FIELDS = ("step", "episode", "return", "length")
+
+
+class Sink(Protocol):
+    def episodes(self, rows: list[tuple[int, int, float, int]]) -> None: ...
+    def update(self, step: int, stats: dict[str, Any]) -> None: ...
+    def flush(self, sync: bool = False) -> None: ...
+    def close(self) -> None: ...
+
+
+class CSVSink:
+    """``episodes.csv`` and ``updates.csv`` in ``out_dir``; appends, so a resumed run continues."""
+
+    def __init__(self, out_dir: str | os.PathLike[str]) -> None:
+        self.dir = Path(out_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._ep_file = open(self.dir / "episodes.csv", "a", newline="")  # noqa: SIM115
+        self._ep = csv.writer(self._ep_file)
+        if self._ep_file.tell() == 0:
+            self._ep.writerow(EPISODE_FIELDS)
+        self._up_file = open(self.dir / "updates.csv", "a", newline="")  # noqa: SIM115
+        self._up: csv.DictWriter[str] | None = None
+
+    def episodes(self, rows: list[tuple[int, int, float, int]]) -> None:
+        for step, ep, ret, length in rows:
+            self._ep.writerow((step, ep, repr(float(ret)), length))
+
+    def update(self, step: int, stats: dict[str, Any]) -> None:
+        row = {"step": step, **stats}
+        if self._up is None:
+            self._up = csv.DictWriter(self._up_file, fieldnames=list(row), extrasaction="ignore")
+            if self._up_file.tell() == 0:
+                self._up.writeheader()
+        self._up.writerow(row)
+
+    def flush(self, sync: bool = False) -> None:
+        for f in (self._ep_file, self._up_file):
+            f.flush()
+            if sync:
+                os.fsync(f.fileno())
+
+    def close(self) -> None:
+        self.flush(sync=True)
+        self._ep_file.close()
+        self._up_file.close()
+
+
+class TensorBoardSink:
+    """Scalars to TensorBoard (needs the ``tensorboard`` package)."""
+
+    def __init__(self, out_dir: str | os.PathLike[str]) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise ImportError("TensorBoard logging needs `pip install tensorboard`") from e
+        self._w = SummaryWriter(str(out_dir))
+
+    def episodes(self, rows: list[tuple[int, int, float, int]]) -> None:
+        for step, _, ret, length in rows:
+            self._w.add_scalar("rollout/ep_return", ret, step)
+            self._w.add_scalar("rollout/ep_length", length, step)
+
+    def update(self, step: int, stats: dict[str, Any]) -> None:
+        for k, v in stats.items():
+            if isinstance(v, int | float):
+                self._w.add_scalar(k, v, step)
+
+    def flush(self, sync: bool = False) -> None:
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.close()
+
+
+class Logger:
+    """Keeps every episode and update in memory and forwards them to the sinks."""
+
+    def __init__(self, sinks: list[Sink] | None = None, episode_offset: int = 0) -> None:
+        self.sinks: list[Sink] = list(sinks or [])
+        self.episode_rows: list[tuple[int, int, float, int]] = []
+        self.update_rows: list[dict[str, Any]] = []
+        self._next_episode = episode_offset
+
+    @classmethod
+    def to_dir(cls, out_dir: str | os.PathLike[str], tensorboard: bool = False) -> Logger:
+        sinks: list[Sink] = [CSVSink(out_dir)]
+        if tensorboard:
+            sinks.append(TensorBoardSink(Path(out_dir) / "tb"))
+        return cls(sinks)
+
+    @property
+    def num_episodes(self) -> int:
+        return self._next_episode
+
+    def episodes(self, rows: list[tuple[int, float, int]]) -> None:
+        """Record finished episodes given as ``(step, return, length)``."""
+        numbered = []
+        for step, ret, length in rows:
+            numbered.append((step, self._next_episode, ret, length))
+            self._next_episode += 1
+        self.episode_rows.extend(numbered)
+        for s in self.sinks:
+            s.episodes(numbered)
+
+    def update(self, step: int, stats: dict[str, Any]) -> None:
+        self.update_rows.append({"step": step, **stats})
+        for s in self.sinks:
+            s.update(step, stats)
+            s.flush()
+
+    def recent_return(self, n: int = 20) -> float:
+        """Mean original return of the last ``n`` episodes (nan before the first)."""
+        rows = self.episode_rows[-n:]
+        return sum(r[2] for r in rows) / len(rows) if rows else float("nan")
+
+    def flush(self, sync: bool = False) -> None:
+        for s in self.sinks:
+            s.flush(sync)
+
+    def close(self) -> None:
+        for s in self.sinks:
+            s.close()

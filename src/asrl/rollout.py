@@ -1,0 +1,148 @@
+"""On-policy rollouts with K reward columns, and GAE over all K columns at once.
+
+``gae`` and ``next_state_values`` are pure functions; ``collect`` fills a ``Rollout`` by stepping a
+``MultiRewardVecEnv`` with a sampling function.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from asrl.envs.core import MultiRewardVecEnv
+
+
+def gae(
+    rewards: np.ndarray,
+    values: np.ndarray,
+    next_values: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+    gamma: float,
+    lam: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Generalised advantage estimation (Schulman et al. 2016) over a trailing reward axis.
+
+    Args:
+        rewards, values, next_values: ``(T, N, K)`` (or ``(T, N)``). ``next_values[t]`` is V of the
+            state reached by step t *before* any autoreset: V(s_{t+1}) inside an episode and
+            V(final observation) at a truncation; it is ignored where ``terminated[t]``.
+        terminated, truncated: ``(T, N)`` booleans.
+        gamma, lam: discount and GAE lambda.
+
+    Returns:
+        ``(advantages, returns)`` of the shape of ``rewards``, float64; returns = advantages + values.
+
+    delta_t = r_t + gamma * (1 - term_t) * V'_t - V_t and A_t = delta_t + gamma*lam*(1 - done_t)*A_{t+1}:
+    a termination bootstraps with 0, a truncation with V(final obs), and neither carries the
+    advantage across the episode boundary.
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    nv = np.asarray(next_values, dtype=np.float64)
+    if not (r.shape == v.shape == nv.shape):
+        raise ValueError(
+            f"rewards {r.shape}, values {v.shape} and next_values {nv.shape} must have one shape"
+        )
+    term = np.asarray(terminated, dtype=bool)
+    done = term | np.asarray(truncated, dtype=bool)
+    if term.shape != r.shape[:2] or done.shape != r.shape[:2]:
+        raise ValueError(f"terminated/truncated must have shape {r.shape[:2]}, got {term.shape}")
+    extra = (None,) * (r.ndim - 2)
+    live = (~term)[(...,) + extra]
+    carry = (~done)[(...,) + extra] * (gamma * lam)
+    delta = r + gamma * nv * live - v
+    adv = np.empty_like(delta)
+    last = np.zeros_like(delta[0])
+    for t in range(r.shape[0] - 1, -1, -1):
+        last = delta[t] + carry[t] * last
+        adv[t] = last
+    return adv, adv + v
+
+
+def next_state_values(
+    values: np.ndarray, last_values: np.ndarray, final_values: np.ndarray, done: np.ndarray
+) -> np.ndarray:
+    """V of the state each step reached: ``values[t+1]`` (``last_values`` at the end), or the
+    value of the true final observation where the episode ended at t.
+
+    ``final_values`` has the shape of ``values`` and is read only where ``done``.
+    """
+    nv = np.concatenate([values[1:], last_values[None]], axis=0)
+    return np.where(done[(...,) + (None,) * (values.ndim - 2)], final_values, nv)
+
+
+@dataclass
+class Rollout:
+    """T steps of N envs: observations, actions, K rewards, flags and true final observations."""
+
+    obs: np.ndarray  # (T, N, *obs_shape) float32
+    actions: np.ndarray  # (T, N) int64
+    rewards: np.ndarray  # (T, N, K) float32
+    terminated: np.ndarray  # (T, N) bool
+    truncated: np.ndarray  # (T, N) bool
+    last_obs: np.ndarray  # (N, *obs_shape): the observation after the last step
+    final_obs: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)  # (t, n) -> obs
+    episodes: list[tuple[int, float, int]] = field(default_factory=list)  # (step, return, length)
+
+    @property
+    def num_steps(self) -> int:
+        return self.actions.shape[0] * self.actions.shape[1]
+
+
+def collect(
+    env: MultiRewardVecEnv,
+    obs: np.ndarray,
+    num_steps: int,
+    sample: Callable[[np.ndarray], np.ndarray],
+    step_offset: int,
+) -> Rollout:
+    """Step ``env`` ``num_steps`` times from ``obs`` with ``actions = sample(obs)``.
+
+    ``step_offset`` is the global env step count before the rollout; finished episodes are
+    recorded with the global step at which they ended (env index order within a step).
+    Non-finite observations or rewards raise ``FloatingPointError`` naming the column and step.
+    """
+    n = env.num_envs
+    obs_buf = np.empty((num_steps, *obs.shape), dtype=np.float32)
+    act_buf = np.empty((num_steps, n), dtype=np.int64)
+    rew_buf = np.empty((num_steps, n, env.num_rewards), dtype=np.float32)
+    term_buf = np.empty((num_steps, n), dtype=bool)
+    trunc_buf = np.empty((num_steps, n), dtype=bool)
+    roll = Rollout(obs_buf, act_buf, rew_buf, term_buf, trunc_buf, obs)
+    for t in range(num_steps):
+        obs_buf[t] = obs
+        a = sample(obs)
+        act_buf[t] = a
+        obs, rew, term, trunc, info = env.step(a)
+        rew_buf[t] = rew
+        term_buf[t] = term
+        trunc_buf[t] = trunc
+        if "episode" in info:
+            step = step_offset + (t + 1) * n
+            ep = info["episode"]
+            for i in np.flatnonzero(info["_episode"]):
+                roll.episodes.append((step, float(ep["r"][i]), int(ep["l"][i])))
+            for i in np.flatnonzero(trunc):
+                roll.final_obs[(t, int(i))] = info["final_obs"][i]
+    _check_finite(env, obs_buf, rew_buf, step_offset)
+    roll.last_obs = obs
+    return roll
+
+
+def _check_finite(
+    env: MultiRewardVecEnv, obs: np.ndarray, rewards: np.ndarray, step_offset: int
+) -> None:
+    if not np.isfinite(rewards).all():
+        t, i, k = np.argwhere(~np.isfinite(rewards))[0]
+        raise FloatingPointError(
+            f"{env.name}: non-finite reward in column {env.reward_names[k]!r} "
+            f"at step {step_offset + (t + 1) * env.num_envs} (env {i})"
+        )
+    if not np.isfinite(obs).all():
+        t, i = np.argwhere(~np.isfinite(obs).reshape(obs.shape[0], obs.shape[1], -1).all(-1))[0]
+        raise FloatingPointError(
+            f"{env.name}: non-finite observation at step {step_offset + t * env.num_envs} (env {i})"
+        )

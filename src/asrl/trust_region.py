@@ -1,0 +1,132 @@
+"""Trust-region machinery: batched conjugate gradient, Fisher-vector products, line search.
+
+All three are free functions so that they can be tested against closed forms
+(``tests/test_trust_region.py``): CG against a direct solve, the FVP against the explicit Fisher
+matrix of a tiny network, the line search on hand-made objectives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import math
+import torch
+from torch import nn
+
+from asrl.nets import categorical_kl
+
+
+def conjugate_gradient(
+    avp: Callable[[torch.Tensor], torch.Tensor],
+    b: torch.Tensor,
+    iters: int = 10,
+    residual_tol: float = 1e-10,
+) -> torch.Tensor:
+    """Solve ``A x_k = b_k`` for K right-hand sides at once (rows of ``b``, shape (K, P)).
+
+    ``avp(V)`` returns ``A v_k`` for each row of V. Each column runs its own CG recursion
+    (its own alpha, beta) from x = 0, as in OpenAI Baselines' ``cg`` (``common/cg.py``); a column
+    stops when its squared residual drops below ``residual_tol`` or its curvature p'Ap is not
+    positive. One call of ``avp`` per iteration serves all K columns.
+    """
+    if b.ndim != 2:
+        raise ValueError(f"b must be (K, P), got shape {tuple(b.shape)}")
+    x = torch.zeros_like(b)
+    r = b.clone()
+    p = b.clone()
+    rr = (r * r).sum(1)
+    active = rr >= residual_tol
+    for _ in range(iters):
+        if not bool(active.any()):
+            break
+        z = avp(p)
+        pz = (p * z).sum(1)
+        active = active & (pz > 0)
+        alpha = torch.where(active, rr / torch.where(active, pz, 1.0), 0.0)
+        x = x + alpha[:, None] * p
+        r = r - alpha[:, None] * z
+        new_rr = (r * r).sum(1)
+        beta = torch.where(active, new_rr / torch.where(active, rr, 1.0), 0.0)
+        p = r + beta[:, None] * p
+        rr = new_rr
+        active = active & (rr >= residual_tol)
+    return x
+
+
+def flat_grad(
+    out: torch.Tensor, params: Sequence[torch.Tensor], **kwargs: bool
+) -> torch.Tensor:
+    """Gradient of a scalar ``out`` w.r.t. ``params`` as one flat vector."""
+    grads = torch.autograd.grad(out, params, allow_unused=True, **kwargs)
+    return torch.cat(
+        [(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in zip(grads, params)]
+    )
+
+
+def categorical_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """Fisher-vector products ``(F + damping I) v`` of a categorical policy at its current weights.
+
+    F is the Hessian of mean KL(pi_old || pi_theta) at theta = theta_old, which equals the Fisher
+    information matrix E[J^T (diag p - p p^T) J] (J: Jacobian of the logits). Computed by
+    Pearlmutter's double-backward trick; the returned function takes V of shape (K, P) and does
+    all K products in one batched backward pass.
+    """
+    params = [p for p in policy.parameters() if p.requires_grad]
+    logp = torch.log_softmax(policy(obs), dim=-1)
+    kl = categorical_kl(logp.detach(), logp).mean()
+    g = flat_grad(kl, params, create_graph=True)
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        k = v.shape[0]
+        gv = v @ g  # (K,)
+        if k == 1:
+            hv = torch.autograd.grad(gv[0], params, retain_graph=True)
+            flat = torch.cat([h.reshape(-1) for h in hv])[None]
+        else:
+            eye = torch.eye(k, dtype=v.dtype, device=v.device)
+            hv = torch.autograd.grad(
+                gv, params, grad_outputs=eye, retain_graph=True, is_grads_batched=True
+            )
+            flat = torch.cat([h.reshape(k, -1) for h in hv], dim=1)
+        return flat + damping * v
+
+    return fvp
+
+
+@dataclass(frozen=True)
+class LineSearchResult:
+    """Outcome of a backtracking line search: the accepted step fraction (0 if none)."""
+
+    accepted: bool
+    step_frac: float
+    gain: float
+    kl: float
+    backtracks: int
+
+
+def backtracking_line_search(
+    evaluate: Callable[[float], tuple[float, float]],
+    max_kl: float,
+    kl_factor: float = 1.5,
+    max_backtracks: int = 10,
+    shrink: float = 0.5,
+) -> LineSearchResult:
+    """Try step fractions 1, shrink, shrink^2, ... until a step is acceptable.
+
+    ``evaluate(frac)`` moves the policy to theta_old + frac * fullstep and returns
+    ``(surrogate gain over theta_old, mean KL(pi_old || pi))``. A step is accepted when both are
+    finite, KL <= kl_factor * max_kl and the gain is not negative (OpenAI Baselines
+    ``trpo_mpi``: 10 halvings, KL bound 1.5 * max_kl). The caller restores theta_old when
+    ``accepted`` is False.
+    """
+    frac = 1.0
+    gain, kl = float("nan"), float("nan")
+    for i in range(max_backtracks):
+        gain, kl = evaluate(frac)
+        if math.isfinite(gain) and math.isfinite(kl) and kl <= kl_factor * max_kl and gain >= 0:
+            return LineSearchResult(True, frac, gain, kl, i)
+        frac *= shrink
+    return LineSearchResult(False, 0.0, gain, kl, max_backtracks)

@@ -323,19 +323,25 @@ def test_user_potential_on_cartpole() -> None:
 
 def test_several_user_potentials_with_scales() -> None:
     pots = {"pos": lambda o: o[:, 0], "speed2": lambda o: o[:, 1] ** 2}
+    scales = {"pos": 1.0, "speed2": 1000.0}
+
+    def user_phi(o: np.ndarray) -> np.ndarray:  # as Potential.__call__: float64, then scale
+        return np.stack([np.asarray(fn(o), np.float64) * scales[k] for k, fn in pots.items()], 1)
+
     env = make("MountainCar", num_envs=3, seed=2, gamma=0.9, potentials=pots,
                scale={"speed2": 1000.0})  # fmt: skip
     assert env.reward_names == ("original", "pos", "speed2")
     obs, _ = env.reset()
-    prev = np.stack([obs[:, 0].astype(np.float64), 1000.0 * obs[:, 1].astype(np.float64) ** 2], 1)
+    prev = user_phi(obs)
     rng = np.random.default_rng(0)
+    truncated = 0
     for _ in range(250):  # crosses the 200-step truncation
         obs, rewards, term, trunc, info = env.step(rng.integers(3, size=3))
-        fo = info["final_obs"].astype(np.float64)
-        nxt = np.stack([fo[:, 0], 1000.0 * fo[:, 1] ** 2], 1)
+        nxt = user_phi(info["final_obs"])
         assert np.array_equal(rewards, shaped_rewards(rewards[:, 0], prev, nxt, term, 0.9))
-        o = obs.astype(np.float64)
-        prev = np.stack([o[:, 0], 1000.0 * o[:, 1] ** 2], 1)
+        prev = user_phi(obs)
+        truncated += int(trunc.sum())
+    assert truncated == 3
     # a global scale applies to every user potential
     env2 = make("MountainCar", num_envs=1, seed=0, potentials={"pos": Potential("p", pots["pos"])},
                 scale=4.0)  # fmt: skip

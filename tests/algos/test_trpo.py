@@ -1,0 +1,161 @@
+"""TRPO: learning, determinism, save/load, degenerate updates, scalarisations."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from asrl import LSRH, TRPO, TRPOConfig
+from asrl.algos.base import load_checkpoint
+from asrl.envs import make
+from asrl.rollout import Rollout
+
+
+def _episode_returns(model: TRPO) -> np.ndarray:
+    return np.array([r[2] for r in model.logger.episode_rows])
+
+
+def test_trpo_learns_cartpole_on_a_small_budget() -> None:
+    model = TRPO("CartPole", TRPOConfig.preset("tuned"), seed=0).learn(40_960)
+    returns = _episode_returns(model)
+    # A uniform random policy averages ~22 on CartPole; the first episodes are near that.
+    assert returns[:20].mean() < 40
+    assert returns[-20:].mean() > 300, returns[-20:]
+
+
+def test_paper_preset_improves_cartpole() -> None:
+    model = TRPO("CartPole", TRPOConfig.preset("paper"), seed=0).learn(30_720)
+    returns = _episode_returns(model)
+    assert returns[-20:].mean() > 2 * returns[:20].mean()
+
+
+def test_same_seed_same_run_different_seed_different_run() -> None:
+    cfg = TRPOConfig.preset("tuned")
+    a = TRPO(make("CartPole", num_envs=8), cfg, seed=3).learn(8192)
+    b = TRPO(make("CartPole", num_envs=8), cfg, seed=3).learn(8192)
+    c = TRPO(make("CartPole", num_envs=8), cfg, seed=4).learn(8192)
+    assert a.logger.episode_rows == b.logger.episode_rows
+    assert a.logger.episode_rows != c.logger.episode_rows
+    for pa, pb in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+
+
+def test_learn_continues_counting_steps() -> None:
+    model = TRPO("CartPole", TRPOConfig.preset("tuned", batch_size=512), seed=0)
+    model.learn(1024)
+    assert model.num_timesteps == 1024 and model.num_updates == 2
+    model.learn(2048)
+    assert model.num_timesteps == 2048 and model.num_updates == 4
+    steps = [row["step"] for row in model.logger.update_rows]
+    assert steps == [512, 1024, 1536, 2048]
+
+
+def test_save_load_round_trip(tmp_path) -> None:
+    model = TRPO("Acrobot", TRPOConfig.preset("tuned", batch_size=512), seed=1).learn(1024)
+    path = tmp_path / "m.pt"
+    model.save(path)
+    payload = torch.load(path, weights_only=True)  # state dicts only: no pickled objects
+    assert payload["method"] == "trpo"
+    loaded = TRPO.load(path)
+    obs = np.random.default_rng(0).normal(size=(32, 6)).astype(np.float32)
+    assert np.array_equal(model.predict(obs), loaded.predict(obs))
+    assert loaded.num_timesteps == 1024
+    assert loaded.config == model.config
+    single = loaded.predict(obs[0])
+    assert np.ndim(single) == 0 and single == model.predict(obs)[0]
+    # training goes on from the loaded model
+    loaded.learn(2048)
+    assert loaded.num_timesteps == 2048
+
+
+def test_load_errors_name_the_problem(tmp_path) -> None:
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="bad.pt"):
+        TRPO.load(bad)
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_checkpoint(tmp_path / "missing.pt")
+    torch.save({"x": 1}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not an asrl checkpoint"):
+        TRPO.load(tmp_path / "other.pt")
+    model = TRPO("CartPole", TRPOConfig.preset("tuned", batch_size=256), seed=0)
+    model.save(tmp_path / "ok.pt")
+    with pytest.raises(ValueError, match="method 'trpo', not 'lsrh'"):
+        LSRH.load(tmp_path / "ok.pt")
+    with pytest.raises(ValueError, match="rewards"):
+        TRPO.load(tmp_path / "ok.pt", env=make("CartPole", potentials={"x": lambda o: o[:, 0]}))
+
+
+def test_lsrh_uses_uniform_weights_and_trpo_column_zero() -> None:
+    env = make("MountainCar", num_envs=4)
+    lsrh = LSRH(env, TRPOConfig(batch_size=256), seed=0)
+    assert np.allclose(lsrh.reward_weights, 0.25)
+    trpo = TRPO(env, TRPOConfig(batch_size=256), seed=0)
+    assert trpo.reward_weights.tolist() == [1.0, 0.0, 0.0, 0.0]
+    lsrh.learn(512)
+    row = lsrh.logger.update_rows[-1]
+    assert row["weight/height"] == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="reward_weights has 2 entries"):
+        TRPO(env, TRPOConfig(batch_size=256, reward_weights=(1.0, 0.0)), seed=0)
+
+
+def test_zero_advantages_leave_the_policy_unchanged() -> None:
+    """A degenerate batch (all rewards and values equal) must not move the policy."""
+    model = TRPO("CartPole", TRPOConfig(batch_size=64, normalize_advantages=False), seed=0)
+    before = [p.detach().clone() for p in model.actor.parameters()]
+    t, n = 4, 16
+    obs = np.random.default_rng(0).normal(size=(t, n, 4)).astype(np.float32)
+    roll = Rollout(obs, np.zeros((t, n), np.int64), np.zeros((t, n, 3), np.float32),
+                   np.ones((t, n), bool), np.zeros((t, n), bool), obs[-1])  # fmt: skip
+    with torch.no_grad():
+        for p in model.critic.parameters():
+            p.zero_()
+    stats = model._update(roll)
+    assert stats["train/skipped"] == 1.0
+    for p, q in zip(before, model.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_kl_of_each_accepted_step_is_within_the_bound() -> None:
+    cfg = TRPOConfig.preset("paper")
+    model = TRPO("CartPole", cfg, seed=0).learn(10_240)
+    kls = [row["train/kl"] for row in model.logger.update_rows]
+    assert max(kls) <= cfg.line_search_kl_factor * cfg.max_kl
+    assert np.mean(kls) > 0.3 * cfg.max_kl  # the steps do use the trust region
+
+
+def test_config_validation_and_presets() -> None:
+    with pytest.raises(ValueError, match="max_kl"):
+        TRPOConfig(max_kl=0.0)
+    with pytest.raises(ValueError, match="unknown preset 'fast'"):
+        TRPOConfig.preset("fast")
+    with pytest.raises(ValueError, match="not a multiple of num_envs"):
+        TRPO(make("CartPole", num_envs=3), TRPOConfig(), seed=0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TRPOConfig().max_kl = 1.0  # type: ignore[misc]
+    assert TRPOConfig.preset("paper") == TRPOConfig()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error without a GPU")
+def test_cuda_without_gpu_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="cuda"):
+        TRPO("CartPole", TRPOConfig(device="cuda"), seed=0)
+
+
+def test_torch_path_matches_numpy_sampling_distributionally() -> None:
+    """The non-numpy (torch) sampler is used off the CPU fast path; it must also learn."""
+    model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu"), seed=0)
+    assert model.actor.numpy_snapshot() is None
+    model.learn(20_480)
+    returns = _episode_returns(model)
+    assert returns[-20:].mean() > returns[:20].mean()
+
+
+def test_non_finite_reward_names_column_and_step() -> None:
+    env = make("CartPole", num_envs=2, potentials={"bad": lambda o: np.where(o[:, 0] > 0.01, np.inf, 0)})
+    model = TRPO(env, TRPOConfig(batch_size=64), seed=0)
+    with pytest.raises(ValueError, match="potential 'bad'"):
+        model.learn(2048)

@@ -1,0 +1,95 @@
+"""The command line: results folder, identical reruns, one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from asrl.cli import main
+
+TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "4096", "--seed", "0",
+         "--preset", "tuned", "--no-progress"]  # fmt: skip
+
+
+def test_train_writes_the_results_folder(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main([*TRAIN, "--out", str(out)]) == 0
+    files = sorted(p.name for p in out.iterdir())
+    assert files == ["checkpoint.pt", "config.json", "done.json", "episodes.csv", "updates.csv"]
+    config = json.loads((out / "config.json").read_text())
+    assert config["env"] == "CartPole" and config["method"] == "trpo" and config["seed"] == 0
+    assert config["config"]["max_kl"] == 0.01  # the tuned preset
+    assert config["reward_names"] == ["original", "position", "angle"]
+    done = json.loads((out / "done.json").read_text())
+    assert done["steps"] == 4096
+    lines = (out / "episodes.csv").read_text().splitlines()
+    assert lines[0] == "step,episode,return,length" and len(lines) - 1 == done["episodes"]
+    header = (out / "updates.csv").read_text().splitlines()[0].split(",")
+    assert {"step", "train/kl", "train/gain", "train/entropy", "weight/original"} <= set(header)
+    assert str(out) in capsys.readouterr().out
+
+
+def test_same_seed_writes_identical_episodes_csv(tmp_path) -> None:
+    for name in ("a", "b"):
+        assert main([*TRAIN, "--out", str(tmp_path / name)]) == 0
+    a = (tmp_path / "a" / "episodes.csv").read_bytes()
+    assert a == (tmp_path / "b" / "episodes.csv").read_bytes()
+    assert main([*TRAIN[:-3], "--seed", "1", "--preset", "tuned", "--no-progress",
+                 "--out", str(tmp_path / "c")]) == 0  # fmt: skip
+    assert a != (tmp_path / "c" / "episodes.csv").read_bytes()
+
+
+def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main([*TRAIN, "--out", str(out)]) == 0
+    before = (out / "episodes.csv").read_bytes()
+    with pytest.raises(SystemExit) as e:
+        main([*TRAIN, "--out", str(out)])
+    assert e.value.code == 2
+    assert "already holds a finished run" in capsys.readouterr().err
+    assert (out / "episodes.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--env", "Nope", "--method", "trpo"], "unknown env 'Nope'; valid envs: CartPole"),
+        (["--env", "CartPole", "--method", "nope"], "unknown method 'nope'; valid methods: lsrh"),
+        (["--env", "CartPole", "--method", "trpo", "--set", "maxkl=1"],
+         "unknown option 'maxkl'; valid: "),
+        (["--env", "CartPole", "--method", "trpo", "--set", "max_kl=abc"],
+         "option 'max_kl' needs a value of type float"),
+        (["--env", "CartPole", "--method", "trpo", "--env-opt", "scael=3"],
+         "unknown option(s) ['scael'] for env 'CartPole'; valid options"),
+        (["--env", "CartPole", "--method", "trpo", "--steps", "0"], "--steps must be positive"),
+        (["--env", "CartPole", "--method", "trpo", "--bogus"], "unrecognized arguments: --bogus"),
+        (["--env", "CartPole", "--method", "trpo", "--preset", "x"], "invalid choice: 'x'"),
+    ],
+)  # fmt: skip
+def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, args, expected) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["train", *args, "--out", str(tmp_path / "x"), "--no-progress"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert expected in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_envs_lists_every_env_with_its_rewards(capsys) -> None:
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    assert "MountainCar" in out and "height, speed, position" in out
+    assert "Acrobot" in out and "CartPole" in out
+
+
+def test_console_script_shows_a_progress_bar(tmp_path) -> None:
+    cmd = [sys.executable, "-m", "asrl.cli", "train", "--env", "MountainCar", "--method", "lsrh",
+           "--steps", "2048", "--out", str(tmp_path / "p")]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "steps/s" in proc.stderr and "return" in proc.stderr
+    assert "results in" in proc.stdout

@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
         raw_rows += raw_benchmark(name, gym_id, pairs, target_s)
     print(f"\n(a) raw env steps/s, random actions, median of {pairs} round-robin rounds")
     print(_common.table(
-        ["env", "implementation", "num_envs", "steps/s", "min", "max", "ours/Sync (or x/Sync)"],
+        ["env", "implementation", "num_envs", "steps/s", "min", "max", "ratio vs Sync"],
         [[r["env"], r["impl"], r["num_envs"], f"{r['steps_per_s_median']:,.0f}",
           f"{min(r['steps_per_s']):,.0f}", f"{max(r['steps_per_s']):,.0f}",
           f"{r['ratio_vs_sync_median']:.2f}x"] for r in raw_rows],

@@ -135,7 +135,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"{args.method} on {args.env}: {summary['steps']} steps, {summary['episodes']} episodes, "
         f"last-20 mean return {summary['last20_return']:.1f}, {summary['wall_time_s']:.1f} s"
     )
-    print(f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)")
+    print(
+        f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)"
+    )
     return 0
 
 

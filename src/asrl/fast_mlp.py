@@ -31,7 +31,7 @@ def mlp_forward(
 def mlp_backward(
     weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Gradients (dW, db) per layer of a scalar loss whose gradient w.r.t. the output is ``dout``."""
+    """Gradients (dW, db) per layer of a scalar loss whose output gradient is ``dout``."""
     n = len(weights)
     gw: list[np.ndarray] = [np.empty(0)] * n
     gb: list[np.ndarray] = [np.empty(0)] * n

@@ -33,9 +33,9 @@ def gae(
         gamma, lam: discount and GAE lambda.
 
     Returns:
-        ``(advantages, returns)`` of the shape of ``rewards``, float64; returns = advantages + values.
+        ``(advantages, returns)`` of the shape of ``rewards``, float64; returns = adv + values.
 
-    delta_t = r_t + gamma * (1 - term_t) * V'_t - V_t and A_t = delta_t + gamma*lam*(1 - done_t)*A_{t+1}:
+    delta_t = r_t + gamma (1 - term_t) V'_t - V_t, A_t = delta_t + gamma lam (1 - done_t) A_{t+1}:
     a termination bootstraps with 0, a truncation with V(final obs), and neither carries the
     advantage across the episode boundary.
     """

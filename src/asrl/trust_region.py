@@ -7,10 +7,10 @@ matrix of a tiny network, the line search on hand-made objectives.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import math
 import torch
 from torch import nn
 
@@ -55,13 +55,12 @@ def conjugate_gradient(
 
 
 def flat_grad(
-    out: torch.Tensor, params: Sequence[torch.Tensor], **kwargs: bool
+    out: torch.Tensor, params: Sequence[torch.Tensor], create_graph: bool = False
 ) -> torch.Tensor:
     """Gradient of a scalar ``out`` w.r.t. ``params`` as one flat vector."""
-    grads = torch.autograd.grad(out, params, allow_unused=True, **kwargs)
-    return torch.cat(
-        [(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in zip(grads, params)]
-    )
+    grads = torch.autograd.grad(out, list(params), allow_unused=True, create_graph=create_graph)
+    pairs = zip(grads, params, strict=True)
+    return torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in pairs])
 
 
 def categorical_fvp(

@@ -155,7 +155,9 @@ def test_torch_path_matches_numpy_sampling_distributionally() -> None:
 
 
 def test_non_finite_reward_names_column_and_step() -> None:
-    env = make("CartPole", num_envs=2, potentials={"bad": lambda o: np.where(o[:, 0] > 0.01, np.inf, 0)})
+    env = make(
+        "CartPole", num_envs=2, potentials={"bad": lambda o: np.where(o[:, 0] > 0.01, np.inf, 0)}
+    )
     model = TRPO(env, TRPOConfig(batch_size=64), seed=0)
     with pytest.raises(ValueError, match="potential 'bad'"):
         model.learn(2048)

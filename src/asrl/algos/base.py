@@ -44,8 +44,12 @@ def resolve_device(device: str) -> torch.device:
 class OnPolicyAlgorithm:
     """Rollout -> update loop over a ``MultiRewardVecEnv`` with a categorical actor."""
 
-    config_cls: ClassVar[type]
+    config_cls: ClassVar[Any]
     method: ClassVar[str] = "base"
+    config: Any
+    actor: Actor
+    critic: Critic
+    vf_optim: Any
 
     def __init__(
         self,
@@ -54,7 +58,7 @@ class OnPolicyAlgorithm:
         seed: int = 0,
         logger: Logger | None = None,
     ) -> None:
-        self.config = config if config is not None else self.config_cls()
+        self.config: Any = config if config is not None else self.config_cls()
         if not isinstance(self.config, self.config_cls):
             raise TypeError(
                 f"{type(self).__name__} needs a {self.config_cls.__name__}, got "
@@ -67,8 +71,7 @@ class OnPolicyAlgorithm:
         self.env = env
         if self.config.batch_size % env.num_envs:
             raise ValueError(
-                f"batch_size {self.config.batch_size} is not a multiple of num_envs "
-                f"{env.num_envs}"
+                f"batch_size {self.config.batch_size} is not a multiple of num_envs {env.num_envs}"
             )
         if not hasattr(env.single_action_space, "n"):
             raise ValueError(f"{type(self).__name__} needs a discrete action space")
@@ -85,7 +88,7 @@ class OnPolicyAlgorithm:
         self.num_updates = 0
         self._obs: np.ndarray | None = None
         self.net_spec = NetSpec(
-            obs_dim=int(np.prod(env.single_observation_space.shape)),
+            obs_dim=int(np.prod(env.single_observation_space.shape or (1,))),
             num_actions=int(env.single_action_space.n),
             num_heads=self._num_heads(),
             hidden=tuple(self.config.hidden),
@@ -188,7 +191,7 @@ class OnPolicyAlgorithm:
 
     @property
     def env_obs_shape(self) -> tuple[int, ...]:
-        return tuple(self.env.single_observation_space.shape)
+        return tuple(self.env.single_observation_space.shape or ())
 
     # -- shared pieces of an update --------------------------------------------------------------
     def _tensor(self, x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -293,7 +296,9 @@ class OnPolicyAlgorithm:
         """Rebuild from ``save``; ``env`` defaults to the saved env's name (built-in envs)."""
         payload = load_checkpoint(path)
         if payload["method"] != cls.method:
-            raise ValueError(f"{path}: checkpoint is of method {payload['method']!r}, not {cls.method!r}")
+            raise ValueError(
+                f"{path}: checkpoint is of method {payload['method']!r}, not {cls.method!r}"
+            )
         config = _config_from_dict(cls.config_cls, payload["config"])
         if env is None:
             from asrl.envs import make

@@ -167,9 +167,9 @@ def _acrobot_dsdt(y: np.ndarray) -> np.ndarray:
         + (m1 * lc1 + m2 * l1) * g * math.cos(theta1 - pi / 2)
         + phi2
     )
-    ddtheta2 = (
-        a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * math.sin(theta2) - phi2
-    ) / (m2 * lc2**2 + I2 - d2**2 / d1)
+    ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * math.sin(theta2) - phi2) / (
+        m2 * lc2**2 + I2 - d2**2 / d1
+    )
     ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
     out = np.empty(5)
     out[0] = dtheta1
@@ -487,9 +487,9 @@ class ClassicVecEnv(MultiRewardVecEnv):
         done_ret = np.zeros(n)
         done_len = np.zeros(n, dtype=np.int64)
         bad = _step_kernel(
-            self.spec.env_id, self.state, a, self.spec.num_actions, self.elapsed, self.max_episode_steps, noise,
-            self._phi, self._scales, self.gamma, builtin, obs, final_obs, rewards, term, trunc,
-            self._ep_ret, self._ep_len, done_ret, done_len,
+            self.spec.env_id, self.state, a, self.spec.num_actions, self.elapsed,
+            self.max_episode_steps, noise, self._phi, self._scales, self.gamma, builtin, obs,
+            final_obs, rewards, term, trunc, self._ep_ret, self._ep_len, done_ret, done_len,
         )  # fmt: skip
         if bad >= 0:
             self._needs_reset = True

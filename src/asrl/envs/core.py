@@ -66,7 +66,7 @@ class MultiRewardVecEnv(ABC):
         return len(self.reward_names)
 
     def _seed_rng(self, seed: int | None) -> np.random.Generator:
-        """Seed on an explicit ``reset(seed=...)``, else on the first reset from ``make(seed=...)``."""
+        """Seed on ``reset(seed=...)``, else on the first reset from ``make(seed=...)``."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         elif self._rng is None:
@@ -98,7 +98,7 @@ class MultiRewardVecEnv(ABC):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every env; returns ``(obs, rewards (N, K), terminated, truncated, info)``."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, a no-op for the numpy envs
         """Release resources (nothing for the numpy envs)."""
 
     def __repr__(self) -> str:

@@ -1,4 +1,4 @@
-"""Name -> env factory. ``make`` accepts our built-in names, any Gymnasium id, any MO-Gymnasium id."""
+"""Name -> env factory: our built-in names, any Gymnasium id, any MO-Gymnasium id."""
 
 from __future__ import annotations
 

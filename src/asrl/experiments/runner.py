@@ -34,7 +34,7 @@ def build_config(method: str, preset: str, overrides: Mapping[str, Any]) -> Any:
     """The method's config from a preset plus field overrides (errors name the valid choices)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid methods: {', '.join(sorted(METHODS))}")
-    cls = METHODS[method].config_cls
+    cls: Any = METHODS[method].config_cls
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(overrides) - fields)
     if unknown:

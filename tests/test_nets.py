@@ -1,0 +1,229 @@
+"""asrl.nets: Gumbel-max sampling by Monte Carlo, the numpy snapshot against torch, the KL and
+entropy on hand numbers, deterministic orthogonal initialisation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from asrl.nets import (
+    Actor,
+    Critic,
+    NetSpec,
+    NumpyMLP,
+    categorical_entropy,
+    categorical_kl,
+    gumbel_sample,
+    mlp,
+)
+
+
+# --------------------------------------------------------------------------- gumbel_sample
+@pytest.mark.parametrize(
+    "logits",
+    [
+        [0.0, 0.0, 0.0, 0.0],
+        [1.0, -0.5, 2.0, 0.3],
+        [5.0, 0.0, -3.0],
+        [-20.0, -20.0],  # shift invariance at large negative logits
+    ],
+)
+def test_gumbel_sample_frequencies_match_softmax(logits: list[float]) -> None:
+    n = 200_000
+    lg = np.asarray(logits)
+    p = np.exp(lg - lg.max())
+    p /= p.sum()
+    rng = np.random.default_rng(12345)
+    a = gumbel_sample(np.broadcast_to(lg, (n, lg.size)), rng.random((n, lg.size)))
+    assert a.shape == (n,)
+    counts = np.bincount(a, minlength=lg.size)
+    assert counts.size == lg.size
+    # per-category 4-sigma binomial bounds
+    sigma = np.sqrt(n * p * (1 - p))
+    assert np.all(np.abs(counts - n * p) <= 4 * sigma + 1), (counts, n * p)
+    # chi-square goodness of fit over the categories with non-negligible mass
+    keep = n * p > 5
+    if keep.sum() > 1:
+        chi2 = float(((counts[keep] - n * p[keep]) ** 2 / (n * p[keep])).sum())
+        df = int(keep.sum()) - 1
+        # 99.99% quantile of chi2(df) is below 21.2 for df <= 3
+        assert chi2 < 21.2, chi2
+        assert df <= 3
+
+
+def test_gumbel_sample_rowwise_different_logits() -> None:
+    # every row has its own distribution: interleave two distributions row by row
+    n = 100_000
+    la = np.array([2.0, 0.0, 0.0])
+    lb = np.array([0.0, 0.0, 3.0])
+    logits = np.empty((2 * n, 3))
+    logits[0::2] = la
+    logits[1::2] = lb
+    a = gumbel_sample(logits, np.random.default_rng(0).random(logits.shape))
+    for lg, rows in ((la, a[0::2]), (lb, a[1::2])):
+        p = np.exp(lg) / np.exp(lg).sum()
+        counts = np.bincount(rows, minlength=3)
+        assert np.all(np.abs(counts - n * p) <= 4 * np.sqrt(n * p * (1 - p)) + 1)
+
+
+def test_gumbel_sample_extreme_uniforms_and_dominant_logit() -> None:
+    # U = 0 and U = 1 are clipped: finite, valid indices
+    lg = np.zeros((4, 3))
+    u = np.array([[0.0, 0.5, 0.5], [1.0, 0.5, 0.5], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    a = gumbel_sample(lg, u)
+    assert a.shape == (4,) and np.all((a >= 0) & (a < 3))
+    # U -> 1 is the largest Gumbel noise, U -> 0 the smallest
+    assert a[1] == 0
+    assert a[0] != 0
+    # a logit 100 above the others always wins
+    big = np.array([[0.0, 100.0, 0.0]] * 1000)
+    assert np.all(gumbel_sample(big, np.random.default_rng(1).random(big.shape)) == 1)
+
+
+# --------------------------------------------------------------------------- NumpyMLP snapshot
+@pytest.mark.parametrize("hidden", [(), (16,), (16, 8), (32, 32, 7)])
+def test_numpy_snapshot_matches_torch_logits(hidden: tuple[int, ...]) -> None:
+    spec = NetSpec(obs_dim=5, num_actions=4, num_heads=2, hidden=hidden)
+    actor = Actor(spec, torch.Generator().manual_seed(0))
+    # randomise all weights so that the logits are O(1), not O(0.01) as at init
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for prm in actor.parameters():
+            prm.copy_(0.5 * torch.randn(prm.shape, generator=g))
+    obs = np.random.default_rng(2).normal(size=(64, 5)).astype(np.float32)
+    obs_copy = obs.copy()
+    snap = actor.numpy_snapshot()
+    assert isinstance(snap, NumpyMLP)
+    out = snap(obs)
+    with torch.no_grad():
+        ref = actor(torch.from_numpy(obs)).numpy()
+    assert out.shape == (64, 4)
+    assert np.abs(ref).max() > 0.5  # a non-trivial comparison
+    np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(obs, obs_copy)  # the input is not modified in place
+    # log-probabilities agree too
+    np.testing.assert_allclose(
+        out - np.log(np.exp(out).sum(-1, keepdims=True)),
+        actor.log_probs(torch.from_numpy(obs)).detach().numpy(),
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_numpy_snapshot_is_a_copy() -> None:
+    actor = Actor(NetSpec(3, 2, 1, hidden=(4,)), torch.Generator().manual_seed(0))
+    obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    snap = actor.numpy_snapshot()
+    assert snap is not None
+    before = snap(obs).copy()
+    with torch.no_grad():
+        for prm in actor.parameters():
+            prm.add_(1.0)
+    np.testing.assert_array_equal(snap(obs), before)
+    # and a single row works
+    assert snap(obs[:1]).shape == (1, 2)
+
+
+def test_relu_actor_has_no_numpy_snapshot() -> None:
+    spec = NetSpec(obs_dim=3, num_actions=2, num_heads=1, hidden=(8,), activation="relu")
+    actor = Actor(spec, torch.Generator().manual_seed(0))
+    assert actor.numpy_snapshot() is None
+    assert isinstance(actor.net[1], torch.nn.ReLU)
+
+
+def test_unknown_activation_raises() -> None:
+    with pytest.raises(ValueError):
+        Actor(NetSpec(3, 2, 1, activation="gelu"), torch.Generator().manual_seed(0))
+
+
+# --------------------------------------------------------------------------- KL and entropy
+def test_categorical_kl_hand_numbers() -> None:
+    p = torch.tensor([[0.5, 0.5], [0.25, 0.75], [0.1, 0.9]], dtype=torch.float64)
+    q = torch.tensor([[0.25, 0.75], [0.5, 0.5], [0.1, 0.9]], dtype=torch.float64)
+    kl = categorical_kl(p.log(), q.log())
+    # KL(p||q) = sum p log(p/q)
+    # row 0: 0.5 log(0.5/0.25) + 0.5 log(0.5/0.75) = 0.5 log(4/3)
+    # row 1: 0.25 log(0.25/0.5) + 0.75 log(0.75/0.5) = 0.75 log 3 - log 2
+    # row 2: identical distributions -> 0
+    expected = torch.tensor(
+        [0.5 * math.log(4 / 3), 0.75 * math.log(3) - math.log(2), 0.0], dtype=torch.float64
+    )
+    torch.testing.assert_close(kl, expected, rtol=0, atol=1e-15)
+    assert kl[0] != kl[1]  # asymmetric
+
+
+def test_categorical_kl_matches_torch_distributions() -> None:
+    g = torch.Generator().manual_seed(0)
+    a = torch.randn(50, 6, generator=g, dtype=torch.float64)
+    b = torch.randn(50, 6, generator=g, dtype=torch.float64)
+    la, lb = torch.log_softmax(a, -1), torch.log_softmax(b, -1)
+    ref = torch.distributions.kl_divergence(
+        torch.distributions.Categorical(logits=a), torch.distributions.Categorical(logits=b)
+    )
+    torch.testing.assert_close(categorical_kl(la, lb), ref, rtol=1e-12, atol=1e-14)
+    assert bool((categorical_kl(la, lb) >= 0).all())
+
+
+def test_categorical_entropy_hand_numbers() -> None:
+    p = torch.tensor([[0.25, 0.25, 0.25, 0.25], [0.1, 0.2, 0.7, 0.0]], dtype=torch.float64)
+    h = categorical_entropy(torch.log(p[:1]))
+    assert float(h[0]) == pytest.approx(math.log(4), abs=1e-15)
+    h2 = categorical_entropy(torch.log(p[1:, :3]))
+    # 0.1 ln 10 + 0.2 ln 5 + 0.7 ln(10/7)
+    expected = 0.1 * math.log(10) + 0.2 * math.log(5) + 0.7 * math.log(10 / 7)
+    assert float(h2[0]) == pytest.approx(expected, abs=1e-15)
+
+
+# --------------------------------------------------------------------------- initialisation
+def _params(m: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in m.parameters()]
+
+
+def test_actor_init_is_deterministic_given_generator_seed() -> None:
+    spec = NetSpec(obs_dim=4, num_actions=3, num_heads=2, hidden=(8, 6))
+    torch.manual_seed(1)
+    a1 = Actor(spec, torch.Generator().manual_seed(42))
+    torch.manual_seed(2)  # the global RNG plays no part in the result
+    a2 = Actor(spec, torch.Generator().manual_seed(42))
+    a3 = Actor(spec, torch.Generator().manual_seed(43))
+    for x, y in zip(_params(a1), _params(a2), strict=True):
+        assert torch.equal(x, y)
+    assert any(not torch.equal(x, y) for x, y in zip(_params(a1), _params(a3), strict=True))
+    c1 = Critic(spec, torch.Generator().manual_seed(42))
+    c2 = Critic(spec, torch.Generator().manual_seed(42))
+    for x, y in zip(_params(c1), _params(c2), strict=True):
+        assert torch.equal(x, y)
+
+
+def _check_orthogonal(w: torch.Tensor, gain: float) -> None:
+    w = w.double()
+    out_dim, in_dim = w.shape
+    gram = w @ w.T if out_dim <= in_dim else w.T @ w
+    torch.testing.assert_close(
+        gram, gain**2 * torch.eye(min(out_dim, in_dim), dtype=torch.float64), rtol=0, atol=1e-5
+    )
+
+
+def test_init_is_orthogonal_with_baselines_gains() -> None:
+    spec = NetSpec(obs_dim=4, num_actions=3, num_heads=2, hidden=(8, 6))
+    actor = Actor(spec, torch.Generator().manual_seed(0))
+    critic = Critic(spec, torch.Generator().manual_seed(0))
+    for net, head_gain, out in ((actor.net, 0.01, 3), (critic.net, 1.0, 2)):
+        linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+        assert [m.weight.shape for m in linears] == [(8, 4), (6, 8), (out, 6)]
+        for lin in linears[:-1]:
+            _check_orthogonal(lin.weight, math.sqrt(2))
+        _check_orthogonal(linears[-1].weight, head_gain)
+        for lin in linears:
+            assert torch.equal(lin.bias, torch.zeros_like(lin.bias))
+        assert [type(m) for m in net][1::2] == [torch.nn.Tanh, torch.nn.Tanh]
+    obs = torch.randn(5, 4)
+    assert actor(obs).shape == (5, 3) and critic(obs).shape == (5, 2)
+
+
+def test_mlp_without_hidden_layers_is_linear() -> None:
+    net = mlp(3, (), 2, "tanh", 1.0, torch.Generator().manual_seed(0))
+    assert len(net) == 1 and isinstance(net[0], torch.nn.Linear)

@@ -151,8 +151,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--train-steps", type=int, default=None,
                    help="env steps per timed learn (default 50000, quick 20000)")  # fmt: skip
     p.add_argument("--reps", type=int, default=None, help="timed learns (default 5, quick 3)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="JSON path (default benchmarks/results/throughput[_quick].json)")  # fmt: skip
+    p.add_argument(
+        "--out", type=Path, default=None,
+        help="JSON path (default benchmarks/results/throughput[_quick].json)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     q = args.quick
     pairs = args.pairs or (5 if q else 9)
@@ -178,9 +180,13 @@ def main(argv: list[str] | None = None) -> None:
           f"{r['ratio_vs_sync_median']:.2f}x"] for r in raw_rows],
     ))  # fmt: skip
 
-    train_rows = [train_benchmark(name, warm_steps, train_steps, reps, target_s) for name, _ in ENVS]
-    print(f"\n(b) TRPO paper preset (16 envs, 1024 steps/update), learn of {train_steps:,} steps "
-          f"after {warm_steps:,} warm-up, median of {reps}, alternating with raw stepping")  # fmt: skip
+    train_rows = [
+        train_benchmark(name, warm_steps, train_steps, reps, target_s) for name, _ in ENVS
+    ]
+    print(
+        f"\n(b) TRPO paper preset (16 envs, 1024 steps/update), learn of {train_steps:,} steps "
+        f"after {warm_steps:,} warm-up, median of {reps}, alternating with raw stepping"
+    )
     print(_common.table(
         ["env", "train steps/s", "min", "max", "raw env steps/s", "train/raw"],
         [[r["env"], f"{r['train_steps_per_s_median']:,.0f}", f"{min(r['train_steps_per_s']):,.0f}",
@@ -192,10 +198,16 @@ def main(argv: list[str] | None = None) -> None:
     payload = {
         "benchmark": "throughput",
         **env_info,
-        "settings": {"quick": q, "pairs": pairs, "target_s_per_measurement": target_s,
-                     "num_envs": NUM_ENVS, "train_steps_per_rep": train_steps, "reps": reps,
-                     "warmup_steps": warm_steps,
-                     "sync_vector_env_autoreset": "SameStep"},  # fmt: skip
+        "settings": {
+            "quick": q,
+            "pairs": pairs,
+            "target_s_per_measurement": target_s,
+            "num_envs": NUM_ENVS,
+            "train_steps_per_rep": train_steps,
+            "reps": reps,
+            "warmup_steps": warm_steps,
+            "sync_vector_env_autoreset": "SameStep",
+        },  # fmt: skip
         "raw": raw_rows,
         "training": train_rows,
         "elapsed_s": round(elapsed, 1),

@@ -168,13 +168,12 @@ def test_categorical_kl_matches_torch_distributions() -> None:
 
 
 def test_categorical_entropy_hand_numbers() -> None:
-    p = torch.tensor([[0.25, 0.25, 0.25, 0.25], [0.1, 0.2, 0.7, 0.0]], dtype=torch.float64)
-    h = categorical_entropy(torch.log(p[:1]))
-    assert float(h[0]) == pytest.approx(math.log(4), abs=1e-15)
-    h2 = categorical_entropy(torch.log(p[1:, :3]))
-    # 0.1 ln 10 + 0.2 ln 5 + 0.7 ln(10/7)
+    uniform = torch.full((1, 4), 0.25, dtype=torch.float64)
+    skewed = torch.tensor([[0.1, 0.2, 0.7]], dtype=torch.float64)
+    assert float(categorical_entropy(uniform.log())[0]) == pytest.approx(math.log(4), abs=1e-15)
+    # -sum p ln p = 0.1 ln 10 + 0.2 ln 5 + 0.7 ln(10/7)
     expected = 0.1 * math.log(10) + 0.2 * math.log(5) + 0.7 * math.log(10 / 7)
-    assert float(h2[0]) == pytest.approx(expected, abs=1e-15)
+    assert float(categorical_entropy(skewed.log())[0]) == pytest.approx(expected, abs=1e-15)
 
 
 # --------------------------------------------------------------------------- initialisation

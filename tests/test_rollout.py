@@ -77,11 +77,6 @@ def test_gae_truncation_bootstraps_with_next_values_termination_with_zero() -> N
         np.testing.assert_array_equal(adv, base)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src deviation: gae masks next_values by multiplying with (1 - terminated), so a "
-    "non-finite next value at a termination is not ignored (0 * nan = nan) as documented",
-)
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @pytest.mark.parametrize("garbage", [np.nan, np.inf])
 def test_gae_ignores_non_finite_next_value_at_termination(garbage: float) -> None:
@@ -134,7 +129,7 @@ def _random_case(seed: int, t: int, n: int, k: int | None):
 
 
 def _brute_force_gae(r, v, nv, term, trunc, gamma, lam):
-    """A_t = sum_l (gamma*lam)^l delta_{t+l}, the sum stopping after the step that ends the episode."""
+    """A_t = sum_l (gamma*lam)^l delta_{t+l}, stopping after the step that ends the episode."""
     t_len, n = r.shape
     adv = np.zeros((t_len, n))
     for i in range(n):
@@ -252,11 +247,6 @@ def test_gae_shape_errors() -> None:
         gae(r, v, nv, term, trunc[..., None], 0.9, 0.9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src bug: gae only checks (terminated | truncated).shape, so a truncated array that "
-    "broadcasts against terminated (shape (N,) or (1, N)) is silently accepted",
-)
 @pytest.mark.parametrize("bad", [(2,), (1, 2)])
 def test_gae_rejects_broadcastable_truncated(bad: tuple[int, ...]) -> None:
     r, v, nv, term, _ = _random_case(0, 4, 2, 3)

@@ -18,7 +18,9 @@ from torch import nn
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
-def _ortho(layer: nn.Linear, gain: float, gen: torch.Generator) -> nn.Linear:
+def _linear(in_dim: int, out_dim: int, gain: float, gen: torch.Generator) -> nn.Linear:
+    """A Linear layer initialised only from ``gen`` (skip_init: the global RNG is not drawn)."""
+    layer = torch.nn.utils.skip_init(nn.Linear, in_dim, out_dim)
     nn.init.orthogonal_(layer.weight, gain=gain, generator=gen)
     nn.init.zeros_(layer.bias)
     return layer
@@ -38,9 +40,9 @@ def mlp(
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden:
-        layers += [_ortho(nn.Linear(d, h), math.sqrt(2), gen), ACTIVATIONS[activation]()]
+        layers += [_linear(d, h, math.sqrt(2), gen), ACTIVATIONS[activation]()]
         d = h
-    layers.append(_ortho(nn.Linear(d, out_dim), out_gain, gen))
+    layers.append(_linear(d, out_dim, out_gain, gen))
     return nn.Sequential(*layers)
 
 

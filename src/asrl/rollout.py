@@ -47,13 +47,17 @@ def gae(
             f"rewards {r.shape}, values {v.shape} and next_values {nv.shape} must have one shape"
         )
     term = np.asarray(terminated, dtype=bool)
-    done = term | np.asarray(truncated, dtype=bool)
-    if term.shape != r.shape[:2] or done.shape != r.shape[:2]:
-        raise ValueError(f"terminated/truncated must have shape {r.shape[:2]}, got {term.shape}")
+    trunc = np.asarray(truncated, dtype=bool)
+    if term.shape != r.shape[:2] or trunc.shape != r.shape[:2]:
+        raise ValueError(
+            f"terminated and truncated must have shape {r.shape[:2]}, got {term.shape} and "
+            f"{trunc.shape}"
+        )
+    done = term | trunc
     extra = (None,) * (r.ndim - 2)
     live = (~term)[(...,) + extra]
     carry = (~done)[(...,) + extra] * (gamma * lam)
-    delta = r + gamma * nv * live - v
+    delta = r + gamma * np.where(live, nv, 0.0) - v  # where, not *: nv may be nan there
     adv = np.empty_like(delta)
     last = np.zeros_like(delta[0])
     for t in range(r.shape[0] - 1, -1, -1):

@@ -148,20 +148,13 @@ def test_matches_gymnasium_exactly(name: str) -> None:
                 assert np.array_equal(obs[i], gym_obs_of_state(name, g)), f"reset obs, {where}"
             else:
                 assert np.array_equal(obs[i], g_obs), where
-                if name != "Acrobot":  # see test_acrobot_float64_state_matches_gymnasium
-                    g_state = np.asarray(g.unwrapped.state, dtype=np.float64)
-                    assert np.array_equal(env.state[i], g_state), where
+                g_state = np.asarray(g.unwrapped.state, dtype=np.float64)
+                assert np.array_equal(env.state[i], g_state), where
     # the action mix must produce both kinds of episode end, or the test proves little
     assert ends["terminated"] >= 3, ends
     assert ends["truncated"] >= 3, ends
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="BUG (classic.py _acrobot_dsdt): numba compiles `d2**2` (and dtheta**2) to x*x, "
-    "Gymnasium's Python/numpy `**2` calls libm pow(x, 2.0), which can differ by 1 ulp; the "
-    "float64 state then drifts from Gymnasium's by ~1e-18 (float32 observations still match)",
-)
 def test_acrobot_float64_state_matches_gymnasium() -> None:
     env = make("Acrobot", num_envs=1, seed=1)
     g = gym.make("Acrobot-v1")
@@ -189,12 +182,6 @@ def _first_episode_length(name: str, seed: int) -> int:
     raise AssertionError("no termination")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG/deviation (classic.py kernel, `trunc = (not term) and elapsed[i] >= max_steps`): "
-    "Gymnasium's TimeLimit reports truncated=True also when the episode terminates on the "
-    "time limit's last step; ours reports truncated=False",
-)
 def test_termination_on_the_time_limit_step_matches_gymnasium() -> None:
     length = _first_episode_length("MountainCar", seed=3)
     env = make("MountainCar", num_envs=1, seed=3, max_episode_steps=length)
@@ -384,12 +371,6 @@ def test_errors() -> None:
         make("CartPole", max_episode_steps=-1)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG (classic.py ClassicVecEnv.__init__, `int(max_episode_steps or "
-    "spec.max_episode_steps)`): max_episode_steps=0 silently becomes the default limit "
-    "instead of raising",
-)
 def test_zero_max_episode_steps_is_rejected() -> None:
     with pytest.raises(ValueError, match="max_episode_steps"):
         make("CartPole", max_episode_steps=0)
@@ -465,11 +446,6 @@ def test_spaces(name: str) -> None:
     env.close()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="deviation (classic.py _cartpole_space): Gymnasium 1.x's CartPole-v1 bounds the "
-    "velocities with np.inf, ours with np.finfo(np.float32).max",
-)
 def test_cartpole_observation_space_equals_gymnasium() -> None:
     ours = make("CartPole").single_observation_space
     ref = gym.make("CartPole-v1").observation_space

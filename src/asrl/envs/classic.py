@@ -158,18 +158,22 @@ def _acrobot_dsdt(y: np.ndarray) -> np.ndarray:
     theta2 = y[1]
     dtheta1 = y[2]
     dtheta2 = y[3]
+    # Gymnasium's `x**2` on numpy floats calls libm pow(x, 2.0), which differs from x * x by one
+    # ulp for some x. An exponent LLVM cannot see as a constant keeps the pow call (a is finite,
+    # so two == 2.0 exactly) and the result bit-identical.
+    two = 2.0 + 0.0 * a
     d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * math.cos(theta2)) + I1 + I2
     d2 = m2 * (lc2**2 + l1 * lc2 * math.cos(theta2)) + I2
     phi2 = m2 * lc2 * g * math.cos(theta1 + theta2 - pi / 2.0)
     phi1 = (
-        -m2 * l1 * lc2 * dtheta2**2 * math.sin(theta2)
+        -m2 * l1 * lc2 * math.pow(dtheta2, two) * math.sin(theta2)
         - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * math.sin(theta2)
         + (m1 * lc1 + m2 * l1) * g * math.cos(theta1 - pi / 2)
         + phi2
     )
-    ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * math.sin(theta2) - phi2) / (
-        m2 * lc2**2 + I2 - d2**2 / d1
-    )
+    ddtheta2 = (
+        a + d2 / d1 * phi1 - m2 * l1 * lc2 * math.pow(dtheta1, two) * math.sin(theta2) - phi2
+    ) / (m2 * lc2**2 + I2 - math.pow(d2, two) / d1)
     ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
     out = np.empty(5)
     out[0] = dtheta1
@@ -295,7 +299,7 @@ def _step_kernel(
             return i
         r, term = _phys(env_id, state[i], a)
         elapsed[i] += 1
-        trunc = (not term) and elapsed[i] >= max_steps
+        trunc = elapsed[i] >= max_steps  # Gymnasium's TimeLimit: may coincide with term
         _obs(env_id, state[i], final_obs[i])
         rewards[i, 0] = r
         if builtin:
@@ -353,11 +357,8 @@ class ClassicSpec:
 
 
 def _cartpole_space() -> spaces.Box:
-    high = np.array(
-        [CP_X_THRESHOLD * 2, np.finfo(np.float32).max, CP_THETA_THRESHOLD * 2,
-         np.finfo(np.float32).max],
-        dtype=np.float32,
-    )  # fmt: skip
+    # CartPole-v1 in Gymnasium 1.x: velocity bounds are inf.
+    high = np.array([CP_X_THRESHOLD * 2, np.inf, CP_THETA_THRESHOLD * 2, np.inf], dtype=np.float32)
     return spaces.Box(-high, high, dtype=np.float32)
 
 
@@ -435,7 +436,9 @@ class ClassicVecEnv(MultiRewardVecEnv):
             num_envs, ("original", *names), spec.observation_space,
             spaces.Discrete(spec.num_actions), gamma, seed,
         )  # fmt: skip
-        self.max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
+        self.max_episode_steps = int(
+            spec.max_episode_steps if max_episode_steps is None else max_episode_steps
+        )
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
         n, p = self.num_envs, len(spec.potential_names)

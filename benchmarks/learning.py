@@ -1,81 +1,174 @@
-"""Learning benchmarks: steps to a return threshold and final returns over seeds.
+"""Learning benchmarks: steps to a return threshold and final returns, over seeds and settings.
 
-    python benchmarks/learning.py                       # CartPole, TRPO paper + tuned, 5 seeds
-    python benchmarks/learning.py --seeds 0 1 2 --steps 300000
+    python benchmarks/learning.py                       # CartPole: TRPO paper + tuned, 5 seeds
+    python benchmarks/learning.py --env MountainCar --methods trpo lsrh asr-selection \\
+        asr-shrinking asr-maxgrad --scales 10 100 --lams 0.98 1.0 --seeds 0 1 2 \\
+        --steps 400000 --workers 2 --weights-plot benchmarks/results/weights_mountaincar.png
 
-For each (preset, seed): the first env step at which the mean original return of the last 20
-episodes reaches the threshold (475 on CartPole), and that mean at the end. Printed as a table
-and written to benchmarks/results/learning_cartpole.json.
+For each run: the first env step at which the mean *original* return of the last 20 episodes
+reaches the threshold (CartPole 475, MountainCar -150, Acrobot -100), and that mean at the end.
+TRPO optimises column 0 only, so the potentials' scale cannot change it: it runs once per
+(preset, lambda, seed). Printed as tables; written to benchmarks/results/learning_<env>.json.
+``--weights-plot`` draws each reward's weight over training for the first ASR run of every
+strategy (the paper's Figure 3).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import platform
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import torch
 
-from asrl import TRPO, TRPOConfig
+THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
 
 
-def run(preset: str, seed: int, steps: int, threshold: float) -> dict[str, float | int | None]:
-    model = TRPO("CartPole", TRPOConfig.preset(preset), seed=seed)
+def run(job: dict[str, Any]) -> dict[str, Any]:
+    """One training run (in a worker process, one torch thread)."""
+    import torch
+
+    from asrl.algos import METHODS
+    from asrl.envs import make
+
+    torch.set_num_threads(1)
+    spec = METHODS[job["method"]]
+    overrides = {"lam": job["lam"]} if job["lam"] is not None else {}
+    config = spec.config(job["preset"], overrides)
+    env = make(job["env"], num_envs=config.num_envs, gamma=config.gamma, scale=job["scale"])
+    model = spec.cls(env, config, seed=job["seed"])
     hit: list[int] = []
 
-    def callback(m: TRPO) -> None:
-        rows = m.logger.episode_rows
-        if not hit and len(rows) >= 20 and m.logger.recent_return(20) >= threshold:
-            hit.append(m.num_timesteps)
+    def callback(m: Any) -> None:
+        if not hit and len(m.logger.episode_rows) >= 20:
+            if m.logger.recent_return(20) >= job["threshold"]:
+                hit.append(m.num_timesteps)
 
     t0 = time.perf_counter()
-    model.learn(steps, callback=callback)  # type: ignore[arg-type]
+    model.learn(job["steps"], callback=callback)
     wall = time.perf_counter() - t0
-    return {
-        "preset": preset, "seed": seed, "steps_to_threshold": hit[0] if hit else None,
-        "final20": model.logger.recent_return(20), "wall_s": round(wall, 2),
-        "steps_per_s": round(model.num_timesteps / wall),
-    }  # fmt: skip
+    weights = [[row["step"]] + [row[f"weight/{n}"] for n in env.reward_names]
+               for row in model.logger.update_rows]  # fmt: skip
+    return {**job, "lam": config.lam, "steps_to_threshold": hit[0] if hit else None,
+            "final20": model.logger.recent_return(20), "wall_s": round(wall, 2),
+            "steps_per_s": round(model.num_timesteps / wall), "reward_names": env.reward_names,
+            "weights": weights}  # fmt: skip
+
+
+def jobs_from(args: argparse.Namespace) -> list[dict[str, Any]]:
+    threshold = args.threshold if args.threshold is not None else THRESHOLDS.get(args.env, 0.0)
+    jobs = []
+    lams: list[float | None] = list(args.lams) if args.lams else [None]
+    for method, preset, lam, seed in itertools.product(args.methods, args.presets, lams,
+                                                       args.seeds):  # fmt: skip
+        scales = [1.0] if method == "trpo" else args.scales
+        for scale in scales:
+            jobs.append({"env": args.env, "method": method, "preset": preset, "lam": lam,
+                         "scale": scale, "seed": seed, "steps": args.steps,
+                         "threshold": threshold})  # fmt: skip
+    return jobs
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        key = (r["method"], r["preset"], r["lam"], r["scale"] if r["method"] != "trpo" else "-")
+        groups.setdefault(key, []).append(r)
+    out = []
+    for (method, preset, lam, scale), sub in groups.items():
+        hits = [r["steps_to_threshold"] for r in sub]
+        out.append({"method": method, "preset": preset, "lam": lam, "scale": scale,
+                    "seeds": [r["seed"] for r in sub], "steps_to_threshold": hits,
+                    "reached": f"{sum(h is not None for h in hits)}/{len(hits)}",
+                    "mean_final20": float(np.mean([r["final20"] for r in sub])),
+                    "std_final20": float(np.std([r["final20"] for r in sub]))})  # fmt: skip
+    return out
+
+
+def print_tables(args: argparse.Namespace, rows: list[dict[str, Any]], summary: list) -> None:
+    print(f"{args.env}, {args.steps:,} steps, threshold {rows[0]['threshold']} (last-20 mean)")
+    print(f"{'method':<14} {'preset':<6} {'lam':>5} {'scale':>6} {'seed':>4} "
+          f"{'steps to thr':>13} {'final20':>8} {'steps/s':>8}")  # fmt: skip
+    for r in rows:
+        hit = "never" if r["steps_to_threshold"] is None else f"{r['steps_to_threshold']:,}"
+        print(f"{r['method']:<14} {r['preset']:<6} {r['lam']:>5} {r['scale']:>6} {r['seed']:>4} "
+              f"{hit:>13} {r['final20']:>8.1f} {r['steps_per_s']:>8,}")  # fmt: skip
+    print("\nsummary (steps to threshold per seed; None = never within the budget)")
+    for s in summary:
+        hits = ", ".join("never" if h is None else f"{h // 1000}k" for h in s["steps_to_threshold"])
+        print(f"{s['method']:<14} {s['preset']:<6} lam {s['lam']:<5} scale {s['scale']!s:<6} "
+              f"reached {s['reached']}  [{hits}]  final20 {s['mean_final20']:.1f} "
+              f"± {s['std_final20']:.1f}")  # fmt: skip
+
+
+def plot_weights(rows: list[dict[str, Any]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    firsts = {}
+    for r in rows:
+        if r["method"].startswith("asr-") and r["method"] not in firsts:
+            firsts[r["method"]] = r
+    if not firsts:
+        return
+    fig, axes = plt.subplots(1, len(firsts), figsize=(5 * len(firsts), 3.5), squeeze=False)
+    for ax, (method, r) in zip(axes[0], firsts.items(), strict=True):
+        w = np.array(r["weights"], dtype=float)
+        for j, name in enumerate(r["reward_names"]):
+            ax.plot(w[:, 0], w[:, 1 + j], label=name, lw=1)
+        ax.set_title(f"{r['env']} {method} (seed {r['seed']}, scale {r['scale']})")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("weight")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"weights plot: {path}")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--presets", nargs="+", default=["paper", "tuned"])
+    p.add_argument("--env", default="CartPole", choices=sorted(THRESHOLDS))
+    p.add_argument("--methods", nargs="+", default=["trpo"])
+    p.add_argument("--presets", nargs="+", default=None)
+    p.add_argument("--scales", nargs="+", type=float, default=[1.0])
+    p.add_argument("--lams", nargs="+", type=float, default=None)
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     p.add_argument("--steps", type=int, default=300_000)
-    p.add_argument("--threshold", type=float, default=475.0)
-    p.add_argument("--out", default="benchmarks/results/learning_cartpole.json")
+    p.add_argument("--threshold", type=float, default=None)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--weights-plot", default=None)
+    p.add_argument("--out", default=None)
     args = p.parse_args()
-    torch.set_num_threads(1)
-    rows = [run(pr, s, args.steps, args.threshold) for pr in args.presets for s in args.seeds]
-    print(f"TRPO on CartPole, {args.steps} steps, threshold {args.threshold} (last-20 mean)")
-    print(f"{'preset':<7} {'seed':>4} {'steps to thr':>13} {'final20':>8} {'steps/s':>8}")
-    for r in rows:
-        hit = "never" if r["steps_to_threshold"] is None else f"{r['steps_to_threshold']:,}"
-        print(f"{r['preset']:<7} {r['seed']:>4} {hit:>13} {r['final20']:>8.1f} "
-              f"{r['steps_per_s']:>8,}")  # fmt: skip
-    summary = {}
-    for pr in args.presets:
-        sub = [r for r in rows if r["preset"] == pr]
-        hits = [r["steps_to_threshold"] for r in sub if r["steps_to_threshold"] is not None]
-        summary[pr] = {"reached": f"{len(hits)}/{len(sub)}",
-                       "median_steps_to_threshold": float(np.median(hits)) if hits else None,
-                       "mean_final20": float(np.mean([r["final20"] for r in sub]))}  # fmt: skip
-        print(f"{pr}: reached {summary[pr]['reached']}, median steps "
-              f"{summary[pr]['median_steps_to_threshold']}, mean final20 "
-              f"{summary[pr]['mean_final20']:.1f}")  # fmt: skip
-    out = Path(args.out)
+    if args.presets is None:
+        args.presets = ["paper", "tuned"] if args.env == "CartPole" else ["paper"]
+    jobs = jobs_from(args)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        rows = list(pool.map(run, jobs))
+    summary = summarise(rows)
+    print_tables(args, rows, summary)
+    print(f"\n{len(rows)} runs in {time.perf_counter() - t0:.0f} s with {args.workers} workers")
+    if args.weights_plot:
+        plot_weights(rows, args.weights_plot)
+    out = Path(args.out or f"benchmarks/results/learning_{args.env.lower()}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
+    import torch
+
     out.write_text(json.dumps({
         "command": " ".join(sys.argv), "date": datetime.now(timezone.utc).isoformat(),
-        "machine": f"{platform.machine()} {platform.processor()} python {platform.python_version()}",
-        "torch": torch.__version__, "numpy": np.__version__, "threads": torch.get_num_threads(),
-        "runs": rows, "summary": summary,
+        "machine": f"{platform.machine()} python {platform.python_version()}",
+        "torch": torch.__version__, "numpy": np.__version__, "threads_per_run": 1,
+        "summary": summary, "runs": [{k: v for k, v in r.items() if k != "weights"} for r in rows],
     }, indent=2))  # fmt: skip
 
 

@@ -18,7 +18,7 @@ Configurations:
   accept only KL <= target (ours ``line_search_kl_factor=1``). Not matchable: our line search halves
   the step (sb3 shrinks by 0.8), and accepts a surrogate that did not decrease (sb3: increased).
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_sb3.py            # 3 seeds, ~7 minutes
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_sb3.py            # 5 seeds, ~7-8 minutes
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_sb3.py --quick    # 1 seed  (make bench)
 """
 
@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--child", help=argparse.SUPPRESS)
     p.add_argument("--quick", action="store_true", help="one seed (make bench)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per config and library (3)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per config and library (5)")
     p.add_argument("--steps", type=int, default=100_000, help="env steps per run (100000)")
     p.add_argument("--configs", default=",".join(CONFIGS), help="default,matched")
     p.add_argument("--out", type=Path, default=None,
@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.child:
         child_main(json.loads(args.child))
         return
-    n_seeds = args.seeds or (1 if args.quick else 3)
+    n_seeds = args.seeds or (1 if args.quick else 5)
     configs = [c for c in args.configs.split(",") if c]
     if unknown := set(configs) - set(CONFIGS):
         p.error(f"unknown config(s) {sorted(unknown)}; valid: {list(CONFIGS)}")

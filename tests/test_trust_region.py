@@ -16,6 +16,8 @@ from asrl.trust_region import (
     categorical_fvp,
     conjugate_gradient,
     flat_grad,
+    mlp_categorical_fvp,
+    policy_fvp,
 )
 
 F64 = torch.float64
@@ -361,3 +363,39 @@ def test_line_search_gives_up_after_max_backtracks(max_backtracks: int) -> None:
     # KL always too large: also rejected
     res2 = backtracking_line_search(lambda f: (1.0, 1.0), max_kl=0.01, max_backtracks=3)
     assert not res2.accepted and res2.step_frac == 0.0 and res2.backtracks == 3
+
+
+# --------------------------------------------------------------------------- closed-form MLP FVP
+@pytest.mark.parametrize("activation", [nn.Tanh, nn.ReLU])
+@pytest.mark.parametrize("hidden", [(), (4,), (5, 3)])
+def test_mlp_fvp_equals_explicit_fisher(activation: type[nn.Module], hidden: tuple) -> None:
+    g = torch.Generator().manual_seed(len(hidden))
+    dims = [3, *hidden, 4]
+    layers: list[nn.Module] = []
+    for i in range(len(dims) - 1):
+        layers.append(nn.Linear(dims[i], dims[i + 1]))
+        if i < len(dims) - 2:
+            layers.append(activation())
+    net = nn.Sequential(*layers).to(F64)
+    with torch.no_grad():
+        for prm in net.parameters():
+            prm.copy_(torch.randn(prm.shape, generator=g, dtype=F64))
+    obs = torch.randn(9, 3, generator=g, dtype=F64)
+    fisher, _ = explicit_fisher_and_kl_hessian(net, obs)
+    n_params = fisher.shape[0]
+    fvp = mlp_categorical_fvp(net, obs, 0.1)
+    assert fvp is not None
+    v = torch.randn(5, n_params, generator=g, dtype=F64)
+    torch.testing.assert_close(fvp(v), v @ (fisher + 0.1 * torch.eye(n_params, dtype=F64)),
+                               rtol=0, atol=1e-10)  # fmt: skip
+    torch.testing.assert_close(policy_fvp(net, obs, 0.1)(v), fvp(v), rtol=0, atol=0)
+
+
+def test_mlp_fvp_declines_other_architectures() -> None:
+    conv = nn.Sequential(nn.Conv1d(1, 2, 3), nn.Flatten(), nn.Linear(2, 3))
+    assert mlp_categorical_fvp(conv, torch.zeros(4, 1, 5), 0.1) is None
+    frozen = tiny_net(0)
+    frozen[0].bias.requires_grad_(False)
+    assert mlp_categorical_fvp(frozen, torch.zeros(4, 3, dtype=F64), 0.1) is None
+    mixed = nn.Sequential(nn.Linear(3, 4), nn.Tanh(), nn.Linear(4, 4), nn.ReLU(), nn.Linear(4, 2))
+    assert mlp_categorical_fvp(mixed, torch.zeros(4, 3), 0.1) is None

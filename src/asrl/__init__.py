@@ -1,7 +1,7 @@
 """asrl: reinforcement learning with several auxiliary rewards at once (ASR, Fu et al. 2019)."""
 
-from asrl.algos import LSRH, METHODS, TRPO, TRPOConfig
+from asrl.algos import ASR, LSRH, METHODS, TRPO, ASRConfig, TRPOConfig
 from asrl.envs import make as make_env
 
 __version__ = "0.1.0"
-__all__ = ["LSRH", "METHODS", "TRPO", "TRPOConfig", "__version__", "make_env"]
+__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "TRPO", "TRPOConfig", "__version__", "make_env"]

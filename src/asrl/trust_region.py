@@ -95,6 +95,77 @@ def categorical_fvp(
     return fvp
 
 
+def mlp_categorical_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """The same products as ``categorical_fvp`` in closed form, for a tanh/ReLU MLP policy.
+
+    F V = (1/B) J' (diag p - p p') J V, with J V by forward tangents and J' U by backpropagation
+    written out layer by layer, batched over the K rows of V as (K, B, .) matmuls. One call costs
+    about as much as a single autograd FVP whatever K is, which is what keeps an ASR update close
+    to a TRPO update (benchmarks/asr_overhead.py). Returns None for any other architecture.
+    """
+    net = getattr(policy, "net", policy)
+    if not isinstance(net, nn.Sequential):
+        return None
+    layers = [m for m in net if isinstance(m, nn.Linear)]
+    acts = [m for m in net if not isinstance(m, nn.Linear)]
+    kinds = {type(m) for m in acts}
+    if (
+        not layers
+        or not kinds <= {nn.Tanh, nn.ReLU}
+        or len(kinds) > 1
+        or len(acts) != len(layers) - 1
+        or list(policy.parameters()) != [p for lin in layers for p in (lin.weight, lin.bias)]
+    ):
+        return None
+    if not all(p.requires_grad for p in policy.parameters()):
+        return None  # frozen parameters: the generic products cover only the trainable ones
+    tanh = nn.Tanh in kinds
+    with torch.no_grad():
+        hs = [obs.reshape(obs.shape[0], -1)]
+        derivs = []
+        for lin in layers[:-1]:
+            z = torch.addmm(lin.bias, hs[-1], lin.weight.t())
+            h = torch.tanh(z) if tanh else torch.relu(z)
+            derivs.append(1.0 - h * h if tanh else (z > 0).to(z.dtype))
+            hs.append(h)
+        probs = torch.softmax(torch.addmm(layers[-1].bias, hs[-1], layers[-1].weight.t()), -1)
+    n = obs.shape[0]
+    sizes = [t for lin in layers for t in (lin.weight.numel(), lin.bias.numel())]
+
+    @torch.no_grad()
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        k = v.shape[0]
+        parts = torch.split(v, sizes, dim=1)
+        dws = [parts[2 * i].reshape(k, *lin.weight.shape) for i, lin in enumerate(layers)]
+        dbs = [parts[2 * i + 1][:, None, :] for i in range(len(layers))]
+        dz = torch.matmul(hs[0], dws[0].transpose(1, 2)) + dbs[0]  # (K, B, out)
+        for i in range(1, len(layers)):
+            dh = derivs[i - 1] * dz
+            dz = torch.matmul(dh, layers[i].weight.t()) + torch.matmul(
+                hs[i], dws[i].transpose(1, 2)
+            ) + dbs[i]  # fmt: skip
+        u = probs * dz
+        u = (u - probs * u.sum(-1, keepdim=True)) / n  # (diag p - p p') J v, averaged over B
+        grads: list[torch.Tensor] = []
+        for i in range(len(layers) - 1, -1, -1):
+            grads.append(u.sum(1))
+            grads.append(torch.matmul(u.transpose(1, 2), hs[i]).reshape(k, -1))
+            if i > 0:
+                u = torch.matmul(u, layers[i].weight) * derivs[i - 1]
+        return torch.cat(grads[::-1], dim=1) + damping * v
+
+    return fvp
+
+
+def policy_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The closed-form MLP products where they apply, else the generic double-backward ones."""
+    return mlp_categorical_fvp(policy, obs, damping) or categorical_fvp(policy, obs, damping)
+
+
 @dataclass(frozen=True)
 class LineSearchResult:
     """Outcome of a backtracking line search: the accepted step fraction (0 if none)."""

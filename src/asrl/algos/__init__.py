@@ -1,8 +1,41 @@
-"""Learning methods. ``METHODS`` maps CLI names to classes."""
+"""Learning methods. ``METHODS`` maps the CLI's method names to a class and fixed settings."""
 
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from asrl.algos.asr import ASR, ASRConfig
 from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
 from asrl.algos.trpo import LSRH, TRPO, TRPOConfig
 
-METHODS: dict[str, type[OnPolicyAlgorithm]] = {"trpo": TRPO, "lsrh": LSRH}
 
-__all__ = ["LSRH", "METHODS", "OnPolicyAlgorithm", "TRPO", "TRPOConfig", "load_checkpoint"]
+@dataclass(frozen=True)
+class MethodSpec:
+    """A CLI method: the class that runs it and the config fields it fixes."""
+
+    cls: type[OnPolicyAlgorithm]
+    fixed: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def config_cls(self) -> Any:
+        return self.cls.config_cls
+
+    def config(self, preset: str, overrides: dict[str, Any]) -> Any:
+        """The preset, the fixed fields, then the overrides (which may not contradict them)."""
+        clash = {k: v for k, v in overrides.items() if k in self.fixed and self.fixed[k] != v}
+        if clash:
+            raise ValueError(f"this method fixes {self.fixed}; it cannot take {clash}")
+        return self.config_cls.preset(preset, **{**self.fixed, **overrides})
+
+
+METHODS: dict[str, MethodSpec] = {
+    "trpo": MethodSpec(TRPO),
+    "lsrh": MethodSpec(LSRH),
+    "asr-selection": MethodSpec(ASR, {"strategy": "selection"}),
+    "asr-shrinking": MethodSpec(ASR, {"strategy": "shrinking"}),
+    "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
+}
+
+__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec", "OnPolicyAlgorithm", "TRPO",
+           "TRPOConfig", "load_checkpoint"]  # fmt: skip

@@ -26,7 +26,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.nets import Actor, categorical_entropy, categorical_kl
 from asrl.rollout import Rollout
-from asrl.trust_region import backtracking_line_search, categorical_fvp, conjugate_gradient
+from asrl.trust_region import backtracking_line_search, conjugate_gradient, policy_fvp
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,11 @@ TRPO_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+SKIPPED = {"train/kl": 0.0, "train/gain": 0.0, "train/step_frac": 0.0, "train/backtracks": 0.0,
+           "train/skipped": 1.0}  # fmt: skip
+"""The statistics of a step that left the policy unchanged (same keys as an accepted one)."""
+
+
 def surrogate(
     actor: Actor, obs: torch.Tensor, actions: torch.Tensor, logp_old: torch.Tensor,
     adv: torch.Tensor, ent_coef: float,
@@ -131,12 +136,12 @@ def trust_region_step(
     stats = {"train/grad_norm": float(g.norm()),
              "train/entropy": float(categorical_entropy(logp.detach()).mean())}  # fmt: skip
     if not torch.isfinite(g).all() or float(g.abs().max()) == 0.0:
-        return {**stats, "train/kl": 0.0, "train/gain": 0.0, "train/skipped": 1.0}
-    fvp = categorical_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
+        return {**stats, **SKIPPED}
+    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
     s = conjugate_gradient(fvp, g[None], cfg.cg_iters)
     shs = float((s * fvp(s)).sum())
     if not np.isfinite(shs) or shs <= 0:
-        return {**stats, "train/kl": 0.0, "train/gain": 0.0, "train/skipped": 1.0}
+        return {**stats, **SKIPPED}
     fullstep = (s[0] * np.sqrt(2 * cfg.max_kl / shs)).detach()
     theta_old = parameters_to_vector(params).detach()
     base = float(gain0.detach())

@@ -34,14 +34,14 @@ def build_config(method: str, preset: str, overrides: Mapping[str, Any]) -> Any:
     """The method's config from a preset plus field overrides (errors name the valid choices)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid methods: {', '.join(sorted(METHODS))}")
-    cls: Any = METHODS[method].config_cls
-    fields = {f.name for f in dataclasses.fields(cls)}
+    spec = METHODS[method]
+    fields = {f.name for f in dataclasses.fields(spec.config_cls)}
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(
             f"unknown option(s) {unknown} for method {method!r}; valid: {', '.join(sorted(fields))}"
         )
-    return cls.preset(preset, **overrides)
+    return spec.config(preset, dict(overrides))
 
 
 def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
@@ -99,7 +99,7 @@ def train_run(
     logger = Logger.to_dir(out, tensorboard=tensorboard)
     t0 = time.perf_counter()
     try:
-        model = METHODS[method](vec, config, seed=seed, logger=logger)
+        model = METHODS[method].cls(vec, config, seed=seed, logger=logger)
         model.learn(steps, progress=progress)
         model.save(out / "checkpoint.pt")
     finally:

@@ -25,7 +25,7 @@ $(VENV)/.bench: pyproject.toml $(VENV)/.core
 	touch $@
 
 demo: $(VENV)/.core
-	$(BIN)/asrl train --env CartPole --method trpo --preset tuned --steps 100000 --seed 0 --out runs/demo
+	$(BIN)/asrl train --env CartPole --method trpo --preset tuned --steps 100000 --seed 0 --out runs/demo --force
 
 test: $(VENV)/.dev
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest

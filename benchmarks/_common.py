@@ -77,7 +77,7 @@ def environment(extra_modules: Sequence[str] = ()) -> dict[str, Any]:
             **{v: os.environ.get(v) for v in THREAD_VARS},
         },
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "command": shlex.join([sys.executable, *sys.argv]),
+        "command": shlex.join(["python", *sys.argv]),
     }
 
 

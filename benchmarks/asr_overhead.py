@@ -82,7 +82,7 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "command": " ".join(sys.argv), "date": datetime.now(timezone.utc).isoformat(),
+        "command": " ".join(["python", *sys.argv]), "date": datetime.now(timezone.utc).isoformat(),
         "machine": f"{platform.machine()} python {platform.python_version()}",
         "torch": torch.__version__, "numpy": np.__version__, "threads": 1, "rows": rows,
     }, indent=2))  # fmt: skip

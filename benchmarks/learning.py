@@ -41,6 +41,7 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(1)
     spec = METHODS[job["method"]]
     overrides = {"lam": job["lam"]} if job["lam"] is not None else {}
+    overrides.update(job.get("overrides", {}))
     config = spec.config(job["preset"], overrides)
     env = make(job["env"], num_envs=config.num_envs, gamma=config.gamma, scale=job["scale"])
     model = spec.cls(env, config, seed=job["seed"])
@@ -72,8 +73,24 @@ def jobs_from(args: argparse.Namespace) -> list[dict[str, Any]]:
         for scale in scales:
             jobs.append({"env": args.env, "method": method, "preset": preset, "lam": lam,
                          "scale": scale, "seed": seed, "steps": args.steps,
-                         "threshold": threshold})  # fmt: skip
+                         "threshold": threshold,
+                         "overrides": _overrides(method, args.set)})  # fmt: skip
     return jobs
+
+
+def _overrides(method: str, pairs: list[str]) -> dict[str, Any]:
+    import dataclasses
+
+    from asrl.algos import METHODS
+
+    fields = {f.name: f for f in dataclasses.fields(METHODS[method].config_cls)}
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        if key in fields:
+            kind = type(getattr(METHODS[method].config_cls(), key))
+            out[key] = value.lower() == "true" if kind is bool else kind(value)
+    return out
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -147,6 +164,13 @@ def main() -> None:
     p.add_argument("--threshold", type=float, default=None)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--weights-plot", default=None)
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides for every method that has the field",
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args()
     if args.presets is None:
@@ -165,7 +189,7 @@ def main() -> None:
     import torch
 
     out.write_text(json.dumps({
-        "command": " ".join(sys.argv), "date": datetime.now(timezone.utc).isoformat(),
+        "command": " ".join(["python", *sys.argv]), "date": datetime.now(timezone.utc).isoformat(),
         "machine": f"{platform.machine()} python {platform.python_version()}",
         "torch": torch.__version__, "numpy": np.__version__, "threads_per_run": 1,
         "summary": summary, "runs": [{k: v for k, v in r.items() if k != "weights"} for r in rows],

@@ -57,7 +57,8 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
     ("args", "expected"),
     [
         (["--env", "Nope", "--method", "trpo"], "unknown env 'Nope'; valid envs: CartPole"),
-        (["--env", "CartPole", "--method", "nope"], "unknown method 'nope'; valid methods: lsrh"),
+        (["--env", "CartPole", "--method", "nope"],
+         "unknown method 'nope'; valid methods: asr-maxgrad, asr-sel"),
         (["--env", "CartPole", "--method", "trpo", "--set", "maxkl=1"],
          "unknown option 'maxkl'; valid: "),
         (["--env", "CartPole", "--method", "trpo", "--set", "max_kl=abc"],
@@ -93,3 +94,26 @@ def test_console_script_shows_a_progress_bar(tmp_path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "steps/s" in proc.stderr and "return" in proc.stderr
     assert "results in" in proc.stdout
+
+
+@pytest.mark.parametrize("method", ["asr-selection", "asr-shrinking", "asr-maxgrad", "lsrh"])
+def test_multi_reward_methods_log_weights_by_reward_name(tmp_path, method: str) -> None:
+    out = tmp_path / method
+    args = ["train", "--env", "MountainCar", "--method", method, "--steps", "2048",
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(args) == 0
+    header = (out / "updates.csv").read_text().splitlines()[0].split(",")
+    for name in ("original", "height", "speed", "position"):
+        assert f"weight/{name}" in header
+    config = json.loads((out / "config.json").read_text())
+    if method.startswith("asr-"):
+        assert config["config"]["strategy"] == method.removeprefix("asr-")
+        assert "grad_norm/height" in header and "asr/degenerate_total" in header
+
+
+def test_a_method_s_fixed_strategy_cannot_be_overridden(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--env", "MountainCar", "--method", "asr-selection", "--set",
+              "strategy=maxgrad", "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
+    assert e.value.code == 2
+    assert "cannot take {'strategy': 'maxgrad'}" in capsys.readouterr().err

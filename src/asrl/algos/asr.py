@@ -40,11 +40,19 @@ class ASRConfig(TRPOConfig):
 
     strategy: str = "shrinking"
     """Weight strategy: ``selection`` (eq. 9), ``shrinking`` (eq. 10), ``maxgrad`` (eq. 12)."""
+    advantage_norm: str = "column"
+    """``column``: standardise each reward's advantages (each L_k is a Baselines TRPO objective);
+    ``joint``: centre each column, divide all by one pooled std (keeps the rewards' relative
+    scales, so M compares their objectives in reward units)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r}; valid: {', '.join(STRATEGIES)}")
+        if self.advantage_norm not in ("column", "joint"):
+            raise ValueError(
+                f"unknown advantage_norm {self.advantage_norm!r}; valid: column, joint"
+            )
         if self.reward_weights is not None:
             raise ValueError("ASR chooses its weights at every update; reward_weights must be None")
 
@@ -157,7 +165,12 @@ class ASR(OnPolicyAlgorithm):
         cfg = self.config
         adv, ret, values = self._advantages(roll, roll.rewards)
         if cfg.normalize_advantages:
-            adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
+            adv = adv - adv.mean(0)
+            adv = (
+                adv / (adv.std(0) + 1e-8)
+                if cfg.advantage_norm == "column"
+                else adv / (np.sqrt(np.mean(adv * adv)) + 1e-8)
+            )
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
         actions = self._tensor(roll.actions.reshape(-1), torch.int64)
         step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg)

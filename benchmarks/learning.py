@@ -125,26 +125,31 @@ def print_tables(args: argparse.Namespace, rows: list[dict[str, Any]], summary: 
               f"± {s['std_final20']:.1f}")  # fmt: skip
 
 
-def plot_weights(rows: list[dict[str, Any]], path: str) -> None:
+def plot_weights(rows: list[dict[str, Any]], path: str, window: int = 25) -> None:
+    """Each reward's weight over training, a moving mean over ``window`` updates (Figure 3)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    firsts = {}
-    for r in rows:
-        if r["method"].startswith("asr-") and r["method"] not in firsts:
-            firsts[r["method"]] = r
+    firsts: dict[str, dict[str, Any]] = {}
+    for r in rows:  # per strategy: the first seed, at the largest scale
+        m = r["method"]
+        if m.startswith("asr-") and (m not in firsts or r["scale"] > firsts[m]["scale"]):
+            firsts[m] = r
     if not firsts:
         return
     fig, axes = plt.subplots(1, len(firsts), figsize=(5 * len(firsts), 3.5), squeeze=False)
     for ax, (method, r) in zip(axes[0], firsts.items(), strict=True):
         w = np.array(r["weights"], dtype=float)
+        win = max(1, min(window, len(w)))
+        kernel = np.ones(win) / win
         for j, name in enumerate(r["reward_names"]):
-            ax.plot(w[:, 0], w[:, 1 + j], label=name, lw=1)
-        ax.set_title(f"{r['env']} {method} (seed {r['seed']}, scale {r['scale']})")
+            smooth = np.convolve(np.nan_to_num(w[:, 1 + j]), kernel, mode="valid")
+            ax.plot(w[win - 1 :, 0], smooth, label=name, lw=1.5)
+        ax.set_title(f"{r['env']} {method} (seed {r['seed']}, scale {r['scale']:g})", fontsize=9)
         ax.set_xlabel("env steps")
-        ax.set_ylabel("weight")
+        ax.set_ylabel(f"weight (mean of {win} updates)")
         ax.legend(fontsize=8)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)

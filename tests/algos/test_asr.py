@@ -15,14 +15,18 @@ from asrl.rollout import Rollout
 from asrl.trust_region import LineSearchResult
 
 
-def test_per_reward_gradients_equal_separate_backward_passes() -> None:
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_per_reward_gradients_equal_separate_backward_passes(closed_form: bool) -> None:
     gen = torch.Generator().manual_seed(0)
     actor = Actor(NetSpec(obs_dim=3, num_actions=4, num_heads=1, hidden=(8,)), gen)
+    if not closed_form:  # a frozen parameter sends it down the batched-autograd path
+        actor.net[0].bias.requires_grad_(False)
     obs = torch.randn(50, 3, generator=gen)
     actions = torch.randint(0, 4, (50,), generator=gen)
     adv = torch.randn(50, 3, generator=gen)
     g, _, _ = per_reward_gradients(actor, obs, actions, adv)
-    params = list(actor.parameters())
+    params = [p for p in actor.parameters() if p.requires_grad]
+    assert g.shape == (3, sum(p.numel() for p in params))
     for k in range(3):
         logp = actor.log_probs(obs).gather(1, actions[:, None])[:, 0]
         # gradient of mean(pi/pi_old * A_k) at theta_old = mean(A_k * grad log pi)
@@ -136,3 +140,17 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert loaded.config.strategy == "maxgrad"
     obs = np.random.default_rng(0).normal(size=(16, 6)).astype(np.float32)
     assert np.array_equal(loaded.predict(obs), model.predict(obs))
+
+
+def test_asr_improves_mountaincar_over_a_random_policy() -> None:
+    """A random policy never leaves the valley in 200 steps (return -200); ASR learns to.
+
+    Setting from benchmarks/learning.py (README): potentials at scale 100, lambda 0.98, where
+    ASR-maxgrad reached a last-20 mean of -150 at 146k-165k steps on seeds 0-2 and TRPO never
+    within 500k.
+    """
+    env = make("MountainCar", num_envs=16, scale=100.0)
+    model = ASR(env, ASRConfig(strategy="maxgrad", lam=0.98), seed=0).learn(163_840)
+    returns = np.array([r[2] for r in model.logger.episode_rows])
+    assert returns[:50].mean() == -200.0  # the initial, near-uniform policy: never reaches the goal
+    assert returns[-20:].mean() > -185.0, returns[-20:]

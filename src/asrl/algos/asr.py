@@ -29,7 +29,12 @@ from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.trpo import SKIPPED, TRPOConfig, surrogate
 from asrl.nets import Actor, categorical_entropy, categorical_kl
 from asrl.rollout import Rollout
-from asrl.trust_region import backtracking_line_search, conjugate_gradient, policy_fvp
+from asrl.trust_region import (
+    backtracking_line_search,
+    conjugate_gradient,
+    mlp_surrogate_gradients,
+    policy_fvp,
+)
 
 STRATEGIES = ("selection", "shrinking", "maxgrad")
 
@@ -71,9 +76,15 @@ def per_reward_gradients(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """G (K, P): the gradients of the K surrogates at theta_old, in one batched backward pass.
 
-    Also returns log pi_old(.|s) (B, A) and the entropy per state.
+    Closed form for MLP policies (``mlp_surrogate_gradients``), else autograd with
+    ``is_grads_batched``. Also returns log pi_old(.|s) (B, A) and the entropy per state.
     """
-    params = list(actor.parameters())
+    fast = mlp_surrogate_gradients(actor, obs, actions, adv)
+    if fast is not None:
+        with torch.no_grad():
+            logp_old = actor.log_probs(obs)
+        return fast, logp_old, categorical_entropy(logp_old)
+    params = [p for p in actor.parameters() if p.requires_grad]
     logp = actor.log_probs(obs)
     logp_all_old = logp.detach()
     la = logp.gather(1, actions[:, None])[:, 0]
@@ -94,7 +105,7 @@ def asr_step(
     cfg: ASRConfig,
 ) -> tuple[dict[str, float], np.ndarray | None]:
     """One ASR policy step in place. Returns the statistics and the weights (None if degenerate)."""
-    params = list(actor.parameters())
+    params = [p for p in actor.parameters() if p.requires_grad]
     g, logp_all_old, entropy = per_reward_gradients(actor, obs, actions, adv)
     stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
     grad_norms = g.norm(dim=1)

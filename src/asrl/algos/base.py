@@ -11,7 +11,6 @@ shuffling. The global RNGs of numpy and torch are never used.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from collections.abc import Callable
@@ -304,7 +303,6 @@ class OnPolicyAlgorithm:
             from asrl.envs import make
 
             env = make(payload["env_name"], num_envs=config.num_envs, gamma=config.gamma)
-        assert not isinstance(env, str) or True
         model = cls(env, config, seed=payload["seed"])
         if tuple(payload["reward_names"]) != model.env.reward_names:
             raise ValueError(
@@ -352,7 +350,3 @@ def explained_variance(pred: np.ndarray, target: np.ndarray) -> float:
     """1 - Var[target - pred] / Var[target] (nan when the target is constant)."""
     var = float(np.var(target))
     return float("nan") if var == 0 else 1.0 - float(np.var(target - pred)) / var
-
-
-def isfinite(x: float) -> bool:
-    return math.isfinite(x)

@@ -127,7 +127,7 @@ def trust_region_step(
 ) -> dict[str, float]:
     """One TRPO policy step in place; returns its statistics (the policy is left unchanged if the
     gradient is zero, non-finite, or no step passes the line search)."""
-    params = [p for p in actor.parameters()]
+    params = [p for p in actor.parameters() if p.requires_grad]
     with torch.no_grad():
         logp_all_old = actor.log_probs(obs)
     logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]

@@ -87,7 +87,8 @@ class TRPOConfig:
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> TRPOConfig:
-        """``paper`` (Baselines' defaults) or ``tuned`` (faster on classic control, see README)."""
+        """``paper`` (Baselines' defaults), ``tuned`` (faster on classic control) or ``shaping``
+        (paper with lambda 0.98, for multi-reward comparisons); see the README."""
         if name not in TRPO_PRESETS:
             raise ValueError(f"unknown preset {name!r}; valid: {sorted(TRPO_PRESETS)}")
         return dataclasses.replace(cls(**TRPO_PRESETS[name]), **overrides)
@@ -97,6 +98,10 @@ TRPO_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # A larger trust region and GAE lambda < 1: measured on CartPole in benchmarks/ (README).
     "tuned": {"max_kl": 0.01, "lam": 0.95, "vf_stepsize": 1e-3, "vf_iters": 5},
+    # The paper's settings with GAE lambda 0.98: shaping changes learning only through the
+    # critic and GAE's bias, and the MountainCar sweep in benchmarks/learning.py (README) found
+    # lambda 0.98 best for ASR (maxgrad, selection) among {0.95, 0.98, 1.0}.
+    "shaping": {"lam": 0.98},
 }
 
 

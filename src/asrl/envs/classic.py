@@ -354,6 +354,8 @@ class ClassicSpec:
     max_episode_steps: int
     potential_names: tuple[str, ...]
     env_id: int
+    default_scale: float = 1.0
+    """Potentials' scale unless given: chosen by the sweeps in benchmarks/learning.py (README)."""
 
 
 def _cartpole_space() -> spaces.Box:
@@ -378,10 +380,12 @@ CLASSIC_SPECS: dict[str, ClassicSpec] = {
                    np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32), dtype=np.float32),
         3, 200, ("height", "speed", "position"),
         MOUNTAINCAR,
+        100.0,
     ),
     "Acrobot": ClassicSpec(
         "Acrobot", "Acrobot-v1", 4, _acrobot_space(), 3, 500, ("height",),
         ACROBOT,
+        10.0,
     ),
 }  # fmt: skip
 
@@ -394,7 +398,8 @@ class ClassicVecEnv(MultiRewardVecEnv):
         num_envs: number of envs stepped together.
         seed: seed of the first reset (``reset(seed=...)`` reseeds).
         gamma: discount of the shaping F = gamma * Phi(s') - Phi(s); use the learner's gamma.
-        scale: multiplier of every potential (a float), or per potential name (a mapping).
+        scale: multiplier of every potential (a float), or per potential name (a mapping);
+            default ``spec.default_scale`` (CartPole 1, MountainCar 100, Acrobot 10).
         potentials: your own ``{"name": fn}`` (fn: observations (N, obs_dim) -> (N,)), replacing
             the built-in potentials.
         max_episode_steps: the time limit (default Gymnasium's).
@@ -406,12 +411,14 @@ class ClassicVecEnv(MultiRewardVecEnv):
         num_envs: int = 1,
         seed: int | None = None,
         gamma: float = 0.99,
-        scale: float | Mapping[str, float] = 1.0,
+        scale: float | Mapping[str, float] | None = None,
         potentials: Mapping[str, PotentialFn] | None = None,
         max_episode_steps: int | None = None,
     ) -> None:
         self.spec = spec
         self.name = spec.name
+        if scale is None:  # the built-in potentials' tuned scale; your own potentials: 1
+            scale = spec.default_scale if potentials is None else 1.0
         if potentials is not None:
             self._user_pots: tuple[Potential, ...] | None = potentials_from_mapping(
                 potentials, scale

@@ -20,7 +20,8 @@ def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
     """(name, reward names, description) for every built-in env."""
     out = []
     for name, spec in CLASSIC_SPECS.items():
-        out.append((name, ("original", *spec.potential_names), f"{spec.gym_id} dynamics"))
+        desc = f"{spec.gym_id} dynamics, potentials x{spec.default_scale:g}"
+        out.append((name, ("original", *spec.potential_names), desc))
     return out
 
 

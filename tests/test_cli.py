@@ -117,3 +117,18 @@ def test_a_method_s_fixed_strategy_cannot_be_overridden(tmp_path, capsys) -> Non
               "strategy=maxgrad", "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
     assert e.value.code == 2
     assert "cannot take {'strategy': 'maxgrad'}" in capsys.readouterr().err
+
+
+def test_tensorboard_sink_writes_events(tmp_path) -> None:
+    out = tmp_path / "tb"
+    args = ["train", "--env", "Acrobot", "--method", "asr-maxgrad", "--steps", "9216",
+            "--out", str(out), "--no-progress", "--tensorboard"]  # fmt: skip
+    assert main(args) == 0
+    events = list((out / "tb").glob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(out / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"weight/original", "weight/height", "train/kl", "rollout/ep_return"} <= tags

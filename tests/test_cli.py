@@ -67,6 +67,7 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
          "unknown option(s) ['scael'] for env 'CartPole'; valid options"),
         (["--env", "CartPole", "--method", "trpo", "--steps", "0"], "--steps must be positive"),
         (["--env", "CartPole", "--method", "trpo", "--bogus"], "unrecognized arguments: --bogus"),
+        (["--env", "CartPole", "--method", "trpo", "--device", "gpu"], "unknown device 'gpu'"),
         (["--env", "CartPole", "--method", "trpo", "--preset", "x"], "invalid choice: 'x'"),
     ],
 )  # fmt: skip
@@ -132,3 +133,25 @@ def test_tensorboard_sink_writes_events(tmp_path) -> None:
     acc.Reload()
     tags = set(acc.Tags()["scalars"])
     assert {"weight/original", "weight/height", "train/kl", "rollout/ep_return"} <= tags
+
+
+def test_a_failure_during_training_keeps_what_was_written(tmp_path, monkeypatch, capsys) -> None:
+    from asrl.algos.trpo import TRPO
+
+    real = TRPO._update
+    calls = []
+
+    def failing(self, roll):  # noqa: ANN001, ANN202
+        calls.append(1)
+        if len(calls) == 3:
+            raise FloatingPointError("non-finite loss")
+        return real(self, roll)
+
+    monkeypatch.setattr(TRPO, "_update", failing)
+    out = tmp_path / "run"
+    code = main([*TRAIN, "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "stopped at step 3072: non-finite loss" in err and str(out) in err
+    assert (out / "checkpoint.pt").exists() and not (out / "done.json").exists()
+    assert len((out / "updates.csv").read_text().splitlines()) == 3  # header + 2 updates

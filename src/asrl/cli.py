@@ -107,7 +107,7 @@ def _cmd_envs(_: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from asrl.algos import METHODS
     from asrl.envs import env_names
-    from asrl.experiments.runner import RunExistsError, train_run
+    from asrl.experiments.runner import RunExistsError, TrainingError, train_run
 
     if args.method not in METHODS:
         _fail(f"unknown method {args.method!r}; valid methods: {', '.join(sorted(METHODS))}")
@@ -129,6 +129,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides=overrides, env_options=env_options, progress=not args.no_progress,
             tensorboard=args.tensorboard, force=args.force,
         )  # fmt: skip
+    except TrainingError as e:
+        sys.stderr.write(f"asrl: error: {e}\n")
+        return 1
     except (ValueError, TypeError, ImportError, RunExistsError) as e:
         _fail(str(e))
     print(

@@ -102,6 +102,10 @@ class Logger:
             sinks.append(TensorBoardSink(Path(out_dir) / "tb"))
         return cls(sinks)
 
+    def resume(self, num_episodes: int) -> None:
+        """Continue numbering episodes after ``num_episodes`` (a run restored from a checkpoint)."""
+        self._next_episode = max(self._next_episode, num_episodes)
+
     @property
     def num_episodes(self) -> int:
         return self._next_episode

@@ -130,7 +130,13 @@ def collect(
             for i in np.flatnonzero(info["_episode"]):
                 roll.episodes.append((step, float(ep["r"][i]), int(ep["l"][i])))
             for i in np.flatnonzero(trunc):
-                roll.final_obs[(t, int(i))] = info["final_obs"][i]
+                final = info["final_obs"][i]
+                if not np.isfinite(final).all():
+                    raise FloatingPointError(
+                        f"{env.name}: non-finite final observation at step "
+                        f"{step_offset + (t + 1) * n} (env {i})"
+                    )
+                roll.final_obs[(t, int(i))] = final
     _check_finite(env, obs_buf, rew_buf, step_offset)
     roll.last_obs = obs
     return roll

@@ -161,3 +161,49 @@ def test_non_finite_reward_names_column_and_step() -> None:
     model = TRPO(env, TRPOConfig(batch_size=64), seed=0)
     with pytest.raises(ValueError, match="potential 'bad'"):
         model.learn(2048)
+
+
+@pytest.mark.parametrize("method", ["trpo", "asr-maxgrad"])
+def test_save_load_continues_exactly_as_if_never_stopped(tmp_path, method: str) -> None:
+    from asrl.algos import METHODS
+
+    spec = METHODS[method]
+    cfg = spec.config("tuned", {"batch_size": 512})
+    whole = spec.cls(make("Acrobot", num_envs=8), cfg, seed=5).learn(4096)
+    part = spec.cls(make("Acrobot", num_envs=8), cfg, seed=5).learn(2048)
+    part.save(tmp_path / "half.pt")
+    resumed = spec.cls.load(tmp_path / "half.pt")
+    resumed.learn(4096)
+    n_before = len(part.logger.episode_rows)
+    assert part.logger.episode_rows + resumed.logger.episode_rows == whole.logger.episode_rows
+    assert resumed.logger.episode_rows[0][1] == n_before  # episode numbering continues
+    for a, b in zip(whole.actor.parameters(), resumed.actor.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_load_rebuilds_the_env_with_its_options(tmp_path) -> None:
+    env = make("MountainCar", num_envs=4, scale=2.5, max_episode_steps=50)
+    model = TRPO(env, TRPOConfig(batch_size=256), seed=0)
+    model.save(tmp_path / "m.pt")
+    loaded = TRPO.load(tmp_path / "m.pt")
+    assert loaded.env.num_envs == 4 and loaded.env.max_episode_steps == 50
+    assert loaded.env.options == env.options
+    with pytest.raises(ValueError, match="env options"):
+        TRPO.load(tmp_path / "m.pt", env=make("MountainCar", num_envs=4))
+    own = make("CartPole", num_envs=4, potentials={"lean": lambda o: -np.abs(o[:, 2])})
+    TRPO(own, TRPOConfig(batch_size=256), seed=0).save(tmp_path / "own.pt")
+    with pytest.raises(ValueError, match="pass env="):
+        TRPO.load(tmp_path / "own.pt")
+    assert TRPO.load(tmp_path / "own.pt", env=own).env is own
+
+
+def test_env_gamma_must_match_the_learner() -> None:
+    with pytest.raises(ValueError, match="make the env with gamma=0.98"):
+        TRPO(make("MountainCar", num_envs=4, gamma=0.99), TRPOConfig(gamma=0.98), seed=0)
+
+
+def test_integer_observations_on_the_torch_sampling_path() -> None:
+    env = make("FrozenLake-v1", num_envs=4)
+    model = TRPO(env, TRPOConfig(batch_size=64, num_envs=4, activation="relu"), seed=0)
+    model.learn(128)
+    assert model.num_timesteps == 128

@@ -32,6 +32,7 @@ from asrl.rollout import Rollout
 from asrl.trust_region import (
     backtracking_line_search,
     conjugate_gradient,
+    flat_grad,
     mlp_surrogate_gradients,
     policy_fvp,
 )
@@ -107,6 +108,9 @@ def asr_step(
     """One ASR policy step in place. Returns the statistics and the weights (None if degenerate)."""
     params = [p for p in actor.parameters() if p.requires_grad]
     g, logp_all_old, entropy = per_reward_gradients(actor, obs, actions, adv)
+    if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
+        ent = categorical_entropy(actor.log_probs(obs)).mean()
+        g = g + cfg.ent_coef * flat_grad(ent, params)[None]
     stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
     grad_norms = g.norm(dim=1)
     stats.update({f"grad_norm/{i}": float(n) for i, n in enumerate(grad_norms)})
@@ -171,6 +175,12 @@ class ASR(OnPolicyAlgorithm):
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
         self.num_degenerate = 0
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {"num_degenerate": self.num_degenerate}
+
+    def _load_extra_state(self, extra: dict[str, Any]) -> None:
+        self.num_degenerate = int(extra.get("num_degenerate", 0))
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
@@ -34,7 +35,10 @@ def resolve_device(device: str) -> torch.device:
     """``"cpu"``, ``"cuda"`` (error if there is none) or ``"auto"``."""
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    dev = torch.device(device)
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as e:
+        raise ValueError(f"unknown device {device!r}; valid: cpu, cuda, cuda:N, auto") from e
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
     return dev
@@ -68,6 +72,11 @@ class OnPolicyAlgorithm:
 
             env = make(env, num_envs=self.config.num_envs, gamma=self.config.gamma)
         self.env = env
+        if env.num_rewards > 1 and not np.isclose(env.gamma, self.config.gamma):
+            raise ValueError(
+                f"the env shapes its rewards with gamma={env.gamma} but the learner uses "
+                f"gamma={self.config.gamma}; make the env with gamma={self.config.gamma}"
+            )
         if self.config.batch_size % env.num_envs:
             raise ValueError(
                 f"batch_size {self.config.batch_size} is not a multiple of num_envs {env.num_envs}"
@@ -161,14 +170,15 @@ class OnPolicyAlgorithm:
         if snap is not None:
 
             def sample(obs: np.ndarray) -> np.ndarray:
-                logits = snap(obs.reshape(obs.shape[0], -1))
+                logits = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
                 return gumbel_sample(logits, rng.random((obs.shape[0], num_actions)))
 
             return sample
 
         def sample_torch(obs: np.ndarray) -> np.ndarray:
             with torch.inference_mode():
-                x = torch.as_tensor(obs, device=self.device).reshape(obs.shape[0], -1)
+                x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+                x = x.reshape(obs.shape[0], -1)
                 logits = self.actor(x).float().cpu().numpy()
             return gumbel_sample(logits, rng.random((obs.shape[0], num_actions)))
 
@@ -268,8 +278,18 @@ class OnPolicyAlgorithm:
             "vf_optim": self.vf_optim.state_dict(),
         }
 
+    def _extra_state(self) -> dict[str, Any]:
+        """Method-specific counters to save (ASR: its degenerate-update count)."""
+        return {}
+
+    def _load_extra_state(self, extra: dict[str, Any]) -> None:
+        """Restore what ``_extra_state`` returned."""
+
     def save(self, path: str | os.PathLike[str]) -> None:
-        """State dicts, config and counters (no pickled objects: loadable with weights_only)."""
+        """Everything needed to continue exactly: state dicts, config, counters, every RNG and,
+        for envs that expose ``get_state`` (the built-in ones), the envs' state. Only tensors,
+        numbers, strings, lists and dicts: loadable with ``torch.load(weights_only=True)``."""
+        get_env_state = getattr(self.env, "get_state", None)
         payload = {
             "format": "asrl/1",
             "method": self.method,
@@ -277,11 +297,21 @@ class OnPolicyAlgorithm:
             "net_spec": dataclasses.asdict(self.net_spec),
             "reward_names": list(self.env.reward_names),
             "env_name": self.env.name,
+            "env_options": getattr(self.env, "options", None),
+            "num_envs": self.env.num_envs,
             "seed": self.seed,
             "num_timesteps": self.num_timesteps,
             "num_updates": self.num_updates,
+            "num_episodes": self.logger.num_episodes,
             "state": self._state_dicts(),
-        }
+            "optim_format": "numpy" if isinstance(self.vf_optim, NumpyCriticTrainer) else "torch",
+            "rng": {"action": self.action_rng.bit_generator.state,
+                    "shuffle": self.shuffle_rng.bit_generator.state},  # fmt: skip
+            "obs": None if self._obs is None else torch.from_numpy(np.array(self._obs)),
+            "env_state": _to_tensors(get_env_state()) if get_env_state and self._obs is not None
+            else None,
+            "extra": self._extra_state(),
+        }  # fmt: skip
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
@@ -290,30 +320,96 @@ class OnPolicyAlgorithm:
 
     @classmethod
     def load(
-        cls: type[Self], path: str | os.PathLike[str], env: MultiRewardVecEnv | str | None = None
+        cls: type[Self],
+        path: str | os.PathLike[str],
+        env: MultiRewardVecEnv | str | None = None,
+        device: str | None = None,
+        logger: Logger | None = None,
     ) -> Self:
-        """Rebuild from ``save``; ``env`` defaults to the saved env's name (built-in envs)."""
+        """Rebuild from ``save`` and continue where it stopped.
+
+        ``env`` defaults to the saved built-in env with its saved options (an env made with your
+        own potentials must be passed again); ``device`` overrides the saved config's.
+        """
         payload = load_checkpoint(path)
         if payload["method"] != cls.method:
             raise ValueError(
                 f"{path}: checkpoint is of method {payload['method']!r}, not {cls.method!r}"
             )
         config = _config_from_dict(cls.config_cls, payload["config"])
-        if env is None:
-            from asrl.envs import make
-
-            env = make(payload["env_name"], num_envs=config.num_envs, gamma=config.gamma)
-        model = cls(env, config, seed=payload["seed"])
-        if tuple(payload["reward_names"]) != model.env.reward_names:
-            raise ValueError(
-                f"{path}: saved for rewards {payload['reward_names']}, env has "
-                f"{model.env.reward_names}"
-            )
-        for key, sd in payload["state"].items():
-            getattr(model, key).load_state_dict(sd)
-        model.num_timesteps = int(payload["num_timesteps"])
-        model.num_updates = int(payload["num_updates"])
+        if device is not None:
+            config = dataclasses.replace(config, device=device)
+        env = env if env is not None else _saved_env(path, payload, config)
+        model = cls(env, config, seed=payload["seed"], logger=logger)
+        _check_same_env(path, payload, model.env)
+        model._restore(payload)
         return model
+
+    def _restore(self, payload: dict[str, Any]) -> None:
+        state = dict(payload["state"])
+        optim_sd = state.pop("vf_optim")
+        for key, sd in state.items():
+            getattr(self, key).load_state_dict(sd)
+        mine = "numpy" if isinstance(self.vf_optim, NumpyCriticTrainer) else "torch"
+        if payload.get("optim_format", mine) == mine:
+            self.vf_optim.load_state_dict(optim_sd)
+        else:  # saved on another device: the critic's Adam moments start afresh
+            warnings.warn("critic optimiser state saved on another device; restarting it",
+                          stacklevel=3)  # fmt: skip
+            if isinstance(self.vf_optim, NumpyCriticTrainer):
+                self.vf_optim.pull()
+        self.num_timesteps = int(payload["num_timesteps"])
+        self.num_updates = int(payload["num_updates"])
+        self.logger.resume(int(payload.get("num_episodes", 0)))
+        rng = payload.get("rng") or {}
+        if "action" in rng:
+            self.action_rng.bit_generator.state = rng["action"]
+            self.shuffle_rng.bit_generator.state = rng["shuffle"]
+        set_env_state = getattr(self.env, "set_state", None)
+        if payload.get("env_state") is not None and set_env_state is not None:
+            set_env_state(_to_numpy(payload["env_state"]))
+            self._obs = payload["obs"].numpy()
+        self._load_extra_state(payload.get("extra") or {})
+
+
+def _saved_env(path: Any, payload: dict[str, Any], config: Any) -> MultiRewardVecEnv:
+    from asrl.envs import make
+
+    options = payload.get("env_options")
+    if options is None or options.get("potentials"):
+        raise ValueError(
+            f"{path}: the env ({payload['env_name']}) cannot be rebuilt from the checkpoint "
+            "(your own potentials, or not a built-in env); pass env= to load()"
+        )
+    opts = {k: v for k, v in options.items() if k != "potentials"}
+    n = int(payload.get("num_envs", config.num_envs))
+    return make(payload["env_name"], num_envs=n, gamma=config.gamma, **opts)
+
+
+def _check_same_env(path: Any, payload: dict[str, Any], env: MultiRewardVecEnv) -> None:
+    if tuple(payload["reward_names"]) != env.reward_names:
+        raise ValueError(
+            f"{path}: saved for rewards {payload['reward_names']}, env has {env.reward_names}"
+        )
+    saved, now = payload.get("env_options"), getattr(env, "options", None)
+    if saved is not None and now is not None and saved != now:
+        raise ValueError(f"{path}: saved with env options {saved}, this env has {now}")
+
+
+def _to_tensors(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(obj.copy())
+    if isinstance(obj, dict):
+        return {k: _to_tensors(v) for k, v in obj.items()}
+    return obj
+
+
+def _to_numpy(obj: Any) -> Any:
+    if isinstance(obj, torch.Tensor):
+        return obj.numpy()
+    if isinstance(obj, dict):
+        return {k: _to_numpy(v) for k, v in obj.items()}
+    return obj
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -417,6 +417,11 @@ class ClassicVecEnv(MultiRewardVecEnv):
     ) -> None:
         self.spec = spec
         self.name = spec.name
+        self.options: dict[str, Any] = {
+            "scale": dict(scale) if isinstance(scale, Mapping) else scale,
+            "max_episode_steps": max_episode_steps,
+            "potentials": potentials is not None,
+        }
         if scale is None:  # the built-in potentials' tuned scale; your own potentials: 1
             scale = spec.default_scale if potentials is None else 1.0
         if potentials is not None:

@@ -30,6 +30,10 @@ class RunExistsError(FileExistsError):
     """The output folder already holds results."""
 
 
+class TrainingError(RuntimeError):
+    """Training failed after it started; what was written so far (and a checkpoint) is kept."""
+
+
 def build_config(method: str, preset: str, overrides: Mapping[str, Any]) -> Any:
     """The method's config from a preset plus field overrides (errors name the valid choices)."""
     if method not in METHODS:
@@ -83,9 +87,11 @@ def train_run(
     """Train and write the results folder; returns the summary also written to ``done.json``."""
     if steps <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
+    # Set-up first: bad input raises here, before anything is written.
     config = build_config(method, preset, dict(overrides or {}))
     env_options = dict(env_options or {})
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
+    model = METHODS[method].cls(vec, config, seed=seed)
     out = Path(out)
     _prepare_dir(out, force)
     write_json_atomic(out / "config.json", {
@@ -96,15 +102,22 @@ def train_run(
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "numpy": np.__version__},
     })  # fmt: skip
-    logger = Logger.to_dir(out, tensorboard=tensorboard)
+    logger = model.logger = Logger.to_dir(out, tensorboard=tensorboard)
     t0 = time.perf_counter()
     try:
-        model = METHODS[method].cls(vec, config, seed=seed, logger=logger)
         model.learn(steps, progress=progress)
-        model.save(out / "checkpoint.pt")
+    except BaseException as e:
+        model.save(out / "checkpoint.pt")  # the last completed update, for inspection
+        if isinstance(e, Exception):
+            raise TrainingError(
+                f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results so "
+                f"far and a checkpoint are kept in {out}"
+            ) from e
+        raise
     finally:
         logger.close()
         vec.close()
+    model.save(out / "checkpoint.pt")
     rows = logger.episode_rows
     summary = {
         "steps": model.num_timesteps,

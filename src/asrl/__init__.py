@@ -1,7 +1,18 @@
 """asrl: reinforcement learning with several auxiliary rewards at once (ASR, Fu et al. 2019)."""
 
-from asrl.algos import ASR, LSRH, METHODS, TRPO, ASRConfig, TRPOConfig
+from asrl.algos import ASR, LSRH, METHODS, PPO, TRPO, ASRConfig, PPOConfig, TRPOConfig
 from asrl.envs import make as make_env
 
 __version__ = "0.1.0"
-__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "TRPO", "TRPOConfig", "__version__", "make_env"]
+__all__ = [
+    "ASR",
+    "ASRConfig",
+    "LSRH",
+    "PPO",
+    "PPOConfig",
+    "METHODS",
+    "TRPO",
+    "TRPOConfig",
+    "__version__",
+    "make_env",
+]

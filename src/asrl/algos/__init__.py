@@ -7,6 +7,7 @@ from typing import Any
 
 from asrl.algos.asr import ASR, ASRConfig
 from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
+from asrl.algos.ppo import PPO, PPOConfig
 from asrl.algos.trpo import LSRH, TRPO, TRPOConfig
 
 
@@ -32,10 +33,11 @@ class MethodSpec:
 METHODS: dict[str, MethodSpec] = {
     "trpo": MethodSpec(TRPO),
     "lsrh": MethodSpec(LSRH),
+    "ppo": MethodSpec(PPO),
     "asr-selection": MethodSpec(ASR, {"strategy": "selection"}),
     "asr-shrinking": MethodSpec(ASR, {"strategy": "shrinking"}),
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec", "OnPolicyAlgorithm", "TRPO",
-           "TRPOConfig", "load_checkpoint"]  # fmt: skip
+__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec", "OnPolicyAlgorithm", "PPO",
+           "PPOConfig", "TRPO", "TRPOConfig", "load_checkpoint"]  # fmt: skip

@@ -347,11 +347,13 @@ class OnPolicyAlgorithm:
 
     def _restore(self, payload: dict[str, Any]) -> None:
         state = dict(payload["state"])
-        optim_sd = state.pop("vf_optim")
+        optim_sd = state.pop("vf_optim", None)
         for key, sd in state.items():
             getattr(self, key).load_state_dict(sd)
         mine = "numpy" if isinstance(self.vf_optim, NumpyCriticTrainer) else "torch"
-        if payload.get("optim_format", mine) == mine:
+        if optim_sd is None:
+            pass
+        elif payload.get("optim_format", mine) == mine:
             self.vf_optim.load_state_dict(optim_sd)
         else:  # saved on another device: the critic's Adam moments start afresh
             warnings.warn("critic optimiser state saved on another device; restarting it",

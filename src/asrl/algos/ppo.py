@@ -1,0 +1,170 @@
+"""PPO (Schulman et al. 2017) on the original reward, with OpenAI Baselines' ``ppo2`` defaults.
+
+Per update: GAE(gamma 0.99, lambda 0.95) advantages of column 0; ``epochs`` passes over the batch in
+``minibatches`` shuffled minibatches; on each, the clipped surrogate, the clipped value loss and
+the entropy bonus, one Adam step (eps 1e-5) after clipping the global gradient norm to 0.5.
+Advantages are standardised per minibatch, as ``ppo2`` does.
+
+Deviation: separate actor and critic networks (2 x 64 tanh each, as SB3's PPO); Baselines'
+``ppo2`` shares the MLP trunk between them for classic control.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.nets import categorical_entropy
+from asrl.rollout import Rollout
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters; defaults are the ``paper`` preset (Baselines ``ppo2``)."""
+
+    batch_size: int = 2048
+    """Env steps per update over all envs (Baselines ``nsteps`` with one env)."""
+    num_envs: int = 16
+    """Envs stepped together when the env is given by name."""
+    gamma: float = 0.99
+    """Discount (Baselines ``gamma``)."""
+    lam: float = 0.95
+    """GAE lambda (Baselines ``lam``)."""
+    lr: float = 3e-4
+    """Adam learning rate, constant (Baselines ``lr``)."""
+    adam_eps: float = 1e-5
+    """Adam epsilon (Baselines ppo2 model: 1e-5)."""
+    epochs: int = 4
+    """Passes over each batch (Baselines ``noptepochs``)."""
+    minibatches: int = 4
+    """Minibatches per pass (Baselines ``nminibatches``)."""
+    clip: float = 0.2
+    """Ratio and value clipping range (Baselines ``cliprange``)."""
+    vf_coef: float = 0.5
+    """Value loss weight (Baselines ``vf_coef``)."""
+    ent_coef: float = 0.0
+    """Entropy bonus (Baselines ``ent_coef``)."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
+    clip_value: bool = True
+    """Clip the value update around the old values (Baselines ppo2: always)."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layers of actor and critic."""
+    activation: str = "tanh"
+    """Hidden activation."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``auto``."""
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "num_envs", "lr", "epochs", "minibatches", "clip"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PPOConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.batch_size % self.minibatches:
+            raise ValueError(
+                f"batch_size {self.batch_size} is not a multiple of minibatches {self.minibatches}"
+            )
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> PPOConfig:
+        """``paper``: Baselines ``ppo2``'s defaults (the only preset)."""
+        if name != "paper":
+            raise ValueError(f"unknown preset {name!r} for PPO; valid: paper")
+        return dataclasses.replace(cls(), **overrides)
+
+
+def clipped_surrogate_loss(
+    logp: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor, clip: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """-mean(min(r A, clip(r, 1 - eps, 1 + eps) A)) with r = pi/pi_old (PPO paper eq. 7).
+
+    Also returns the fraction of clipped ratios and the approximate KL mean((logp_old - logp)).
+    """
+    ratio = torch.exp(logp - logp_old)
+    loss = -torch.min(ratio * adv, torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * adv).mean()
+    clipfrac = ((ratio - 1.0).abs() > clip).float().mean()
+    return loss, clipfrac, (logp_old - logp).mean()
+
+
+def clipped_value_loss(
+    values: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor, clip: float
+) -> torch.Tensor:
+    """0.5 mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2)) (Baselines ppo2)."""
+    clipped = old_values + torch.clamp(values - old_values, -clip, clip)
+    return 0.5 * torch.max((values - returns) ** 2, (clipped - returns) ** 2).mean()
+
+
+class PPO(OnPolicyAlgorithm):
+    """PPO on the original reward (column 0).
+
+    Example:
+        >>> from asrl import PPO, PPOConfig
+        >>> PPO("CartPole", PPOConfig(), seed=0).learn(4096).num_updates
+        2
+    """
+
+    config_cls: ClassVar[type] = PPOConfig
+    method: ClassVar[str] = "ppo"
+    config: PPOConfig
+
+    def _num_heads(self) -> int:
+        return 1
+
+    def _build(self) -> None:
+        self.actor, self.critic = self._make_nets()
+        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        self.optim = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
+        self.vf_optim = None
+
+    def _state_dicts(self) -> dict[str, Any]:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optim": self.optim.state_dict()}  # fmt: skip
+
+    def _update(self, roll: Rollout) -> dict[str, Any]:
+        cfg = self.config
+        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        n = roll.num_steps
+        obs = self._tensor(roll.obs.reshape(n, -1))
+        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        adv_t, ret_t, old_v = self._tensor(adv[:, 0]), self._tensor(ret[:, 0]), self._tensor(
+            values[:, 0]
+        )  # fmt: skip
+        with torch.no_grad():
+            logp_old = self.actor.log_probs(obs).gather(1, actions[:, None])[:, 0]
+        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        mb = n // cfg.minibatches
+        sums = np.zeros(5)
+        for _ in range(cfg.epochs):
+            perm = torch.as_tensor(self.shuffle_rng.permutation(n), device=self.device)
+            for start in range(0, n, mb):
+                idx = perm[start : start + mb]
+                a = adv_t[idx]
+                a = (a - a.mean()) / (a.std() + 1e-8)
+                logp_all = self.actor.log_probs(obs[idx])
+                logp = logp_all.gather(1, actions[idx, None])[:, 0]
+                pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, cfg.clip)
+                v = self.critic(obs[idx])[:, 0]
+                if cfg.clip_value:
+                    vf = clipped_value_loss(v, old_v[idx], ret_t[idx], cfg.clip)
+                else:
+                    vf = 0.5 * ((v - ret_t[idx]) ** 2).mean()
+                ent = categorical_entropy(logp_all).mean()
+                loss = pg - cfg.ent_coef * ent + cfg.vf_coef * vf
+                self.optim.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                self.optim.step()
+                sums += [float(x.detach()) for x in (pg, vf, ent, kl, clipfrac)]
+        means = sums / (cfg.epochs * cfg.minibatches)
+        return {
+            "train/policy_loss": means[0], "train/value_loss": means[1],
+            "train/entropy": means[2], "train/kl": means[3], "train/clip_fraction": means[4],
+            "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
+            "weight/original": 1.0,
+        }  # fmt: skip

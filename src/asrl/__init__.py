@@ -1,10 +1,23 @@
 """asrl: reinforcement learning with several auxiliary rewards at once (ASR, Fu et al. 2019)."""
 
-from asrl.algos import ASR, LSRH, METHODS, PPO, TRPO, ASRConfig, PPOConfig, TRPOConfig
+from asrl.algos import (
+    A2C,
+    ASR,
+    LSRH,
+    METHODS,
+    PPO,
+    TRPO,
+    A2CConfig,
+    ASRConfig,
+    PPOConfig,
+    TRPOConfig,
+)
 from asrl.envs import make as make_env
 
 __version__ = "0.1.0"
 __all__ = [
+    "A2C",
+    "A2CConfig",
     "ASR",
     "ASRConfig",
     "LSRH",

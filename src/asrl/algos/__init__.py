@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from asrl.algos.a2c import A2C, A2CConfig
 from asrl.algos.asr import ASR, ASRConfig
 from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
 from asrl.algos.ppo import PPO, PPOConfig
@@ -34,10 +35,11 @@ METHODS: dict[str, MethodSpec] = {
     "trpo": MethodSpec(TRPO),
     "lsrh": MethodSpec(LSRH),
     "ppo": MethodSpec(PPO),
+    "a2c": MethodSpec(A2C),
     "asr-selection": MethodSpec(ASR, {"strategy": "selection"}),
     "asr-shrinking": MethodSpec(ASR, {"strategy": "shrinking"}),
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec", "OnPolicyAlgorithm", "PPO",
-           "PPOConfig", "TRPO", "TRPOConfig", "load_checkpoint"]  # fmt: skip
+__all__ = ["A2C", "A2CConfig", "ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec",
+           "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig", "load_checkpoint"]  # fmt: skip

@@ -49,6 +49,8 @@ class OnPolicyAlgorithm:
 
     config_cls: ClassVar[Any]
     method: ClassVar[str] = "base"
+    steps_per_env_fixed: ClassVar[bool] = False
+    """True when the config fixes the steps per env (A2C's n_steps) rather than the batch."""
     config: Any
     actor: Actor
     critic: Critic
@@ -77,7 +79,7 @@ class OnPolicyAlgorithm:
                 f"the env shapes its rewards with gamma={env.gamma} but the learner uses "
                 f"gamma={self.config.gamma}; make the env with gamma={self.config.gamma}"
             )
-        if self.config.batch_size % env.num_envs:
+        if not self.steps_per_env_fixed and self.config.batch_size % env.num_envs:
             raise ValueError(
                 f"batch_size {self.config.batch_size} is not a multiple of num_envs {env.num_envs}"
             )
@@ -94,6 +96,7 @@ class OnPolicyAlgorithm:
         self.shuffle_rng = np.random.default_rng(seeds[3])
         self.num_timesteps = 0
         self.num_updates = 0
+        self.learn_total_steps = 0  # the target of the current learn() call (for schedules)
         self._obs: np.ndarray | None = None
         self.net_spec = NetSpec(
             obs_dim=int(np.prod(env.single_observation_space.shape or (1,))),
@@ -133,6 +136,7 @@ class OnPolicyAlgorithm:
         progress: bool = False,
     ) -> Self:
         """Train until ``total_steps`` env steps (counted over all envs) have been taken."""
+        self.learn_total_steps = total_steps
         if self._obs is None:
             self._obs, _ = self.env.reset(seed=self._env_seed)
         bar = _progress_bar(total_steps, self.num_timesteps) if progress else None

@@ -1,0 +1,145 @@
+"""A2C (Mnih et al. 2016, synchronous) on the original reward, with Baselines' ``a2c`` defaults.
+
+Per update: ``n_steps`` (5) steps of every env; n-step returns R_t = r_t + gamma r_{t+1} + ... +
+gamma^k V(s_{t+k}) cut at episode ends (Baselines ``discount_with_dones``; here GAE with lambda 1,
+which is the same sum, plus bootstrapping from V(final obs) at time limits); one RMSProp step
+(lr 7e-4 decaying linearly to 0 over the ``learn`` call, alpha 0.99, eps 1e-5) on
+mean(-log pi(a|s) A) + 0.5 mean((V - R)^2) - 0.01 entropy, gradient norm clipped to 0.5.
+
+Deviations: separate actor and critic networks; torch's RMSProp puts eps outside the square root
+and starts its square average at 0 (TensorFlow's inside and at 1; SB3 offers a TF-like variant).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.nets import categorical_entropy
+from asrl.rollout import Rollout
+
+
+@dataclass(frozen=True)
+class A2CConfig:
+    """A2C hyperparameters; defaults are the ``paper`` preset (Baselines ``a2c``)."""
+
+    n_steps: int = 5
+    """Steps per env per update (Baselines ``nsteps``)."""
+    num_envs: int = 16
+    """Envs stepped together (Baselines: 16 workers)."""
+    gamma: float = 0.99
+    """Discount (Baselines ``gamma``)."""
+    lr: float = 7e-4
+    """RMSProp learning rate at the start (Baselines ``lr``)."""
+    lr_decay: bool = True
+    """Decay the learning rate linearly to 0 over the learn call (Baselines ``lrschedule``)."""
+    alpha: float = 0.99
+    """RMSProp decay (Baselines ``alpha``)."""
+    eps: float = 1e-5
+    """RMSProp epsilon (Baselines ``epsilon``)."""
+    vf_coef: float = 0.5
+    """Value loss weight (Baselines ``vf_coef``)."""
+    ent_coef: float = 0.01
+    """Entropy bonus (Baselines ``ent_coef``)."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layers of actor and critic."""
+    activation: str = "tanh"
+    """Hidden activation."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``auto``."""
+
+    @property
+    def batch_size(self) -> int:
+        """Derived: n_steps per env times num_envs (the shared learn loop reads it)."""
+        return self.n_steps * self.num_envs
+
+    @property
+    def lam(self) -> float:
+        """GAE lambda 1: the n-step return."""
+        return 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_steps", "num_envs", "lr", "alpha", "eps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> A2CConfig:
+        """``paper``: Baselines ``a2c``'s defaults (the only preset)."""
+        if name != "paper":
+            raise ValueError(f"unknown preset {name!r} for A2C; valid: paper")
+        return dataclasses.replace(cls(), **overrides)
+
+
+class A2C(OnPolicyAlgorithm):
+    """A2C on the original reward (column 0).
+
+    Example:
+        >>> from asrl import A2C, A2CConfig
+        >>> A2C("CartPole", A2CConfig(), seed=0).learn(800).num_updates
+        10
+    """
+
+    config_cls: ClassVar[type] = A2CConfig
+    method: ClassVar[str] = "a2c"
+    config: A2CConfig
+
+    steps_per_env_fixed: ClassVar[bool] = True
+
+    @property
+    def n_steps(self) -> int:
+        return self.config.n_steps
+
+    def _num_heads(self) -> int:
+        return 1
+
+    def _build(self) -> None:
+        self.actor, self.critic = self._make_nets()
+        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        cfg = self.config
+        self.optim = torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+        self.vf_optim = None
+
+    def _state_dicts(self) -> dict[str, Any]:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optim": self.optim.state_dict()}  # fmt: skip
+
+    def _update(self, roll: Rollout) -> dict[str, Any]:
+        cfg = self.config
+        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        n = roll.num_steps
+        obs = self._tensor(roll.obs.reshape(n, -1))
+        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        lr = cfg.lr
+        if cfg.lr_decay and self.learn_total_steps:
+            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
+            lr = cfg.lr * max(0.0, 1.0 - done)
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+        logp_all = self.actor.log_probs(obs)
+        logp = logp_all.gather(1, actions[:, None])[:, 0]
+        pg = -(logp * self._tensor(adv[:, 0])).mean()
+        v = self.critic(obs)[:, 0]
+        vf = ((v - self._tensor(ret[:, 0])) ** 2).mean()
+        ent = categorical_entropy(logp_all).mean()
+        loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+        self.optim.step()
+        return {
+            "train/policy_loss": float(pg.detach()), "train/value_loss": float(vf.detach()),
+            "train/entropy": float(ent.detach()), "train/grad_norm": float(grad_norm),
+            "train/lr": lr, "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
+            "weight/original": 1.0,
+        }  # fmt: skip

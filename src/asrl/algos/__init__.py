@@ -42,4 +42,5 @@ METHODS: dict[str, MethodSpec] = {
 }
 
 __all__ = ["A2C", "A2CConfig", "ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec",
-           "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig", "load_checkpoint"]  # fmt: skip
+           "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig",
+           "load_checkpoint"]  # fmt: skip

@@ -22,15 +22,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
-from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from asrl import weights as weight_solvers
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
-from asrl.algos.trpo import SKIPPED, TRPOConfig, surrogate
-from asrl.nets import Actor, categorical_entropy, categorical_kl
+from asrl.algos.trpo import SKIPPED, TRPOConfig, search_step
+from asrl.nets import Actor, categorical_entropy
 from asrl.rollout import Rollout
 from asrl.trust_region import (
-    backtracking_line_search,
     conjugate_gradient,
     flat_grad,
     mlp_surrogate_gradients,
@@ -129,32 +127,8 @@ def asr_step(
     wt = torch.as_tensor(w, dtype=z.dtype, device=z.device)
     fullstep = (wt @ z * np.sqrt(2 * cfg.max_kl / dfd)).detach()
     adv_w = adv @ wt  # the weighted surrogate L'w = mean(ratio * A w)
-    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
-    theta_old = parameters_to_vector(params).detach()
-    with torch.no_grad():
-        base = float(surrogate(actor, obs, actions, logp_old, adv_w, cfg.ent_coef)[0])
-
-    def evaluate(frac: float) -> tuple[float, float]:
-        with torch.no_grad():
-            vector_to_parameters(theta_old + frac * fullstep, params)
-            gain, logp_new = surrogate(actor, obs, actions, logp_old, adv_w, cfg.ent_coef)
-            kl = categorical_kl(logp_all_old, logp_new).mean()
-        return float(gain) - base, float(kl)
-
-    ls = backtracking_line_search(
-        evaluate, cfg.max_kl, cfg.line_search_kl_factor, cfg.line_search_backtracks
-    )
-    if not ls.accepted:
-        with torch.no_grad():
-            vector_to_parameters(theta_old, params)
-    return {
-        **stats,
-        "train/kl": ls.kl if ls.accepted else 0.0,
-        "train/gain": ls.gain if ls.accepted else 0.0,
-        "train/step_frac": ls.step_frac,
-        "train/backtracks": float(ls.backtracks),
-        "train/skipped": 0.0 if ls.accepted else 1.0,
-    }, w
+    step = search_step(actor, params, fullstep, obs, actions, logp_all_old, adv_w, cfg)
+    return {**stats, **step}, w
 
 
 class ASR(OnPolicyAlgorithm):

@@ -148,8 +148,25 @@ def trust_region_step(
     if not np.isfinite(shs) or shs <= 0:
         return {**stats, **SKIPPED}
     fullstep = (s[0] * np.sqrt(2 * cfg.max_kl / shs)).detach()
+    return {**stats, **search_step(actor, params, fullstep, obs, actions, logp_all_old, adv, cfg)}
+
+
+def search_step(
+    actor: Actor,
+    params: list[torch.nn.Parameter],
+    fullstep: torch.Tensor,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    logp_all_old: torch.Tensor,
+    adv: torch.Tensor,
+    cfg: TRPOConfig,
+) -> dict[str, float]:
+    """Backtrack along ``fullstep`` on the surrogate of ``adv`` under the KL bound, in place;
+    the policy is restored when no step is accepted. Shared by TRPO and ASR."""
+    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
     theta_old = parameters_to_vector(params).detach()
-    base = float(gain0.detach())
+    with torch.no_grad():
+        base = float(surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)[0])
 
     def evaluate(frac: float) -> tuple[float, float]:
         with torch.no_grad():
@@ -165,7 +182,6 @@ def trust_region_step(
         with torch.no_grad():
             vector_to_parameters(theta_old, params)
     return {
-        **stats,
         "train/kl": ls.kl if ls.accepted else 0.0,
         "train/gain": ls.gain if ls.accepted else 0.0,
         "train/step_frac": ls.step_frac,

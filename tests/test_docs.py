@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 MODULES = ["asrl.envs.registry", "asrl.algos.trpo", "asrl.algos.asr", "asrl.algos.ppo",
-           "asrl.algos.a2c"]  # fmt: skip
+           "asrl.algos.a2c", "asrl.algos.ensemble"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODULES)

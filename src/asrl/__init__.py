@@ -9,6 +9,8 @@ from asrl.algos import (
     TRPO,
     A2CConfig,
     ASRConfig,
+    Ensemble,
+    EnsembleConfig,
     PPOConfig,
     TRPOConfig,
 )
@@ -18,6 +20,8 @@ __version__ = "0.1.0"
 __all__ = [
     "A2C",
     "A2CConfig",
+    "Ensemble",
+    "EnsembleConfig",
     "ASR",
     "ASRConfig",
     "LSRH",

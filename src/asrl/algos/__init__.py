@@ -8,6 +8,7 @@ from typing import Any
 from asrl.algos.a2c import A2C, A2CConfig
 from asrl.algos.asr import ASR, ASRConfig
 from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
+from asrl.algos.ensemble import Ensemble, EnsembleConfig
 from asrl.algos.ppo import PPO, PPOConfig
 from asrl.algos.trpo import LSRH, TRPO, TRPOConfig
 
@@ -36,11 +37,15 @@ METHODS: dict[str, MethodSpec] = {
     "lsrh": MethodSpec(LSRH),
     "ppo": MethodSpec(PPO),
     "a2c": MethodSpec(A2C),
+    "ensemble-linear": MethodSpec(Ensemble, {"vote": "linear"}),
+    "ensemble-majority": MethodSpec(Ensemble, {"vote": "majority"}),
+    "ensemble-rank": MethodSpec(Ensemble, {"vote": "rank"}),
     "asr-selection": MethodSpec(ASR, {"strategy": "selection"}),
     "asr-shrinking": MethodSpec(ASR, {"strategy": "shrinking"}),
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["A2C", "A2CConfig", "ASR", "ASRConfig", "LSRH", "METHODS", "MethodSpec",
+__all__ = ["A2C", "A2CConfig", "ASR", "ASRConfig", "Ensemble", "EnsembleConfig", "LSRH",
+           "METHODS", "MethodSpec",
            "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig",
            "load_checkpoint"]  # fmt: skip

@@ -55,7 +55,7 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     model.learn(job["steps"], callback=callback)
     wall = time.perf_counter() - t0
-    weights = [[row["step"]] + [row[f"weight/{n}"] for n in env.reward_names]
+    weights = [[row["step"]] + [row.get(f"weight/{n}", float("nan")) for n in env.reward_names]
                for row in model.logger.update_rows]  # fmt: skip
     return {**job, "lam": config.lam, "steps_to_threshold": hit[0] if hit else None,
             "final20": model.logger.recent_return(20), "wall_s": round(wall, 2),

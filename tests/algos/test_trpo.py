@@ -139,8 +139,8 @@ def test_config_validation_and_presets() -> None:
     assert TRPOConfig.preset("paper") == TRPOConfig()
 
 
-@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error without a GPU")
-def test_cuda_without_gpu_is_a_clear_error() -> None:
+def test_cuda_without_gpu_is_a_clear_error(monkeypatch) -> None:
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # as on a machine without one
     with pytest.raises(ValueError, match="cuda"):
         TRPO("CartPole", TRPOConfig(device="cuda"), seed=0)
 

@@ -104,14 +104,10 @@ class A2C(OnPolicyAlgorithm):
 
     def _build(self) -> None:
         self.actor, self.critic = self._make_nets()
-        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        params = self._joint_params()
         cfg = self.config
         self.optim = torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
         self.vf_optim = None
-
-    def _state_dicts(self) -> dict[str, Any]:
-        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
-                "optim": self.optim.state_dict()}  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
@@ -134,7 +130,7 @@ class A2C(OnPolicyAlgorithm):
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
-        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        params = self._joint_params()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
         self.optim.step()
         return {

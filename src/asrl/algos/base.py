@@ -275,12 +275,18 @@ class OnPolicyAlgorithm:
         return total / max(count, 1)
 
     # -- persistence -----------------------------------------------------------------------------
+    def _joint_params(self) -> list[torch.nn.Parameter]:
+        """Actor and critic parameters, for methods with one optimiser over both (PPO, A2C)."""
+        return [*self.actor.parameters(), *self.critic.parameters()]
+
     def _state_dicts(self) -> dict[str, Any]:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "vf_optim": self.vf_optim.state_dict(),
-        }
+        out = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict()}
+        if self.vf_optim is not None:  # TRPO-family: the critic's own optimiser
+            out["vf_optim"] = self.vf_optim.state_dict()
+        optim = getattr(self, "optim", None)
+        if optim is not None:  # PPO, A2C: one optimiser over actor and critic
+            out["optim"] = optim.state_dict()
+        return out
 
     def _extra_state(self) -> dict[str, Any]:
         """Method-specific counters to save (ASR: its degenerate-update count)."""

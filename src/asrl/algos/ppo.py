@@ -118,13 +118,9 @@ class PPO(OnPolicyAlgorithm):
 
     def _build(self) -> None:
         self.actor, self.critic = self._make_nets()
-        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        params = self._joint_params()
         self.optim = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
         self.vf_optim = None
-
-    def _state_dicts(self) -> dict[str, Any]:
-        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
-                "optim": self.optim.state_dict()}  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
@@ -137,7 +133,7 @@ class PPO(OnPolicyAlgorithm):
         )  # fmt: skip
         with torch.no_grad():
             logp_old = self.actor.log_probs(obs).gather(1, actions[:, None])[:, 0]
-        params = list(self.actor.parameters()) + list(self.critic.parameters())
+        params = self._joint_params()
         mb = n // cfg.minibatches
         sums = np.zeros(5)
         for _ in range(cfg.epochs):

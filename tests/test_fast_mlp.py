@@ -1,5 +1,7 @@
 """asrl.fast_mlp: numpy forward/backward against torch autograd, NumpyAdam against
-torch.optim.Adam, NumpyCriticTrainer against a torch minibatch loop."""
+torch.optim.Adam, NumpyRMSprop against torch.optim.RMSprop, clip_global_norm against
+clip_grad_norm_, NumpyCriticTrainer against a torch minibatch loop, NumpyJointOptimizer against
+a torch optimiser over two networks."""
 
 from __future__ import annotations
 
@@ -14,6 +16,10 @@ from torch import nn
 from asrl.fast_mlp import (
     NumpyAdam,
     NumpyCriticTrainer,
+    NumpyJointOptimizer,
+    NumpyRMSprop,
+    NumpyTwin,
+    clip_global_norm,
     mlp_backward,
     mlp_forward,
     tanh_mlp_layers,
@@ -312,3 +318,79 @@ def test_critic_trainer_pull_and_push() -> None:
     torch.testing.assert_close(val, expected, rtol=1e-6, atol=1e-6)
     # the numpy arrays are still the optimiser's parameters (pull/push work in place)
     assert trainer.optim.params[-2] is trainer.weights[-1]
+
+
+# --------------------------------------------------------------------------- RMSprop, clipping
+def test_numpy_rmsprop_equals_torch_rmsprop_with_changing_lr() -> None:
+    rng = np.random.default_rng(1)
+    shapes = [(5, 3), (3,)]
+    init = [rng.normal(size=s) for s in shapes]
+    arrays = [a.copy() for a in init]
+    tparams = [torch.tensor(a, dtype=F64, requires_grad=True) for a in init]
+    opt = NumpyRMSprop(arrays, lr=7e-4, alpha=0.99, eps=1e-5)
+    topt = torch.optim.RMSprop(tparams, lr=7e-4, alpha=0.99, eps=1e-5)
+    for step in range(10):
+        lr = 7e-4 * (1 - step / 10)  # a linear schedule, set before each step
+        opt.lr = lr
+        for group in topt.param_groups:
+            group["lr"] = lr
+        grads = [rng.normal(size=s) * 10.0 ** rng.integers(-3, 2) for s in shapes]
+        for tp, g in zip(tparams, grads, strict=True):
+            tp.grad = torch.from_numpy(g.copy())
+        topt.step()
+        opt.step(grads)
+        for a, tp in zip(arrays, tparams, strict=True):
+            np.testing.assert_allclose(a, tp.detach().numpy(), rtol=1e-12, atol=1e-14)
+    for s_, tp in zip(opt.s, tparams, strict=True):
+        np.testing.assert_allclose(s_, topt.state[tp]["square_avg"].numpy(), rtol=1e-12)
+    sd = opt.state_dict()
+    other = NumpyRMSprop([a.copy() for a in arrays], lr=1.0)
+    other.load_state_dict(sd)
+    assert other.t == 10 and all(np.array_equal(x, y) for x, y in zip(other.s, opt.s, strict=True))
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 100.0])
+def test_clip_global_norm_equals_torch(scale: float) -> None:
+    rng = np.random.default_rng(2)
+    grads = [rng.normal(size=(4, 3)) * scale, rng.normal(size=3) * scale]
+    tparams = [torch.zeros(g.shape, dtype=F64, requires_grad=True) for g in grads]
+    for tp, g in zip(tparams, grads, strict=True):
+        tp.grad = torch.from_numpy(g.copy())
+    ref_norm = float(torch.nn.utils.clip_grad_norm_(tparams, 0.5))
+    norm = clip_global_norm(grads, 0.5)
+    assert norm == pytest.approx(ref_norm, rel=1e-12)
+    for g, tp in zip(grads, tparams, strict=True):
+        np.testing.assert_allclose(g, tp.grad.numpy(), rtol=1e-12)
+    if scale == 1e-3:  # below the bound: untouched (torch's coefficient is clamped to 1)
+        assert norm < 0.5
+
+
+def test_joint_optimizer_equals_torch_over_two_networks() -> None:
+    nets = [random_tanh_mlp([3, 6, 2], seed=7), random_tanh_mlp([3, 5, 1], seed=8)]
+    ref = copy.deepcopy(nets)
+    twins = [NumpyTwin(tanh_mlp_layers(n)) for n in nets]
+    opt = NumpyJointOptimizer(twins, lambda ps: NumpyAdam(ps, 1e-2, eps=1e-5))
+    # the twins' weights are now views of one flat vector, with the values kept
+    assert all(np.shares_memory(w, opt.flat) for tw in twins for w in tw.weights)
+    np.testing.assert_array_equal(twins[0].weights[0], ref[0][0].weight.detach().numpy().T)
+    tparams = [p for n in ref for p in n.parameters()]
+    topt = torch.optim.Adam(tparams, lr=1e-2, eps=1e-5)
+    rng = np.random.default_rng(9)
+    for _ in range(5):
+        x = rng.normal(size=(11, 3))
+        c = [rng.normal(size=(11, 2)), rng.normal(size=(11, 1))]
+        grads = []
+        for tw, ci in zip(twins, c, strict=True):
+            _, hs = tw.forward(x)
+            grads.append(tw.backward(hs, x, ci))
+        norm = opt.step(grads, max_norm=0.5)
+        topt.zero_grad()
+        sum((n(torch.from_numpy(x)) * torch.from_numpy(ci)).sum()
+            for n, ci in zip(ref, c, strict=True)).backward()  # fmt: skip
+        ref_norm = float(torch.nn.utils.clip_grad_norm_(tparams, 0.5))
+        topt.step()
+        assert norm == pytest.approx(ref_norm, rel=1e-10)
+    opt.push()
+    for n, r in zip(nets, ref, strict=True):
+        for a, b in zip(n.parameters(), r.parameters(), strict=True):
+            np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=1e-12)

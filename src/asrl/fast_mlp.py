@@ -1,15 +1,18 @@
-"""Value regression for tanh MLPs in numpy: forward, backward and Adam without autograd.
+"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd.
 
 The critic's minibatch steps dominate a TRPO update on classic control (48 Adam steps per 1024
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
 dispatch and autograd bookkeeping; these few numpy calls take ~80 us
-(``benchmarks/throughput.py``). ``tests/test_fast_mlp.py`` checks the gradients against autograd
-and the optimiser against ``torch.optim.Adam``.
+(``benchmarks/throughput.py``). PPO and A2C take whole actor-critic steps here for the same
+reason (``asrl.pg_grads`` gives the loss gradients at the network outputs).
+``tests/test_fast_mlp.py`` checks the gradients against autograd and the optimisers against
+``torch.optim.Adam``, ``torch.optim.RMSprop`` and ``clip_grad_norm_``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -96,14 +99,148 @@ def tanh_mlp_layers(net: nn.Module) -> list[nn.Linear] | None:
     return linears
 
 
+class NumpyTwin:
+    """A numpy copy of a tanh MLP's Linear layers (W stored (in, out)), synced with torch.
+
+    ``params`` interleaves weights and biases in the order of ``module.parameters()``.
+    """
+
+    def __init__(self, layers: list[nn.Linear]) -> None:
+        self.layers = layers
+        self.weights = [lin.weight.detach().cpu().numpy().T.copy() for lin in layers]
+        self.biases = [lin.bias.detach().cpu().numpy().copy() for lin in layers]
+        self.params = _interleave(self.weights, self.biases)
+
+    def bind(self, flat: np.ndarray) -> None:
+        """Move the weights into ``flat`` (the order of ``params``, raveled) and use views of it."""
+        off = 0
+        views = []
+        for p in self.params:
+            v = flat[off : off + p.size].reshape(p.shape)
+            v[...] = p
+            views.append(v)
+            off += p.size
+        self.weights, self.biases = views[0::2], views[1::2]
+        self.params = views
+
+    def forward(self, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        return mlp_forward(self.weights, self.biases, x)
+
+    def backward(self, hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray) -> list[np.ndarray]:
+        """Gradients in the order of ``params``."""
+        gw, gb = mlp_backward(self.weights, hs, x, dout)
+        return _interleave(gw, gb)
+
+    def pull(self) -> None:
+        """Copy the torch weights in (after a load)."""
+        for w, b, lin in zip(self.weights, self.biases, self.layers, strict=True):
+            w[...] = lin.weight.detach().cpu().numpy().T
+            b[...] = lin.bias.detach().cpu().numpy()
+
+    def push(self) -> None:
+        """Copy the numpy weights out to torch."""
+        with torch.no_grad():
+            for w, b, lin in zip(self.weights, self.biases, self.layers, strict=True):
+                lin.weight.copy_(torch.from_numpy(w.T))
+                lin.bias.copy_(torch.from_numpy(b))
+
+
+class NumpyRMSprop:
+    """RMSprop with torch's update rule (no momentum, not centred), on numpy arrays in place.
+
+    ``s = alpha s + (1 - alpha) g^2``; ``p -= lr g / (sqrt(s) + eps)``; ``s`` starts at 0.
+    ``lr`` may be changed between steps (schedules).
+    """
+
+    def __init__(self, params: list[np.ndarray], lr: float, alpha: float = 0.99,
+                 eps: float = 1e-8) -> None:  # fmt: skip
+        self.params = params
+        self.lr, self.alpha, self.eps = lr, alpha, eps
+        self.s = [np.zeros_like(p) for p in params]
+        self.t = 0
+
+    def step(self, grads: list[np.ndarray]) -> None:
+        self.t += 1
+        a = self.alpha
+        for p, g, s in zip(self.params, grads, self.s, strict=True):
+            s *= a
+            s += (1.0 - a) * (g * g)
+            p -= self.lr * g / (np.sqrt(s) + self.eps)
+
+    def state_dict(self) -> dict[str, object]:
+        return {"t": self.t, "s": [torch.from_numpy(a.copy()) for a in self.s]}
+
+    def load_state_dict(self, sd: dict[str, object]) -> None:
+        self.t = int(sd["t"])  # type: ignore[call-overload]
+        src = sd["s"]
+        assert isinstance(src, list) and len(src) == len(self.s), "bad RMSprop state"
+        for a, x in zip(self.s, src, strict=True):
+            a[...] = x.numpy()
+
+
+def clip_global_norm(grads: list[np.ndarray], max_norm: float) -> float:
+    """Scale ``grads`` in place as ``torch.nn.utils.clip_grad_norm_``; returns the norm before.
+
+    coef = min(1, max_norm / (norm + 1e-6)), applied always (as torch does).
+    """
+    norm = float(np.sqrt(sum(float(np.vdot(g, g)) for g in grads)))
+    coef = min(1.0, max_norm / (norm + 1e-6))
+    if coef < 1.0:
+        for g in grads:
+            g *= coef
+    return norm
+
+
+class NumpyJointOptimizer:
+    """One optimiser over several ``NumpyTwin``s (PPO and A2C: actor and critic together).
+
+    The twins' weights live in one flat vector, so that clipping and the optimiser's update are
+    a few whole-vector operations. ``step`` takes the gradients of each twin, clips their global
+    norm and updates in place; ``push`` copies the weights to torch (once per update).
+    """
+
+    def __init__(self, twins: list[NumpyTwin], make_optim: Callable[[list[np.ndarray]], Any]):
+        self.twins = twins
+        params = [p for tw in twins for p in tw.params]
+        self.flat = np.empty(sum(p.size for p in params), dtype=params[0].dtype)
+        off = 0
+        for tw in twins:
+            size = sum(p.size for p in tw.params)
+            tw.bind(self.flat[off : off + size])
+            off += size
+        self.optim = make_optim([self.flat])
+
+    def step(self, grads: list[list[np.ndarray]], max_norm: float | None) -> float:
+        g = np.concatenate([x.ravel() for gs in grads for x in gs])
+        norm = clip_global_norm([g], max_norm) if max_norm is not None else float("nan")
+        self.optim.step([g])
+        return norm
+
+    def push(self) -> None:
+        for tw in self.twins:
+            tw.push()
+
+    def pull(self) -> None:
+        for tw in self.twins:
+            tw.pull()
+
+    def state_dict(self) -> dict[str, object]:
+        return self.optim.state_dict()  # type: ignore[no-any-return]
+
+    def load_state_dict(self, sd: dict[str, object]) -> None:
+        self.pull()
+        self.optim.load_state_dict(sd)
+
+
 class NumpyCriticTrainer:
     """Keeps a numpy copy of a tanh-MLP critic and its Adam state; syncs weights with torch."""
 
     def __init__(self, layers: list[nn.Linear], lr: float) -> None:
+        self.twin = NumpyTwin(layers)
         self.layers = layers
-        self.weights = [lin.weight.detach().cpu().numpy().T.copy() for lin in layers]
-        self.biases = [lin.bias.detach().cpu().numpy().copy() for lin in layers]
-        self.optim = NumpyAdam(_interleave(self.weights, self.biases), lr)
+        self.weights = self.twin.weights
+        self.biases = self.twin.biases
+        self.optim = NumpyAdam(self.twin.params, lr)
 
     def state_dict(self) -> dict[str, object]:
         return self.optim.state_dict()
@@ -114,15 +251,10 @@ class NumpyCriticTrainer:
 
     def pull(self) -> None:
         """Copy the torch weights in (after a load)."""
-        for w, b, lin in zip(self.weights, self.biases, self.layers, strict=True):
-            w[...] = lin.weight.detach().cpu().numpy().T
-            b[...] = lin.bias.detach().cpu().numpy()
+        self.twin.pull()
 
     def push(self) -> None:
-        with torch.no_grad():
-            for w, b, lin in zip(self.weights, self.biases, self.layers, strict=True):
-                lin.weight.copy_(torch.from_numpy(w.T))
-                lin.bias.copy_(torch.from_numpy(b))
+        self.twin.push()
 
     def fit(
         self, obs: np.ndarray, returns: np.ndarray, epochs: int, batch: int,
@@ -137,12 +269,11 @@ class NumpyCriticTrainer:
             for start in range(0, n - mb + 1, mb):
                 idx = perm[start : start + mb]
                 x, y = obs[idx], returns[idx]
-                out, hs = mlp_forward(self.weights, self.biases, x)
+                out, hs = self.twin.forward(x)
                 err = out - y
                 total += float(np.mean(err * err))
                 count += 1
-                gw, gb = mlp_backward(self.weights, hs, x, err * (2.0 / err.size))
-                self.optim.step(_interleave(gw, gb))
+                self.optim.step(self.twin.backward(hs, x, err * (2.0 / err.size)))
         self.push()
         return total / max(count, 1)
 

@@ -61,3 +61,22 @@ def test_a2c_resumes_exactly(tmp_path) -> None:
     resumed = A2C.load(tmp_path / "a.pt").learn(4000)
     for a, b in zip(whole.actor.parameters(), resumed.actor.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_numpy_update_equals_torch_update() -> None:
+    # the fast path (numpy: fast_mlp + pg_grads) against the autograd path, 20 updates
+    cfg = A2CConfig(num_envs=4)
+    fast = A2C("CartPole", cfg, seed=5)
+    ref = A2C("CartPole", cfg, seed=5)
+    assert type(fast.optim).__name__ == "NumpyJointOptimizer"
+    ref.optim = torch.optim.RMSprop(ref._joint_params(), lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+    fast.learn(400)
+    ref.learn(400)
+    start = A2C("CartPole", cfg, seed=5)._joint_params()
+    moved = 0.0
+    for a, b, c in zip(fast._joint_params(), ref._joint_params(), start, strict=True):
+        np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=2e-5)
+        moved = max(moved, float((a - c).detach().abs().max()))
+    assert moved > 1e-3
+    for row_f, row_r in zip(fast.logger.update_rows, ref.logger.update_rows, strict=True):
+        assert row_f["train/grad_norm"] == pytest.approx(row_r["train/grad_norm"], rel=1e-4)

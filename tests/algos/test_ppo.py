@@ -74,3 +74,25 @@ def test_ppo_config_errors() -> None:
         PPOConfig(batch_size=100, minibatches=3)
     with pytest.raises(ValueError, match="unknown preset 'tuned' for PPO; valid: paper"):
         PPOConfig.preset("tuned")
+
+
+def test_numpy_update_equals_torch_update() -> None:
+    # the fast path (numpy: fast_mlp + pg_grads) against the autograd path on the same rollout
+    cfg = PPOConfig(batch_size=512, num_envs=8)
+    fast = PPO("CartPole", cfg, seed=4)
+    ref = PPO("CartPole", cfg, seed=4)
+    assert type(fast.optim).__name__ == "NumpyJointOptimizer"
+    ref.optim = torch.optim.Adam(ref._joint_params(), lr=cfg.lr, eps=cfg.adam_eps)
+    fast.learn(512)
+    ref.learn(512)
+    assert fast.logger.episode_rows == ref.logger.episode_rows
+    moved = 0.0
+    for a, b, c in zip(fast._joint_params(), ref._joint_params(),
+                       PPO("CartPole", cfg, seed=4)._joint_params(), strict=True):  # fmt: skip
+        np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=2e-5)
+        moved = max(moved, float((a - c).detach().abs().max()))
+    assert moved > 1e-3  # 16 Adam steps really moved the weights
+    for key in ("train/policy_loss", "train/value_loss", "train/entropy", "train/clip_fraction"):
+        assert fast.logger.update_rows[0][key] == pytest.approx(
+            ref.logger.update_rows[0][key], rel=1e-3, abs=1e-5
+        )

@@ -6,6 +6,9 @@ which is the same sum, plus bootstrapping from V(final obs) at time limits); one
 (lr 7e-4 decaying linearly to 0 over the ``learn`` call, alpha 0.99, eps 1e-5) on
 mean(-log pi(a|s) A) + 0.5 mean((V - R)^2) - 0.01 entropy, gradient norm clipped to 0.5.
 
+For tanh MLPs on the CPU the step runs in numpy (``fast_mlp``, ``pg_grads``): the same loss,
+clipping and RMSprop as the torch path, without autograd's per-call cost.
+
 Deviations: separate actor and critic networks; torch's RMSProp puts eps outside the square root
 and starts its square average at 0 (TensorFlow's inside and at 1; SB3 offers a TF-like variant).
 """
@@ -20,7 +23,9 @@ import numpy as np
 import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.fast_mlp import NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import categorical_entropy
+from asrl.pg_grads import a2c_policy_grad
 from asrl.rollout import Rollout
 
 
@@ -104,38 +109,72 @@ class A2C(OnPolicyAlgorithm):
 
     def _build(self) -> None:
         self.actor, self.critic = self._make_nets()
-        params = self._joint_params()
         cfg = self.config
-        self.optim = torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+        self.optim = self._make_joint_optim(
+            lambda ps: NumpyRMSprop(ps, cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
+            lambda ps: torch.optim.RMSprop(ps, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
+        )
         self.vf_optim = None
 
-    def _update(self, roll: Rollout) -> dict[str, Any]:
+    def _lr(self, roll: Rollout) -> float:
         cfg = self.config
+        if cfg.lr_decay and self.learn_total_steps:
+            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
+            return cfg.lr * max(0.0, 1.0 - done)
+        return cfg.lr
+
+    def _update(self, roll: Rollout) -> dict[str, Any]:
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        lr = self._lr(roll)
+        if isinstance(self.optim, NumpyJointOptimizer):
+            st = self._step_numpy(roll, adv[:, 0], ret[:, 0], lr)
+        else:
+            st = self._step_torch(roll, adv[:, 0], ret[:, 0], lr)
+        st["train/lr"] = lr
+        st["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
+        st["weight/original"] = 1.0
+        return st
+
+    def _step_numpy(
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float
+    ) -> dict[str, Any]:
+        cfg = self.config
+        opt = self.optim
+        actor, critic = opt.twins
+        n = roll.num_steps
+        x = roll.obs.reshape(n, -1).astype(np.float32, copy=False)
+        logits, ha = actor.forward(x)
+        st, dlogits = a2c_policy_grad(logits, roll.actions.reshape(-1), adv.astype(np.float32),
+                                      cfg.ent_coef)  # fmt: skip
+        v, hc = critic.forward(x)
+        err = v[:, 0] - ret.astype(np.float32)
+        dv = (cfg.vf_coef * 2.0 / n) * err
+        opt.optim.lr = lr
+        grads = [actor.backward(ha, x, dlogits), critic.backward(hc, x, dv[:, None])]
+        grad_norm = opt.step(grads, cfg.max_grad_norm)
+        opt.push()
+        return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
+                "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip
+
+    def _step_torch(
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float
+    ) -> dict[str, Any]:
+        cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
         actions = self._tensor(roll.actions.reshape(-1), torch.int64)
-        lr = cfg.lr
-        if cfg.lr_decay and self.learn_total_steps:
-            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
-            lr = cfg.lr * max(0.0, 1.0 - done)
         for group in self.optim.param_groups:
             group["lr"] = lr
         logp_all = self.actor.log_probs(obs)
         logp = logp_all.gather(1, actions[:, None])[:, 0]
-        pg = -(logp * self._tensor(adv[:, 0])).mean()
+        pg = -(logp * self._tensor(adv)).mean()
         v = self.critic(obs)[:, 0]
-        vf = ((v - self._tensor(ret[:, 0])) ** 2).mean()
+        vf = ((v - self._tensor(ret)) ** 2).mean()
         ent = categorical_entropy(logp_all).mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
-        params = self._joint_params()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)
         self.optim.step()
-        return {
-            "train/policy_loss": float(pg.detach()), "train/value_loss": float(vf.detach()),
-            "train/entropy": float(ent.detach()), "train/grad_norm": float(grad_norm),
-            "train/lr": lr, "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
-            "weight/original": 1.0,
-        }  # fmt: skip
+        return {"train/policy_loss": float(pg.detach()), "train/value_loss": float(vf.detach()),
+                "train/entropy": float(ent.detach()), "train/grad_norm": float(grad_norm)}  # fmt: skip

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from asrl.envs.core import MultiRewardVecEnv
-from asrl.fast_mlp import NumpyCriticTrainer, tanh_mlp_layers
+from asrl.fast_mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin, tanh_mlp_layers
 from asrl.logger import Logger
 from asrl.nets import Actor, Critic, NetSpec, gumbel_sample
 from asrl.rollout import Rollout, collect, gae, next_state_values
@@ -274,10 +274,29 @@ class OnPolicyAlgorithm:
                 count += 1
         return total / max(count, 1)
 
-    # -- persistence -----------------------------------------------------------------------------
     def _joint_params(self) -> list[torch.nn.Parameter]:
         """Actor and critic parameters, for methods with one optimiser over both (PPO, A2C)."""
         return [*self.actor.parameters(), *self.critic.parameters()]
+
+    def _make_joint_optim(
+        self, numpy_optim: Callable[[list[np.ndarray]], Any],
+        torch_optim: Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer],
+    ) -> Any:  # fmt: skip
+        """One optimiser over actor and critic: numpy (``fast_mlp``) for tanh MLPs on the CPU,
+        else torch."""
+        if self.device.type == "cpu":
+            layers = [tanh_mlp_layers(net.net) for net in (self.actor, self.critic)]
+            if all(lay is not None for lay in layers):
+                twins = [NumpyTwin(lay) for lay in layers if lay is not None]
+                return NumpyJointOptimizer(twins, numpy_optim)
+        return torch_optim(self._joint_params())
+
+    def _optim_format(self) -> str:
+        numpy_types = (NumpyCriticTrainer, NumpyJointOptimizer)
+        used = [o for o in (self.vf_optim, getattr(self, "optim", None)) if o is not None]
+        return "numpy" if any(isinstance(o, numpy_types) for o in used) else "torch"
+
+    # -- persistence -----------------------------------------------------------------------------
 
     def _state_dicts(self) -> dict[str, Any]:
         out = {"actor": self.actor.state_dict(), "critic": self.critic.state_dict()}
@@ -314,7 +333,7 @@ class OnPolicyAlgorithm:
             "num_updates": self.num_updates,
             "num_episodes": self.logger.num_episodes,
             "state": self._state_dicts(),
-            "optim_format": "numpy" if isinstance(self.vf_optim, NumpyCriticTrainer) else "torch",
+            "optim_format": self._optim_format(),
             "rng": {"action": self.action_rng.bit_generator.state,
                     "shuffle": self.shuffle_rng.bit_generator.state},  # fmt: skip
             "obs": None if self._obs is None else torch.from_numpy(np.array(self._obs)),
@@ -357,19 +376,19 @@ class OnPolicyAlgorithm:
 
     def _restore(self, payload: dict[str, Any]) -> None:
         state = dict(payload["state"])
-        optim_sd = state.pop("vf_optim", None)
+        optim_sds = {k: state.pop(k) for k in ("vf_optim", "optim") if k in state}
         for key, sd in state.items():
             getattr(self, key).load_state_dict(sd)
-        mine = "numpy" if isinstance(self.vf_optim, NumpyCriticTrainer) else "torch"
-        if optim_sd is None:
-            pass
-        elif payload.get("optim_format", mine) == mine:
-            self.vf_optim.load_state_dict(optim_sd)
-        else:  # saved on another device: the critic's Adam moments start afresh
-            warnings.warn("critic optimiser state saved on another device; restarting it",
-                          stacklevel=3)  # fmt: skip
-            if isinstance(self.vf_optim, NumpyCriticTrainer):
-                self.vf_optim.pull()
+        same_format = payload.get("optim_format", self._optim_format()) == self._optim_format()
+        for key, sd in optim_sds.items():
+            optim = getattr(self, key)
+            if same_format:
+                optim.load_state_dict(sd)
+                continue
+            # saved on another device: the optimiser's moments start afresh
+            warnings.warn(f"{key} state saved on another device; restarting it", stacklevel=3)
+            if hasattr(optim, "pull"):
+                optim.pull()
         self.num_timesteps = int(payload["num_timesteps"])
         self.num_updates = int(payload["num_updates"])
         self.logger.resume(int(payload.get("num_episodes", 0)))

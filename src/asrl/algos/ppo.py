@@ -5,6 +5,9 @@ Per update: GAE(gamma 0.99, lambda 0.95) advantages of column 0; ``epochs`` pass
 the entropy bonus, one Adam step (eps 1e-5) after clipping the global gradient norm to 0.5.
 Advantages are standardised per minibatch, as ``ppo2`` does.
 
+For tanh MLPs on the CPU the minibatch steps run in numpy (``fast_mlp``, ``pg_grads``): the
+same losses, gradients, clipping and Adam as the torch path, without autograd's per-call cost.
+
 Deviation: separate actor and critic networks (2 x 64 tanh each, as SB3's PPO); Baselines'
 ``ppo2`` shares the MLP trunk between them for classic control.
 """
@@ -19,7 +22,9 @@ import numpy as np
 import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.fast_mlp import NumpyAdam, NumpyJointOptimizer
 from asrl.nets import categorical_entropy
+from asrl.pg_grads import log_softmax, ppo_policy_grad, ppo_value_grad
 from asrl.rollout import Rollout
 
 
@@ -118,19 +123,68 @@ class PPO(OnPolicyAlgorithm):
 
     def _build(self) -> None:
         self.actor, self.critic = self._make_nets()
-        params = self._joint_params()
-        self.optim = torch.optim.Adam(params, lr=self.config.lr, eps=self.config.adam_eps)
+        cfg = self.config
+        self.optim = self._make_joint_optim(
+            lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
+            lambda ps: torch.optim.Adam(ps, lr=cfg.lr, eps=cfg.adam_eps),
+        )
         self.vf_optim = None
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
-        cfg = self.config
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        if isinstance(self.optim, NumpyJointOptimizer):
+            means = self._epochs_numpy(roll, adv[:, 0], ret[:, 0], values[:, 0])
+        else:
+            means = self._epochs_torch(roll, adv[:, 0], ret[:, 0], values[:, 0])
+        return {
+            "train/policy_loss": means[0], "train/value_loss": means[1],
+            "train/entropy": means[2], "train/kl": means[3], "train/clip_fraction": means[4],
+            "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
+            "weight/original": 1.0,
+        }  # fmt: skip
+
+    def _epochs_numpy(
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, old_v: np.ndarray
+    ) -> np.ndarray:
+        cfg = self.config
+        opt = self.optim
+        actor, critic = opt.twins
+        n = roll.num_steps
+        obs = roll.obs.reshape(n, -1).astype(np.float32, copy=False)
+        actions = roll.actions.reshape(-1)
+        adv, ret, old_v = (x.astype(np.float32) for x in (adv, ret, old_v))
+        logp_old = log_softmax(actor.forward(obs)[0])[np.arange(n), actions]
+        mb = n // cfg.minibatches
+        vclip = cfg.clip if cfg.clip_value else None
+        sums = np.zeros(5)
+        for _ in range(cfg.epochs):
+            perm = self.shuffle_rng.permutation(n)
+            for start in range(0, n, mb):
+                idx = perm[start : start + mb]
+                x = obs[idx]
+                a = adv[idx]
+                a = a - a.mean()
+                a /= np.sqrt(np.dot(a, a) / (a.size - 1)) + 1e-8  # torch's std: unbiased
+                logits, ha = actor.forward(x)
+                st, dlogits = ppo_policy_grad(logits, actions[idx], logp_old[idx], a, cfg.clip,
+                                              cfg.ent_coef)  # fmt: skip
+                v, hc = critic.forward(x)
+                vf, dv = ppo_value_grad(v[:, 0], old_v[idx], ret[idx], vclip)
+                grads = [actor.backward(ha, x, dlogits),
+                         critic.backward(hc, x, (cfg.vf_coef * dv)[:, None])]  # fmt: skip
+                opt.step(grads, cfg.max_grad_norm)
+                sums += [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
+        opt.push()
+        return sums / (cfg.epochs * cfg.minibatches)
+
+    def _epochs_torch(
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, values: np.ndarray
+    ) -> np.ndarray:
+        cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
         actions = self._tensor(roll.actions.reshape(-1), torch.int64)
-        adv_t, ret_t, old_v = self._tensor(adv[:, 0]), self._tensor(ret[:, 0]), self._tensor(
-            values[:, 0]
-        )  # fmt: skip
+        adv_t, ret_t, old_v = self._tensor(adv), self._tensor(ret), self._tensor(values)
         with torch.no_grad():
             logp_old = self.actor.log_probs(obs).gather(1, actions[:, None])[:, 0]
         params = self._joint_params()
@@ -157,10 +211,4 @@ class PPO(OnPolicyAlgorithm):
                 torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optim.step()
                 sums += [float(x.detach()) for x in (pg, vf, ent, kl, clipfrac)]
-        means = sums / (cfg.epochs * cfg.minibatches)
-        return {
-            "train/policy_loss": means[0], "train/value_loss": means[1],
-            "train/entropy": means[2], "train/kl": means[3], "train/clip_fraction": means[4],
-            "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
-            "weight/original": 1.0,
-        }  # fmt: skip
+        return sums / (cfg.epochs * cfg.minibatches)

@@ -2,12 +2,14 @@
 
 from asrl.algos import (
     A2C,
+    ACER,
     ASR,
     LSRH,
     METHODS,
     PPO,
     TRPO,
     A2CConfig,
+    ACERConfig,
     ASRConfig,
     Ensemble,
     EnsembleConfig,
@@ -20,6 +22,8 @@ __version__ = "0.1.0"
 __all__ = [
     "A2C",
     "A2CConfig",
+    "ACER",
+    "ACERConfig",
     "Ensemble",
     "EnsembleConfig",
     "ASR",

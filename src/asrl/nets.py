@@ -19,8 +19,13 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
 def _linear(in_dim: int, out_dim: int, gain: float, gen: torch.Generator) -> nn.Linear:
-    """A Linear layer initialised only from ``gen`` (skip_init: the global RNG is not drawn)."""
-    layer = torch.nn.utils.skip_init(nn.Linear, in_dim, out_dim)
+    """A Linear layer initialised only from ``gen``.
+
+    torch's default initialisation runs inside ``fork_rng``, so the global RNG is left as it was
+    (``skip_init`` would do the same but costs ~0.7 s on first use, in torch's meta-tensor path).
+    """
+    with torch.random.fork_rng(devices=[]):
+        layer = nn.Linear(in_dim, out_dim)
     nn.init.orthogonal_(layer.weight, gain=gain, generator=gen)
     nn.init.zeros_(layer.bias)
     return layer

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from asrl.algos.a2c import A2C, A2CConfig
+from asrl.algos.acer import ACER, ACERConfig
 from asrl.algos.asr import ASR, ASRConfig
 from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
 from asrl.algos.ensemble import Ensemble, EnsembleConfig
@@ -37,6 +38,7 @@ METHODS: dict[str, MethodSpec] = {
     "lsrh": MethodSpec(LSRH),
     "ppo": MethodSpec(PPO),
     "a2c": MethodSpec(A2C),
+    "acer": MethodSpec(ACER),
     "ensemble-linear": MethodSpec(Ensemble, {"vote": "linear"}),
     "ensemble-majority": MethodSpec(Ensemble, {"vote": "majority"}),
     "ensemble-rank": MethodSpec(Ensemble, {"vote": "rank"}),
@@ -45,7 +47,7 @@ METHODS: dict[str, MethodSpec] = {
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["A2C", "A2CConfig", "ASR", "ASRConfig", "Ensemble", "EnsembleConfig", "LSRH",
+__all__ = ["A2C", "A2CConfig", "ACER", "ACERConfig", "ASR", "ASRConfig", "Ensemble", "EnsembleConfig", "LSRH",
            "METHODS", "MethodSpec",
            "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig",
            "load_checkpoint"]  # fmt: skip

@@ -1,0 +1,317 @@
+"""ACER (Wang et al. 2017, discrete actions) on the original reward, with Baselines' ``acer`` defaults.
+
+Per on-policy rollout of ``n_steps`` (20) steps of every env: the segment goes into a replay
+buffer with the behaviour policy mu(.|s) it was sampled from; one training step on it, then
+Poisson(``replay_ratio``) (4) steps on segments drawn from the buffer once it holds
+``replay_start`` transitions. Each training step, on a (T, N) batch:
+
+- Retrace targets (``retrace_targets``): Q_ret_t = r_t + gamma Q_ret'_{t+1}, with
+  Q_ret'_{t+1} = rhobar_{t+1} (Q_ret_{t+1} - Q(s_{t+1}, a_{t+1})) + V(s_{t+1}), rhobar = min(1, pi/mu),
+  bootstrapped from V(s_T) = sum_a pi Q at the end of the segment, 0 at a termination and
+  V(final obs) at a time limit;
+- truncated importance sampling with bias correction (``acer_policy_loss``):
+  -E[min(c, rho_a) (Q_ret - V) log pi(a|s)] - E[sum_b [1 - c/rho_b]_+ pi(b) (Q(s,b) - V) log pi(b|s)];
+- the efficient trust region (``trust_region_projection``): the gradient g of the policy objective
+  (with the entropy bonus) with respect to the distribution pi(.|s) is projected row by row onto
+  {z : k.z <= delta}, k = grad of KL(pi_avg || pi) = -pi_avg / pi, with pi_avg an average policy
+  network (Polyak, alpha 0.99), and the projected gradient is back-propagated into the actor;
+- Q regression 0.5 E[(Q_ret - Q(s,a))^2] with weight ``q_coef``, one RMSprop step (lr 7e-4
+  decaying linearly to 0, alpha 0.99, eps 1e-5) after clipping the global gradient norm to 10.
+
+Deviations: separate actor and Q networks (Baselines shares the trunk); buffer size and replay
+start are counted in transitions over all envs (Baselines counts per env column, so with 16 envs
+its buffer holds 16 times as many); a time limit bootstraps from V(final obs).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from asrl.algos.base import OnPolicyAlgorithm
+from asrl.nets import Actor
+from asrl.replay import Trajectories, TrajectoryBuffer
+from asrl.rollout import Rollout
+
+EPS = 1e-6  # Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (f + eps)
+
+
+@dataclass(frozen=True)
+class ACERConfig:
+    """ACER hyperparameters; defaults are the ``paper`` preset (Baselines ``acer``)."""
+
+    n_steps: int = 20
+    """Steps per env per segment (Baselines ``nsteps``)."""
+    num_envs: int = 16
+    """Envs stepped together."""
+    gamma: float = 0.99
+    """Discount (Baselines ``gamma``)."""
+    lr: float = 7e-4
+    """RMSprop learning rate at the start (Baselines ``lr``)."""
+    lr_decay: bool = True
+    """Decay the learning rate linearly to 0 over the learn call (Baselines ``lrschedule``)."""
+    alpha: float = 0.99
+    """RMSprop decay (Baselines ``rprop_alpha``)."""
+    eps: float = 1e-5
+    """RMSprop epsilon (Baselines ``rprop_epsilon``)."""
+    replay_ratio: float = 4.0
+    """Mean of the Poisson number of replay steps per on-policy step (Baselines)."""
+    buffer_size: int = 50_000
+    """Transitions kept for replay, over all envs."""
+    replay_start: int = 10_000
+    """Transitions in the buffer before replay begins."""
+    c: float = 10.0
+    """Importance weight truncation (Baselines ``c``)."""
+    trust_region: bool = True
+    """Project the policy gradient onto the KL trust region (Baselines ``trust_region``)."""
+    delta: float = 1.0
+    """Trust-region bound (Baselines ``delta``)."""
+    polyak: float = 0.99
+    """Decay of the average policy network (Baselines ``alpha``)."""
+    q_coef: float = 0.5
+    """Q loss weight (Baselines ``q_coef``)."""
+    ent_coef: float = 0.01
+    """Entropy bonus (Baselines ``ent_coef``)."""
+    max_grad_norm: float = 10.0
+    """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layers of actor and Q network."""
+    activation: str = "tanh"
+    """Hidden activation."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``auto``."""
+
+    @property
+    def batch_size(self) -> int:
+        """Derived: n_steps per env times num_envs."""
+        return self.n_steps * self.num_envs
+
+    def __post_init__(self) -> None:
+        for name in ("n_steps", "num_envs", "lr", "alpha", "eps", "buffer_size", "c", "delta",
+                     "max_grad_norm"):  # fmt: skip
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ACERConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.replay_ratio >= 0 or not self.replay_start >= 0:
+            raise ValueError("ACERConfig.replay_ratio and replay_start must be >= 0")
+        if not 0 <= self.polyak < 1:
+            raise ValueError(f"ACERConfig.polyak must be in [0, 1), got {self.polyak!r}")
+        if self.buffer_size < self.batch_size:
+            raise ValueError(
+                f"ACERConfig.buffer_size {self.buffer_size} holds less than one segment of "
+                f"n_steps x num_envs = {self.batch_size} transitions"
+            )
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> ACERConfig:
+        """``paper``: Baselines ``acer``'s defaults (the only preset)."""
+        if name != "paper":
+            raise ValueError(f"unknown preset {name!r} for ACER; valid: paper")
+        return dataclasses.replace(cls(), **overrides)
+
+
+# --------------------------------------------------------------------------- the math
+def retrace_targets(
+    rewards: torch.Tensor, q_taken: torch.Tensor, values: torch.Tensor, rho_bar: torch.Tensor,
+    done: torch.Tensor, boot: torch.Tensor, last_values: torch.Tensor, gamma: float,
+) -> torch.Tensor:  # fmt: skip
+    """Retrace Q targets (Munos et al. 2016, as ACER's eq. 5), (T, N) inputs.
+
+    ``q_taken`` = Q(s_t, a_t), ``values`` = V(s_t), ``rho_bar`` = min(1, pi/mu)(a_t|s_t);
+    where ``done[t]`` the target bootstraps from ``boot[t]`` (0 at a termination, V(final obs) at
+    a time limit) instead of the next step's; ``last_values`` (N,) = V(s_T).
+    """
+    out = torch.empty_like(rewards)
+    nxt = last_values
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        nxt = torch.where(done[t], boot[t], nxt)
+        out[t] = rewards[t] + gamma * nxt
+        nxt = rho_bar[t] * (out[t] - q_taken[t]) + values[t]
+    return out
+
+
+def trust_region_projection(
+    g: torch.Tensor, k: torch.Tensor, delta: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Row-wise argmin_z 0.5 ||z - g||^2 subject to k.z <= delta (ACER's eq. 13), closed form:
+    z = g - max(0, (k.g - delta) / ||k||^2) k. Returns z and the multipliers max(0, ...)."""
+    kg = (k * g).sum(-1)
+    kk = (k * k).sum(-1).clamp_min(1e-30)
+    adj = torch.clamp((kg - delta) / kk, min=0.0)
+    return g - adj[:, None] * k, adj
+
+
+def acer_policy_loss(
+    probs: torch.Tensor, actions: torch.Tensor, q: torch.Tensor, values: torch.Tensor,
+    q_ret: torch.Tensor, mu: torch.Tensor, c: float,
+) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """ACER's policy loss as a function of the distribution ``probs`` = pi(.|s) (B, A).
+
+    Truncated importance sampling of the Retrace advantage plus the bias correction over all
+    actions (ACER's eq. 9); every weight is held constant (no gradient), as Baselines. ``q``
+    (B, A) and ``values`` (B,) are the critic's Q(s, .) and sum_a pi Q. Returns the loss and the
+    importance ratios pi/mu (B, A).
+    """
+    log_f = torch.log(probs + EPS)
+    with torch.no_grad():
+        rho = probs / mu
+        rho_a = rho.gather(1, actions[:, None])[:, 0]
+        w_f = (q_ret - values) * torch.clamp(rho_a, max=c)
+        w_bc = (q - values[:, None]) * torch.relu(1.0 - c / (rho + EPS)) * probs
+    gain_f = log_f.gather(1, actions[:, None])[:, 0] * w_f
+    gain_bc = (log_f * w_bc).sum(-1)
+    return -(gain_f.mean() + gain_bc.mean()), rho
+
+
+def categorical_entropy_probs(probs: torch.Tensor) -> torch.Tensor:
+    """-sum p log(p + eps) per row (Baselines ``cat_entropy_softmax``)."""
+    return -(probs * torch.log(probs + EPS)).sum(-1)
+
+
+# --------------------------------------------------------------------------- the method
+class ACER(OnPolicyAlgorithm):
+    """ACER on the original reward (column 0).
+
+    Example:
+        >>> from asrl import ACER, ACERConfig
+        >>> ACER("CartPole", ACERConfig(replay_start=640), seed=0).learn(1280).num_updates
+        4
+    """
+
+    config_cls: ClassVar[type] = ACERConfig
+    method: ClassVar[str] = "acer"
+    config: ACERConfig
+    steps_per_env_fixed: ClassVar[bool] = True
+
+    @property
+    def n_steps(self) -> int:
+        return self.config.n_steps
+
+    def _num_heads(self) -> int:
+        return int(self.env.single_action_space.n)  # Q(s, a) for every action
+
+    def _build(self) -> None:
+        cfg = self.config
+        self.actor, self.critic = self._make_nets()  # the critic's heads are Q(s, a), one per a
+        self.avg_actor: Actor = copy.deepcopy(self.actor).requires_grad_(False)
+        self.optim = torch.optim.RMSprop(self._joint_params(), lr=cfg.lr, alpha=cfg.alpha,
+                                         eps=cfg.eps)  # fmt: skip
+        self.vf_optim = None
+        slots = cfg.buffer_size // (cfg.n_steps * self.env.num_envs)
+        self.buffer = TrajectoryBuffer(max(slots, 1), cfg.n_steps, self.env.num_envs)
+
+    def _state_dicts(self) -> dict[str, Any]:
+        out = super()._state_dicts()
+        out["avg_actor"] = self.avg_actor.state_dict()
+        return out
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {"buffer": self.buffer.state_dict()}
+
+    def _load_extra_state(self, extra: dict[str, Any]) -> None:
+        if "buffer" in extra:
+            self.buffer.load_state_dict(extra["buffer"])
+
+    def _lr(self, roll: Rollout) -> float:
+        cfg = self.config
+        if cfg.lr_decay and self.learn_total_steps:
+            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
+            return cfg.lr * max(0.0, 1.0 - done)
+        return cfg.lr
+
+    def _update(self, roll: Rollout) -> dict[str, Any]:
+        cfg = self.config
+        t, n = roll.actions.shape
+        with torch.no_grad():
+            x = self._tensor(roll.obs.reshape(t * n, -1))
+            mu = torch.softmax(self.actor(x), -1).cpu().numpy().reshape(t, n, -1)
+        tr = Trajectories(
+            obs=np.concatenate([roll.obs, roll.last_obs[None].astype(roll.obs.dtype)]),
+            actions=roll.actions, rewards=roll.rewards[..., 0], terminated=roll.terminated,
+            truncated=roll.truncated, mu=mu, final_obs=dict(roll.final_obs),
+        )  # fmt: skip
+        self.buffer.put(tr)
+        lr = self._lr(roll)
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+        stats = self._train(tr)
+        replays = 0
+        if cfg.replay_ratio > 0 and len(self.buffer) >= cfg.replay_start:
+            replays = int(self.shuffle_rng.poisson(cfg.replay_ratio))
+            for _ in range(replays):
+                self._train(self.buffer.sample(self.shuffle_rng))
+        stats["train/replay_steps"] = replays
+        stats["train/buffer"] = len(self.buffer)
+        stats["train/lr"] = lr
+        stats["weight/original"] = 1.0
+        return stats
+
+    def _train(self, tr: Trajectories) -> dict[str, Any]:
+        """One ACER step on a (T, N) batch of segments."""
+        cfg = self.config
+        t, n = tr.shape
+        b = t * n
+        keys = list(tr.final_obs)
+        x = tr.obs.reshape((t + 1) * n, -1)
+        if keys:
+            x = np.concatenate([x, np.stack([tr.final_obs[k] for k in keys]).reshape(len(keys), -1)])
+        x_t = self._tensor(x)
+        actions = self._tensor(tr.actions.reshape(-1), torch.int64)
+        probs = torch.softmax(self.actor(x_t[:b]), -1)  # pi(.|s_t), with gradient
+        q_all = self.critic(x_t)
+        q = q_all[:b]
+        with torch.no_grad():
+            pi_rest = torch.softmax(self.actor(x_t[b:]), -1)
+            v_rest = (pi_rest * q_all[b:]).sum(-1)
+            v = (probs * q).sum(-1)
+            last_v = v_rest[:n]
+            term = self._tensor(tr.terminated, torch.bool)
+            trunc = self._tensor(tr.truncated, torch.bool)
+            boot = torch.zeros((t, n), device=self.device)  # 0 at terminations
+            if cfg.bootstrap_truncated:
+                for j, (ti, ni) in enumerate(keys):
+                    if not tr.terminated[ti, ni]:
+                        boot[ti, ni] = v_rest[n + j]
+            mu = self._tensor(tr.mu.reshape(b, -1))
+            rho_a = (probs / mu).gather(1, actions[:, None])[:, 0]
+            q_a = q.gather(1, actions[:, None])[:, 0]
+            q_ret = retrace_targets(
+                self._tensor(tr.rewards), q_a.reshape(t, n), v.reshape(t, n),
+                torch.clamp(rho_a, max=1.0).reshape(t, n), term | trunc, boot, last_v, cfg.gamma,
+            ).reshape(b)  # fmt: skip
+            f_avg = torch.softmax(self.avg_actor(x_t[:b]), -1)
+        loss_pi, rho = acer_policy_loss(probs, actions, q.detach(), v, q_ret, mu, cfg.c)
+        entropy = categorical_entropy_probs(probs).mean()
+        q_taken = q.gather(1, actions[:, None])[:, 0]
+        loss_q = 0.5 * ((q_ret - q_taken) ** 2).mean()
+        objective = loss_pi - cfg.ent_coef * entropy
+        self.optim.zero_grad(set_to_none=True)
+        adj_mean = 0.0
+        if cfg.trust_region:
+            # g: ascent direction of the objective in the space of distributions, per row
+            (g,) = torch.autograd.grad(-objective * b, probs, retain_graph=True)
+            k = -f_avg / (probs.detach() + EPS)
+            g, adj = trust_region_projection(g, k, cfg.delta)
+            adj_mean = float(adj.mean())
+            torch.autograd.backward([probs, cfg.q_coef * loss_q], [-g / b, None])
+        else:
+            (objective + cfg.q_coef * loss_q).backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)
+        self.optim.step()
+        with torch.no_grad():
+            for pa, p in zip(self.avg_actor.parameters(), self.actor.parameters(), strict=True):
+                pa.mul_(cfg.polyak).add_(p, alpha=1.0 - cfg.polyak)
+        var = float(q_ret.var())
+        ev = float("nan") if var == 0 else 1.0 - float((q_ret - q_taken.detach()).var()) / var
+        return {
+            "train/policy_loss": float(loss_pi.detach()), "train/q_loss": float(loss_q.detach()),
+            "train/entropy": float(entropy.detach()), "train/grad_norm": float(grad_norm),
+            "train/trust_region_adj": adj_mean, "train/mean_rho": float(rho.mean()),
+            "train/explained_variance": ev,
+        }  # fmt: skip

@@ -57,7 +57,8 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     weights = [[row["step"]] + [row.get(f"weight/{n}", float("nan")) for n in env.reward_names]
                for row in model.logger.update_rows]  # fmt: skip
-    return {**job, "lam": config.lam, "steps_to_threshold": hit[0] if hit else None,
+    lam = getattr(config, "lam", None)
+    return {**job, "lam": lam, "steps_to_threshold": hit[0] if hit else None,
             "final20": model.logger.recent_return(20), "wall_s": round(wall, 2),
             "steps_per_s": round(model.num_timesteps / wall), "reward_names": env.reward_names,
             "weights": weights}  # fmt: skip
@@ -115,12 +116,12 @@ def print_tables(args: argparse.Namespace, rows: list[dict[str, Any]], summary: 
           f"{'steps to thr':>13} {'final20':>8} {'steps/s':>8}")  # fmt: skip
     for r in rows:
         hit = "never" if r["steps_to_threshold"] is None else f"{r['steps_to_threshold']:,}"
-        print(f"{r['method']:<14} {r['preset']:<6} {r['lam']:>5} {r['scale']:>6} {r['seed']:>4} "
+        print(f"{r['method']:<14} {r['preset']:<6} {r['lam']!s:>5} {r['scale']:>6} {r['seed']:>4} "
               f"{hit:>13} {r['final20']:>8.1f} {r['steps_per_s']:>8,}")  # fmt: skip
     print("\nsummary (steps to threshold per seed; None = never within the budget)")
     for s in summary:
         hits = ", ".join("never" if h is None else f"{h // 1000}k" for h in s["steps_to_threshold"])
-        print(f"{s['method']:<14} {s['preset']:<6} lam {s['lam']:<5} scale {s['scale']!s:<6} "
+        print(f"{s['method']:<14} {s['preset']:<6} lam {s['lam']!s:<5} scale {s['scale']!s:<6} "
               f"reached {s['reached']}  [{hits}]  final20 {s['mean_final20']:.1f} "
               f"± {s['std_final20']:.1f}")  # fmt: skip
 

@@ -53,7 +53,11 @@ def test_log_softmax_and_entropy_gradient() -> None:
 @pytest.mark.parametrize(("seed", "ent_coef"), [(0, 0.0), (1, 0.01), (2, 0.5)])
 def test_ppo_policy_grad_equals_autograd(seed: int, ent_coef: float) -> None:
     logits, actions, logp_old, adv = _batch(seed)
-    act_t, old_t, adv_t = torch.from_numpy(actions), torch.from_numpy(logp_old), torch.from_numpy(adv)
+    act_t, old_t, adv_t = (
+        torch.from_numpy(actions),
+        torch.from_numpy(logp_old),
+        torch.from_numpy(adv),
+    )
 
     def loss_fn(z: torch.Tensor) -> torch.Tensor:
         lp = torch.log_softmax(z, -1)
@@ -85,7 +89,9 @@ def test_ppo_policy_grad_at_ties_and_bounds() -> None:
 
     def loss_fn(z: torch.Tensor) -> torch.Tensor:
         logp_t = torch.log_softmax(z, -1).gather(1, act_t[:, None])[:, 0]
-        return clipped_surrogate_loss(logp_t, torch.from_numpy(logp_old), torch.from_numpy(adv), 0.2)[0]
+        return clipped_surrogate_loss(
+            logp_t, torch.from_numpy(logp_old), torch.from_numpy(adv), 0.2
+        )[0]
 
     ref_loss, ref_grad = _torch_logits_grad(logits, loss_fn)
     assert stats["policy_loss"] == pytest.approx(ref_loss, rel=1e-12)

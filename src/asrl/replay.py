@@ -96,6 +96,6 @@ class TrajectoryBuffer:
         self.data = {k: v.numpy().copy() for k, v in sd["data"].items()}
         self.finals = []
         for f in sd["finals"]:
-            keys = [tuple(int(i) for i in row) for row in f["index"].tolist()]
+            keys = [(int(t), int(n)) for t, n in f["index"].tolist()]
             obs = f["obs"].numpy() if f["obs"] is not None else []
             self.finals.append({k: np.array(o) for k, o in zip(keys, obs, strict=True)})

@@ -57,7 +57,9 @@ def test_steps_per_env_are_fixed_whatever_the_env_count() -> None:
 def test_a2c_resumes_exactly(tmp_path) -> None:
     whole = A2C("MountainCar", A2CConfig(), seed=1).learn(4000)
     # stopped half-way inside learn(4000), as a run that checkpoints: the lr schedule is the same
-    part = A2C("MountainCar", A2CConfig(), seed=1).learn(4000, callback=lambda m: m.num_timesteps < 2000)
+    part = A2C("MountainCar", A2CConfig(), seed=1).learn(
+        4000, callback=lambda m: m.num_timesteps < 2000
+    )
     assert part.num_timesteps == 2000
     part.save(tmp_path / "a.pt")
     resumed = A2C.load(tmp_path / "a.pt").learn(4000)

@@ -124,9 +124,11 @@ def test_trust_region_projection_equals_a_constrained_solve(dim: int) -> None:
 # --------------------------------------------------------------------------- replay buffer
 def _segment(fill: float, t: int = 3, n: int = 4, finals: bool = False) -> Trajectories:
     obs = np.full((t + 1, n, 2), fill, dtype=np.float32) + np.arange(n)[None, :, None] / 10
-    tr = Trajectories(obs=obs, actions=np.full((t, n), int(fill)), rewards=np.full((t, n), fill,
-                      dtype=np.float32), terminated=np.zeros((t, n), bool),
-                      truncated=np.zeros((t, n), bool), mu=np.full((t, n, 2), 0.5, np.float32))  # fmt: skip
+    tr = Trajectories(
+        obs=obs, actions=np.full((t, n), int(fill)),
+        rewards=np.full((t, n), fill, dtype=np.float32), terminated=np.zeros((t, n), bool),
+        truncated=np.zeros((t, n), bool), mu=np.full((t, n, 2), 0.5, np.float32),
+    )  # fmt: skip
     if finals:
         tr.truncated[1, 2] = True
         tr.final_obs[(1, 2)] = np.array([fill, -1.0], dtype=np.float32)

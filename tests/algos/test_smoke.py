@@ -17,10 +17,14 @@ def test_every_method_on_every_env(method: str, env_name: str) -> None:
     small = {"batch_size": 256} if "batch_size" in spec.config_cls.__dataclass_fields__ else {}
     if method == "ppo":
         small["minibatches"] = 4
+    if method == "acer":
+        small["replay_start"] = 0  # replay from the first update on
     cfg = spec.config("paper", small)
     env = make(env_name, num_envs=8, gamma=cfg.gamma)
     model = spec.cls(env, cfg, seed=0).learn(3 * model_batch(cfg, env.num_envs))
     assert model.num_updates == 3
+    if method == "acer":
+        assert sum(row["train/replay_steps"] for row in model.logger.update_rows) > 0
     for row in model.logger.update_rows:
         for key, value in row.items():
             if isinstance(value, float) and not key.startswith("weight/"):

@@ -47,7 +47,8 @@ METHODS: dict[str, MethodSpec] = {
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["A2C", "A2CConfig", "ACER", "ACERConfig", "ASR", "ASRConfig", "Ensemble", "EnsembleConfig", "LSRH",
+__all__ = ["A2C", "A2CConfig", "ACER", "ACERConfig", "ASR", "ASRConfig", "Ensemble",
+           "EnsembleConfig", "LSRH",
            "METHODS", "MethodSpec",
            "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig",
            "load_checkpoint"]  # fmt: skip

@@ -176,5 +176,6 @@ class A2C(OnPolicyAlgorithm):
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)
         self.optim.step()
-        return {"train/policy_loss": float(pg.detach()), "train/value_loss": float(vf.detach()),
-                "train/entropy": float(ent.detach()), "train/grad_norm": float(grad_norm)}  # fmt: skip
+        return {"train/policy_loss": float(pg.detach()),
+                "train/value_loss": float(vf.detach()), "train/entropy": float(ent.detach()),
+                "train/grad_norm": float(grad_norm)}  # fmt: skip

@@ -1,4 +1,4 @@
-"""ACER (Wang et al. 2017, discrete actions) on the original reward, with Baselines' ``acer`` defaults.
+"""ACER (Wang et al. 2017, discrete actions) on the original reward, Baselines' ``acer`` defaults.
 
 Per on-policy rollout of ``n_steps`` (20) steps of every env: the segment goes into a replay
 buffer with the behaviour policy mu(.|s) it was sampled from; one training step on it, then
@@ -6,11 +6,13 @@ Poisson(``replay_ratio``) (4) steps on segments drawn from the buffer once it ho
 ``replay_start`` transitions. Each training step, on a (T, N) batch:
 
 - Retrace targets (``retrace_targets``): Q_ret_t = r_t + gamma Q_ret'_{t+1}, with
-  Q_ret'_{t+1} = rhobar_{t+1} (Q_ret_{t+1} - Q(s_{t+1}, a_{t+1})) + V(s_{t+1}), rhobar = min(1, pi/mu),
+  Q_ret'_{t+1} = rhobar_{t+1} (Q_ret_{t+1} - Q(s_{t+1}, a_{t+1})) + V(s_{t+1}),
+  rhobar = min(1, pi/mu),
   bootstrapped from V(s_T) = sum_a pi Q at the end of the segment, 0 at a termination and
   V(final obs) at a time limit;
 - truncated importance sampling with bias correction (``acer_policy_loss``):
-  -E[min(c, rho_a) (Q_ret - V) log pi(a|s)] - E[sum_b [1 - c/rho_b]_+ pi(b) (Q(s,b) - V) log pi(b|s)];
+  -E[min(c, rho_a) (Q_ret - V) log pi(a|s)]
+  - E[sum_b [1 - c/rho_b]_+ pi(b) (Q(s,b) - V) log pi(b|s)];
 - the efficient trust region (``trust_region_projection``): the gradient g of the policy objective
   (with the entropy bonus) with respect to the distribution pi(.|s) is projected row by row onto
   {z : k.z <= delta}, k = grad of KL(pi_avg || pi) = -pi_avg / pi, with pi_avg an average policy
@@ -194,7 +196,8 @@ class ACER(OnPolicyAlgorithm):
         return self.config.n_steps
 
     def _num_heads(self) -> int:
-        return int(self.env.single_action_space.n)  # Q(s, a) for every action
+        # Q(s, a) for every action (the base class checked that the space is discrete)
+        return int(getattr(self.env.single_action_space, "n"))  # noqa: B009
 
     def _build(self) -> None:
         cfg = self.config
@@ -260,7 +263,9 @@ class ACER(OnPolicyAlgorithm):
         keys = list(tr.final_obs)
         x = tr.obs.reshape((t + 1) * n, -1)
         if keys:
-            x = np.concatenate([x, np.stack([tr.final_obs[k] for k in keys]).reshape(len(keys), -1)])
+            x = np.concatenate(
+                [x, np.stack([tr.final_obs[k] for k in keys]).reshape(len(keys), -1)]
+            )
         x_t = self._tensor(x)
         actions = self._tensor(tr.actions.reshape(-1), torch.int64)
         probs = torch.softmax(self.actor(x_t[:b]), -1)  # pi(.|s_t), with gradient

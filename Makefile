@@ -25,7 +25,8 @@ $(VENV)/.bench: pyproject.toml $(VENV)/.core
 	touch $@
 
 demo: $(VENV)/.core
-	$(BIN)/asrl train --env CartPole --method trpo --preset tuned --steps 100000 --seed 0 --out runs/demo --force
+	$(BIN)/asrl sweep --preset quick --out runs/quick
+	$(BIN)/asrl report runs/quick
 
 test: $(VENV)/.dev
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest

@@ -1,4 +1,4 @@
-"""Command line: ``asrl train | envs``.
+"""Command line: ``asrl train | sweep | report | eval | envs``.
 
 Bad input (unknown env, method, option or value) prints one line naming the problem and the
 valid choices, and exits with status 2.
@@ -127,7 +127,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         summary = train_run(
             args.env, args.method, args.seed, args.steps, args.out, preset=args.preset,
             overrides=overrides, env_options=env_options, progress=not args.no_progress,
-            tensorboard=args.tensorboard, force=args.force,
+            tensorboard=args.tensorboard, force=args.force, resume=args.resume,
         )  # fmt: skip
     except TrainingError as e:
         sys.stderr.write(f"asrl: error: {e}\n")
@@ -141,6 +141,62 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(
         f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)"
     )
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from asrl.experiments.spec import PRESETS, expand
+    from asrl.experiments.sweep import run_sweep
+
+    try:
+        specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps)
+    except ValueError as e:
+        _fail(str(e))
+    out = args.out or f"runs/{args.preset}"
+    print(f"sweep {args.preset}: {len(specs)} runs ({PRESETS[args.preset].description}) -> {out}")
+    try:
+        res = run_sweep(specs, out, backend=args.backend, workers=args.workers,
+                        ray_address=args.ray_address, dashboard=args.dashboard,
+                        progress=not args.no_progress,
+                        checkpoint_every=args.checkpoint_every)  # fmt: skip
+    except (ValueError, ImportError) as e:
+        _fail(str(e))
+    print(f"{len(res.done)} runs finished, {len(res.skipped)} already done, "
+          f"{len(res.failed)} failed, in {res.wall_s:.0f} s")  # fmt: skip
+    for name, err in res.failed.items():
+        print(f"  failed: {name}: {err.splitlines()[0] if err else ''}")
+    print(f"results in {out}; `asrl report {out}` writes the report")
+    return 1 if res.failed else 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from asrl.experiments.report import write_report
+
+    try:
+        path = write_report(args.sweep_dir)
+    except (FileNotFoundError, ValueError) as e:
+        _fail(str(e))
+    print(f"report: {path}")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from asrl.experiments.evaluate import evaluate, record_gif
+
+    deterministic = not args.stochastic
+    try:
+        res = evaluate(args.run_dir, args.episodes, seed=args.seed, deterministic=deterministic)
+        frames = record_gif(args.run_dir, args.gif, seed=args.seed,
+                            deterministic=deterministic) if args.gif else None  # fmt: skip
+    except (FileNotFoundError, ValueError, ImportError) as e:
+        _fail(str(e))
+    policy = "deterministic" if deterministic else "stochastic"
+    print(
+        f"{args.run_dir}: {res['episodes']} episodes ({policy} policy), original return "
+        f"{res['mean']:.1f} ± {res['std']:.1f} (min {res['min']:.1f}, max {res['max']:.1f})"
+    )
+    if frames is not None:
+        print(f"gif: {args.gif} ({frames} frames)")
     return 0
 
 
@@ -163,7 +219,33 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--force", action="store_true", help="replace results already in --out")
+    t.add_argument("--resume", action="store_true",
+                   help="continue an unfinished run in --out from its checkpoint")  # fmt: skip
     t.set_defaults(func=_cmd_train)
+    s = sub.add_parser("sweep", help="run a grid of runs (a preset), locally or on Ray")
+    s.add_argument("--preset", required=True, help="paper-classic, paper-games, games-small, quick")
+    s.add_argument("--envs", nargs="+", default=None, help="only these envs")
+    s.add_argument("--methods", nargs="+", default=None, help="only these methods")
+    s.add_argument("--seeds", nargs="+", type=int, default=None, help="these seeds")
+    s.add_argument("--steps", type=int, default=None, help="env steps per run")
+    s.add_argument("--out", default=None, help="sweep folder (default runs/<preset>)")
+    s.add_argument("--backend", default="local", choices=("local", "ray"))
+    s.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
+    s.add_argument("--ray-address", default=None, help="an existing Ray cluster to use")
+    s.add_argument("--dashboard", action="store_true", help="start Ray's dashboard (127.0.0.1)")
+    s.add_argument("--checkpoint-every", type=float, default=30.0, help="seconds between saves")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_sweep)
+    r = sub.add_parser("report", help="report.md and figures for a sweep folder")
+    r.add_argument("sweep_dir", help="a sweep folder, e.g. runs/quick")
+    r.set_defaults(func=_cmd_report)
+    v = sub.add_parser("eval", help="play a trained run's policy; optionally record a GIF")
+    v.add_argument("run_dir", help="a run folder with config.json and checkpoint.pt")
+    v.add_argument("--episodes", type=int, default=10)
+    v.add_argument("--seed", type=int, default=12345, help="seed of the evaluation envs")
+    v.add_argument("--stochastic", action="store_true", help="sample actions (default: argmax)")
+    v.add_argument("--gif", default=None, metavar="PATH", help="record one episode here")
+    v.set_defaults(func=_cmd_eval)
     e = sub.add_parser("envs", help="list the built-in envs and their rewards")
     e.set_defaults(func=_cmd_envs)
     return p

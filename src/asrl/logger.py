@@ -34,6 +34,11 @@ class CSVSink:
             self._ep.writerow(EPISODE_FIELDS)
         self._up_file = open(self.dir / "updates.csv", "a", newline="")  # noqa: SIM115
         self._up: csv.DictWriter[str] | None = None
+        if self._up_file.tell() > 0:  # a resumed run keeps the file's columns and their order
+            with open(self.dir / "updates.csv", newline="") as f:
+                header = next(csv.reader(f), None)
+            if header:
+                self._up = csv.DictWriter(self._up_file, fieldnames=header, extrasaction="ignore")
 
     def episodes(self, rows: list[tuple[int, int, float, int]]) -> None:
         for step, ep, ret, length in rows:
@@ -57,6 +62,32 @@ class CSVSink:
         self.flush(sync=True)
         self._ep_file.close()
         self._up_file.close()
+
+
+def cut_csv(path: str | os.PathLike[str], rows: int) -> int:
+    """Keep the header and the first ``rows`` data rows of ``path`` (atomically, fsynced).
+
+    A run resumed from a checkpoint cuts its CSVs back to the rows the checkpoint had seen: rows
+    written after it, and a last line cut short by a crash, go. Returns the rows removed; raises
+    ``ValueError`` if the file holds fewer rows than the checkpoint (it was damaged).
+    """
+    path = Path(path)
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        raise ValueError(f"{path} is empty; the checkpoint expects {rows} rows")
+    have = len(lines) - 1
+    if lines and not lines[-1].endswith("\n"):
+        have -= 1  # a line cut short by a crash
+    if have < rows:
+        raise ValueError(f"{path} holds {max(have, 0)} whole rows but the checkpoint saw {rows}")
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        f.writelines(lines[: rows + 1])
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return len(lines) - 1 - rows
 
 
 class TensorBoardSink:

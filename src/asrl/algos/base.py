@@ -96,6 +96,7 @@ class OnPolicyAlgorithm:
         self.shuffle_rng = np.random.default_rng(seeds[3])
         self.num_timesteps = 0
         self.num_updates = 0
+        self.wall_time = 0.0  # seconds spent in learn(), over every call and resume
         self.learn_total_steps = 0  # the target of the current learn() call (for schedules)
         self._obs: np.ndarray | None = None
         self.net_spec = NetSpec(
@@ -141,6 +142,7 @@ class OnPolicyAlgorithm:
             self._obs, _ = self.env.reset(seed=self._env_seed)
         bar = _progress_bar(total_steps, self.num_timesteps) if progress else None
         t0 = time.perf_counter()
+        wall0 = self.wall_time
         start = self.num_timesteps
         while self.num_timesteps < total_steps:
             sampler = self._sampler()
@@ -149,8 +151,10 @@ class OnPolicyAlgorithm:
             self.num_timesteps += roll.num_steps
             self.logger.episodes(roll.episodes)
             stats = self._update(roll)
+            _check_finite_stats(self.env, stats, self.num_timesteps)
             self.num_updates += 1
-            stats["time/wall"] = round(time.perf_counter() - t0, 4)
+            self.wall_time = wall0 + time.perf_counter() - t0
+            stats["time/wall"] = round(self.wall_time, 4)
             self.logger.update(self.num_timesteps, stats)
             if bar is not None:
                 bar.update(roll.num_steps)
@@ -332,6 +336,7 @@ class OnPolicyAlgorithm:
             "num_timesteps": self.num_timesteps,
             "num_updates": self.num_updates,
             "num_episodes": self.logger.num_episodes,
+            "wall_time": self.wall_time,
             "state": self._state_dicts(),
             "optim_format": self._optim_format(),
             "rng": {"action": self.action_rng.bit_generator.state,
@@ -354,11 +359,13 @@ class OnPolicyAlgorithm:
         env: MultiRewardVecEnv | str | None = None,
         device: str | None = None,
         logger: Logger | None = None,
+        restore_env: bool = True,
     ) -> Self:
         """Rebuild from ``save`` and continue where it stopped.
 
         ``env`` defaults to the saved built-in env with its saved options (an env made with your
-        own potentials must be passed again); ``device`` overrides the saved config's.
+        own potentials must be passed again); ``device`` overrides the saved config's;
+        ``restore_env=False`` keeps ``env`` as it is (to evaluate the policy on other envs).
         """
         payload = load_checkpoint(path)
         if payload["method"] != cls.method:
@@ -371,10 +378,10 @@ class OnPolicyAlgorithm:
         env = env if env is not None else _saved_env(path, payload, config)
         model = cls(env, config, seed=payload["seed"], logger=logger)
         _check_same_env(path, payload, model.env)
-        model._restore(payload)
+        model._restore(payload, restore_env)
         return model
 
-    def _restore(self, payload: dict[str, Any]) -> None:
+    def _restore(self, payload: dict[str, Any], restore_env: bool = True) -> None:
         state = dict(payload["state"])
         optim_sds = {k: state.pop(k) for k in ("vf_optim", "optim") if k in state}
         for key, sd in state.items():
@@ -391,16 +398,27 @@ class OnPolicyAlgorithm:
                 optim.pull()
         self.num_timesteps = int(payload["num_timesteps"])
         self.num_updates = int(payload["num_updates"])
+        self.wall_time = float(payload.get("wall_time", 0.0))
         self.logger.resume(int(payload.get("num_episodes", 0)))
         rng = payload.get("rng") or {}
         if "action" in rng:
             self.action_rng.bit_generator.state = rng["action"]
             self.shuffle_rng.bit_generator.state = rng["shuffle"]
         set_env_state = getattr(self.env, "set_state", None)
-        if payload.get("env_state") is not None and set_env_state is not None:
+        if restore_env and payload.get("env_state") is not None and set_env_state is not None:
             set_env_state(_to_numpy(payload["env_state"]))
             self._obs = payload["obs"].numpy()
         self._load_extra_state(payload.get("extra") or {})
+
+
+def _check_finite_stats(env: MultiRewardVecEnv, stats: dict[str, Any], step: int) -> None:
+    """Losses and reward weights must be finite (other statistics, such as the explained
+    variance of a constant target, may legitimately be nan)."""
+    for key, value in stats.items():
+        if ("loss" in key or key.startswith("weight/")) and isinstance(value, float):
+            if not np.isfinite(value):
+                what = f"weight of reward column {key[7:]!r}" if key.startswith("weight/") else key
+                raise FloatingPointError(f"{env.name}: non-finite {what} at step {step}")
 
 
 def _saved_env(path: Any, payload: dict[str, Any], config: Any) -> MultiRewardVecEnv:

@@ -2,16 +2,19 @@
 
 ``<out>/config.json`` (everything needed to rerun), ``episodes.csv`` (step, episode, return,
 length; original reward), ``updates.csv`` (one row per update), ``checkpoint.pt`` (state dicts,
-loadable with ``weights_only=True``) and, written last and atomically, ``done.json``.
+loadable with ``weights_only=True``) and, written last and atomically, ``done.json``; a run that
+failed has ``failed.json`` instead (error, step, traceback). Runs resume from their checkpoint.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import os
 import platform
 import time
+import traceback
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +24,8 @@ import torch
 
 from asrl.algos import METHODS
 from asrl.envs import make
-from asrl.logger import Logger
+from asrl.experiments.spec import RunSpec
+from asrl.logger import Logger, cut_csv
 
 RESULT_FILES = ("config.json", "episodes.csv", "updates.csv", "checkpoint.pt", "done.json")
 
@@ -62,13 +66,38 @@ def _prepare_dir(out: Path, force: bool) -> None:
     existing = [name for name in RESULT_FILES if (out / name).exists()]
     if existing and not force:
         state = "a finished run" if "done.json" in existing else "an unfinished run"
+        hint = "" if "done.json" in existing else ", --resume to continue it"
         raise RunExistsError(
-            f"{out} already holds {state} ({', '.join(existing)}); choose another --out "
+            f"{out} already holds {state} ({', '.join(existing)}); choose another --out{hint} "
             "or pass --force to replace it"
         )
     out.mkdir(parents=True, exist_ok=True)
-    for name in RESULT_FILES:
+    for name in (*RESULT_FILES, "failed.json"):
         (out / name).unlink(missing_ok=True)
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    """A JSON file, with an error naming it when it is damaged."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not readable JSON ({e})") from e
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object")
+    return data
+
+
+def _run_record(
+    env: str,
+    method: str,
+    seed: int,
+    steps: int,
+    preset: str,
+    overrides: Mapping[str, Any],
+    env_options: Mapping[str, Any],
+) -> dict[str, Any]:
+    return {"env": env, "method": method, "seed": seed, "steps": steps, "preset": preset,
+            "overrides": dict(overrides), "env_options": dict(env_options)}  # fmt: skip
 
 
 def train_run(
@@ -83,48 +112,129 @@ def train_run(
     progress: bool = False,
     tensorboard: bool = False,
     force: bool = False,
+    resume: bool = False,
+    checkpoint_every: float = 30.0,
+    checkpoint_updates: int | None = None,
+    threads: int | None = 1,
 ) -> dict[str, Any]:
-    """Train and write the results folder; returns the summary also written to ``done.json``."""
+    """Train and write the results folder; returns the summary also written to ``done.json``.
+
+    ``resume``: a folder with ``done.json`` is left as it is (its summary returned); one with a
+    checkpoint of the same run continues from it, its CSVs cut back to the checkpoint; an empty
+    one starts afresh. A checkpoint is written every ``checkpoint_every`` seconds (and every
+    ``checkpoint_updates`` updates, if given): CSV rows are flushed and fsynced first, then the
+    checkpoint replaces the previous one atomically, so a crash at any moment loses at most the
+    work since the last checkpoint. A failure keeps the last good checkpoint, writes
+    ``failed.json`` and raises ``TrainingError``.
+
+    ``threads``: torch's intra-op threads during the run (restored after; None leaves them).
+    One thread makes a run bit-for-bit reproducible: torch's BLAS may otherwise change how it
+    splits a product across threads with the machine's load, and so the rounding.
+    """
     if steps <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
     # Set-up first: bad input raises here, before anything is written.
-    config = build_config(method, preset, dict(overrides or {}))
-    env_options = dict(env_options or {})
+    overrides, env_options = dict(overrides or {}), dict(env_options or {})
+    config = build_config(method, preset, overrides)
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
-    model = METHODS[method].cls(vec, config, seed=seed)
+    cls = METHODS[method].cls
     out = Path(out)
-    _prepare_dir(out, force)
-    write_json_atomic(out / "config.json", {
-        "env": env, "method": method, "seed": seed, "steps": steps, "preset": preset,
-        "overrides": dict(overrides or {}), "env_options": env_options,
-        "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
-        "config": dataclasses.asdict(config),
-        "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                     "numpy": np.__version__},
-    })  # fmt: skip
-    logger = model.logger = Logger.to_dir(out, tensorboard=tensorboard)
-    t0 = time.perf_counter()
+    record = _run_record(env, method, seed, steps, preset, overrides, env_options)
+    resumed_from = None
+    if resume and (out / "done.json").exists():
+        vec.close()
+        return read_json(out / "done.json")
+    if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
+        saved = read_json(out / "config.json")
+        if {k: saved.get(k) for k in record} != json.loads(json.dumps(record, default=str)):
+            vec.close()
+            raise RunExistsError(f"{out} holds another run ({saved.get('method')} on "
+                                 f"{saved.get('env')}, seed {saved.get('seed')}, "
+                                 f"{saved.get('steps')} steps); use another folder")  # fmt: skip
+        model = cls.load(out / "checkpoint.pt", env=vec)
+        cut_csv(out / "episodes.csv", model.logger.num_episodes)
+        cut_csv(out / "updates.csv", model.num_updates)
+        (out / "failed.json").unlink(missing_ok=True)
+        resumed_from = model.num_timesteps
+    else:
+        model = cls(vec, config, seed=seed)
+        _prepare_dir(out, force or resume)
+        write_json_atomic(out / "config.json", {
+            **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
+            "config": dataclasses.asdict(config),
+            "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                         "numpy": np.__version__},
+        })  # fmt: skip
+        model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
+    episodes_before = model.logger.num_episodes
+    logger = Logger.to_dir(out, tensorboard=tensorboard)
+    logger.resume(episodes_before)
+    model.logger = logger
+    saver = _Checkpointer(out / "checkpoint.pt", logger, checkpoint_every, checkpoint_updates)
+    saver.last_step = model.num_timesteps
+    threads_before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
     try:
-        model.learn(steps, progress=progress)
+        model.learn(steps, callback=saver, progress=progress)
     except BaseException as e:
-        model.save(out / "checkpoint.pt")  # the last completed update, for inspection
+        logger.flush(sync=True)
         if isinstance(e, Exception):
-            raise TrainingError(
-                f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results so "
-                f"far and a checkpoint are kept in {out}"
-            ) from e
+            msg = (
+                f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
+                f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
+            )
+            write_json_atomic(out / "failed.json", {
+                "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
+                "checkpoint_step": saver.last_step,
+                "traceback": traceback.format_exc(),
+            })  # fmt: skip
+            raise TrainingError(msg) from e
         raise
     finally:
+        torch.set_num_threads(threads_before)
         logger.close()
         vec.close()
     model.save(out / "checkpoint.pt")
-    rows = logger.episode_rows
+    returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
     summary = {
         "steps": model.num_timesteps,
         "updates": model.num_updates,
-        "episodes": len(rows),
-        "last20_return": logger.recent_return(20),
-        "wall_time_s": round(time.perf_counter() - t0, 3),
+        "episodes": len(returns),
+        "last20_return": float(np.mean(returns[-20:])) if returns else float("nan"),
+        "wall_time_s": round(model.wall_time, 3),
+        "resumed_from_step": resumed_from,
     }
     write_json_atomic(out / "done.json", summary)
     return summary
+
+
+def run_spec(spec: RunSpec, root: str | Path, **kwargs: Any) -> dict[str, Any]:
+    """``train_run`` of a spec into ``spec.run_dir(root)``, resuming (sweeps)."""
+    return train_run(spec.env, spec.method, spec.seed, spec.steps, spec.run_dir(root),
+                     preset=spec.preset, overrides=spec.overrides, env_options=spec.env_options,
+                     resume=True, **kwargs)  # fmt: skip
+
+
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+class _Checkpointer:
+    """The learn callback that saves a checkpoint every ``every`` seconds / ``updates`` updates."""
+
+    def __init__(self, path: Path, logger: Logger, every: float, updates: int | None) -> None:
+        self.path, self.logger, self.every, self.updates = path, logger, every, updates
+        self.last_time = time.monotonic()
+        self.last_step: int | None = None
+
+    def __call__(self, model: Any) -> None:
+        now = time.monotonic()
+        due = now - self.last_time >= self.every
+        if self.updates and model.num_updates % self.updates == 0:
+            due = True
+        if due:
+            self.logger.flush(sync=True)  # rows first: the CSVs always cover the checkpoint
+            model.save(self.path)
+            self.last_time, self.last_step = now, model.num_timesteps

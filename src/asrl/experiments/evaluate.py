@@ -1,0 +1,112 @@
+"""``asrl eval``: load a run's checkpoint, play episodes, report the original return; optionally
+record one episode as an animated GIF (classic control drawn by Gymnasium's own renderer with our
+state copied in)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asrl.algos import METHODS
+from asrl.envs import make
+
+
+def load_run_model(run_dir: str | os.PathLike[str], num_envs: int, seed: int) -> tuple[Any, Any]:
+    """The trained model of a run folder and a fresh env of ``num_envs`` copies to play it on."""
+    d = Path(run_dir)
+    if not (d / "config.json").is_file():
+        raise FileNotFoundError(f"{d} is not a run folder (no config.json)")
+    cfg = json.loads((d / "config.json").read_text())
+    method = cfg.get("method")
+    if method not in METHODS:
+        raise ValueError(f"{d}/config.json: unknown method {method!r}")
+    config_gamma = float(cfg.get("config", {}).get("gamma", 0.99))
+    options = cfg.get("env_options", {})
+    train_env = make(cfg["env"], num_envs=int(cfg.get("num_envs", 16)), gamma=config_gamma,
+                     **options)  # fmt: skip
+    model = METHODS[method].cls.load(d / "checkpoint.pt", env=train_env, restore_env=False)
+    train_env.close()
+    return model, make(cfg["env"], num_envs=num_envs, seed=seed, gamma=config_gamma, **options)
+
+
+def evaluate(
+    run_dir: str | os.PathLike[str], episodes: int = 10, seed: int = 12345,
+    deterministic: bool = True, max_steps: int = 1_000_000,
+) -> dict[str, Any]:  # fmt: skip
+    """Play ``episodes`` episodes (one per env copy, from seeded resets); original returns."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    model, env = load_run_model(run_dir, episodes, seed)
+    obs, _ = env.reset(seed=seed)
+    returns = np.full(episodes, np.nan)
+    lengths = np.zeros(episodes, dtype=np.int64)
+    for _ in range(max_steps):
+        obs, _, _, _, info = env.step(model.predict(obs, deterministic=deterministic))
+        if "episode" in info:
+            for i in np.flatnonzero(info["_episode"] & np.isnan(returns)):
+                returns[i] = info["episode"]["r"][i]
+                lengths[i] = info["episode"]["l"][i]
+        if not np.isnan(returns).any():
+            break
+    env.close()
+    done = returns[~np.isnan(returns)]
+    return {"episodes": int(done.size), "mean": float(done.mean()), "std": float(done.std()),
+            "min": float(done.min()), "max": float(done.max()), "returns": done.tolist(),
+            "lengths": lengths.tolist()}  # fmt: skip
+
+
+def record_gif(
+    run_dir: str | os.PathLike[str], path: str | os.PathLike[str], seed: int = 12345,
+    deterministic: bool = True, fps: int = 30, max_frames: int = 2000,
+) -> int:  # fmt: skip
+    """Record one episode as an animated GIF; returns the number of frames.
+
+    Each frame shows the state the policy acts on; the episode's last (terminal) state is not
+    drawn, since the vector env resets in the same step.
+    """
+    from PIL import Image
+
+    model, env = load_run_model(run_dir, 1, seed)
+    render = _renderer(env)
+    obs, _ = env.reset(seed=seed)
+    frames = []
+    for _ in range(max_frames):
+        frames.append(render())
+        obs, _, term, trunc, _ = env.step(model.predict(obs, deterministic=deterministic))
+        if term[0] or trunc[0]:
+            break
+    env.close()
+    images = [Image.fromarray(f) for f in frames]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps),
+                   loop=0)  # fmt: skip
+    return len(images)
+
+
+def _renderer(env: Any) -> Callable[[], np.ndarray]:
+    """A function () -> RGB frame of env copy 0."""
+    frame_fn = getattr(env, "render_frame", None)
+    if frame_fn is not None:  # envs that draw their own frames (the video games)
+        return lambda: np.asarray(frame_fn(0))
+    spec = getattr(env, "spec", None)
+    if spec is None or not hasattr(env, "state") or not hasattr(spec, "gym_id"):
+        raise ValueError(f"{env.name}: no renderer for GIFs (built-in envs only)")
+    import gymnasium as gym
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen, no display
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    g = gym.make(spec.gym_id, render_mode="rgb_array")
+    g.reset(seed=0)
+
+    def render() -> np.ndarray:
+        # our state, their drawing
+        g.unwrapped.state = np.array(env.state[0], dtype=np.float64)  # type: ignore[attr-defined]
+        return np.asarray(g.render())
+
+    return render

@@ -1,0 +1,418 @@
+"""``asrl report``: a sweep folder -> ``report.md`` and PNG figures (the paper's Figs 1-3, tables,
+and a verdict on each of the paper's claims with the interval it rests on).
+
+Definitions (stated in the report too):
+
+- curve: original return per episode over the first N episodes, N = min(1000, fewest episodes of
+  any finished run of that env), smoothed by a running mean over 20 episodes for the plots;
+- final return: the mean of a run's last 20 episodes; AUC (episodes): the mean return over the
+  first N episodes, as the paper's figures; AUC (steps): the mean, over 100 evenly spaced points
+  of the run's budget, of the last-20 mean return at that step (higher = learns faster; the
+  claims use it); steps to threshold: the first step at which the last-20 mean reaches the env's
+  threshold;
+- ASR's weights are compared as shares w_original / sum(w) (reward shrinking's weights have unit
+  2-norm, not unit sum), against the average share 1/K;
+- intervals: 95% percentile bootstrap over seeds, stratified by method (2000 replicates).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asrl.experiments.spec import ASR_METHODS, CLASSIC_THRESHOLDS, SINGLE_REWARD_METHODS
+from asrl.experiments.stats import (
+    best_k_mean,
+    bootstrap_ci,
+    iqm,
+    last_n_on_grid,
+    running_mean,
+    standard_error,
+    steps_to_threshold,
+)
+
+MAX_EPISODES = 1000
+SMOOTH = 20
+CLASSIC = ("CartPole", "MountainCar", "Acrobot")
+GAMES = ("Catcher", "Freeway")
+EARLY_FRACTION = 0.1
+
+
+@dataclass
+class Run:
+    env: str
+    method: str
+    seed: int
+    path: Path
+    status: str  # done | failed | unfinished
+    steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    returns: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    reward_names: tuple[str, ...] = ()
+    weight_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    weights: dict[str, np.ndarray] = field(default_factory=dict)
+    wall_s: float = float("nan")
+    error: str = ""
+    budget: int = 0
+
+
+def load_runs(root: str | Path) -> list[Run]:
+    """Every run folder under ``root`` (``<env>/<method>/seed<k>`` with a ``config.json``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"no sweep folder at {root}")
+    runs = []
+    for cfg_path in sorted(root.glob("*/*/seed*/config.json")):
+        d = cfg_path.parent
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except ValueError as e:
+            raise ValueError(f"{cfg_path}: not readable JSON ({e})") from e
+        status = "done" if (d / "done.json").exists() else (
+            "failed" if (d / "failed.json").exists() else "unfinished")  # fmt: skip
+        run = Run(cfg["env"], cfg["method"], int(cfg["seed"]), d, status,
+                  reward_names=tuple(cfg.get("reward_names", ())),
+                  budget=int(cfg.get("steps", 0)))  # fmt: skip
+        if status == "failed":
+            try:
+                run.error = json.loads((d / "failed.json").read_text()).get("error", "")
+            except ValueError:
+                run.error = "failed.json unreadable"
+        if status == "done":
+            run.wall_s = float(json.loads((d / "done.json").read_text()).get("wall_time_s", "nan"))
+        ep = _read_csv(d / "episodes.csv")
+        run.steps = np.array([int(r["step"]) for r in ep], dtype=np.int64)
+        run.returns = np.array([float(r["return"]) for r in ep])
+        up = _read_csv(d / "updates.csv")
+        if up:
+            run.weight_steps = np.array([int(r["step"]) for r in up])
+            for key in up[0]:
+                if key.startswith("weight/"):
+                    run.weights[key[7:]] = np.array([float(r[key] or "nan") for r in up])
+        runs.append(run)
+    if not runs:
+        raise ValueError(f"{root} holds no runs (expected <env>/<method>/seed<k>/config.json)")
+    return runs
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [row for row in csv.DictReader(f) if None not in row.values()]
+
+
+# --------------------------------------------------------------------------- per env summaries
+@dataclass
+class MethodStats:
+    method: str
+    seeds: list[int]
+    final: np.ndarray  # per seed
+    auc_episodes: np.ndarray  # per seed, over the first N episodes
+    auc: np.ndarray  # per seed, over the budget in steps
+    steps_to: list[int | None]
+    wall_s: np.ndarray
+    curves: np.ndarray  # (seeds, N) raw returns over the first N episodes
+
+
+def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
+    done = [r for r in runs if r.status == "done" and r.returns.size]
+    if not done:
+        return 0, {}
+    n = min(MAX_EPISODES, min(r.returns.size for r in done))
+    threshold = CLASSIC_THRESHOLDS.get(done[0].env)
+    by_method: dict[str, list[Run]] = defaultdict(list)
+    for r in done:
+        by_method[r.method].append(r)
+    out = {}
+    for method, rs in sorted(by_method.items()):
+        rs.sort(key=lambda r: r.seed)
+        out[method] = MethodStats(
+            method, [r.seed for r in rs],
+            final=np.array([r.returns[-20:].mean() for r in rs]),
+            auc_episodes=np.array([r.returns[:n].mean() for r in rs]),
+            auc=np.array([_auc_steps(r) for r in rs]),
+            steps_to=[steps_to_threshold(r.steps, r.returns, threshold) if threshold is not None
+                      else None for r in rs],
+            wall_s=np.array([r.wall_s for r in rs]),
+            curves=np.stack([r.returns[:n] for r in rs]),
+        )  # fmt: skip
+    return n, out
+
+
+def _auc_steps(r: Run) -> float:
+    budget = int(r.budget) if r.budget else int(r.steps[-1])
+    grid = np.linspace(budget / 100, budget, 100)
+    return float(np.nanmean(last_n_on_grid(r.steps, r.returns, grid)))
+
+
+def _mean_se(x: np.ndarray) -> str:
+    return f"{_fmt(float(x.mean()))} ± {_fmt(float(standard_error(x)))}"
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _ci(point: float, lo: float, hi: float) -> str:
+    return f"{_fmt(point)} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def env_table(stats: dict[str, MethodStats], threshold: float | None) -> list[str]:
+    head = ("| method | seeds | final return (mean ± se) | IQM final [95% CI] "
+            "| AUC steps (mean ± se) | AUC episodes (mean ± se) "
+            f"| steps to {_fmt(threshold)} (median; reached) | wall s / run |")  # fmt: skip
+    lines = [head, "|" + "---|" * 8]
+    for m, s in stats.items():
+        q = bootstrap_ci([s.final], iqm)
+        hits = [h for h in s.steps_to if h is not None]
+        reached = f"{len(hits)}/{len(s.steps_to)}"
+        med = f"{int(np.median(hits)) // 1000}k" if hits else "never"
+        lines.append(
+            f"| {m} | {len(s.seeds)} | {_mean_se(s.final)} | {_ci(*q)} | {_mean_se(s.auc)} "
+            f"| {_mean_se(s.auc_episodes)} "
+            f"| {med} ({reached}) | {_fmt(float(np.nanmean(s.wall_s)))} |"
+        )
+    return lines
+
+
+# --------------------------------------------------------------------------- claims
+@dataclass
+class Claim:
+    name: str
+    verdict: str
+    evidence: str
+
+
+def _diff_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    return bootstrap_ci([a, b], lambda x, y: x.mean() - y.mean())
+
+
+def _verdict(lo: float, hi: float) -> str:
+    if math.isnan(lo):
+        return "inconclusive"
+    return "holds" if lo > 0 else "does not" if hi < 0 else "inconclusive"
+
+
+def _best(stats: dict[str, MethodStats], group: tuple[str, ...]) -> MethodStats | None:
+    have = [stats[m] for m in group if m in stats]
+    return max(have, key=lambda s: s.auc.mean()) if have else None
+
+
+def _combine(verdicts: list[str]) -> str:
+    if not verdicts:
+        return "inconclusive (not run)"
+    if all(v == "holds" for v in verdicts):
+        return "holds"
+    if any(v == "does not" for v in verdicts):
+        return "does not"
+    return "inconclusive"
+
+
+def claims(per_env: dict[str, dict[str, MethodStats]], runs: list[Run]) -> list[Claim]:
+    out = []
+    # (a) ASR and LSRH learn faster than the single-reward methods on classic control
+    rows, verdicts = [], []
+    for env in CLASSIC:
+        st = per_env.get(env, {})
+        single, asr = _best(st, SINGLE_REWARD_METHODS), _best(st, ASR_METHODS)
+        for cand in (asr, st.get("lsrh")):
+            if cand is None or single is None:
+                continue
+            d = _diff_ci(cand.auc, single.auc)
+            verdicts.append(_verdict(d[1], d[2]))
+            rows.append(f"{env}: AUC {cand.method} − {single.method} = {_ci(*d)}")
+    out.append(Claim("(a) ASR and LSRH learn faster than the single-reward methods on classic "
+                     "control", _combine(verdicts), "; ".join(rows) or "no such runs"))  # fmt: skip
+    # (b) ASR learns faster and more stably than LSRH
+    rows, verdicts = [], []
+    for env in (*CLASSIC, *GAMES):
+        st = per_env.get(env, {})
+        asr, lsrh = _best(st, ASR_METHODS), st.get("lsrh")
+        if asr is None or lsrh is None:
+            continue
+        d = _diff_ci(asr.auc, lsrh.auc)
+        sd = bootstrap_ci([asr.auc, lsrh.auc], lambda x, y: _sd(x) - _sd(y))
+        faster, stabler = _verdict(d[1], d[2]), _verdict(-sd[2], -sd[1])
+        verdicts.append(_combine([faster, stabler]))
+        rows.append(f"{env}: AUC {asr.method} − lsrh = {_ci(*d)}; sd over seeds of AUC, "
+                    f"{asr.method} − lsrh = {_ci(*sd)}")  # fmt: skip
+    out.append(Claim("(b) ASR learns faster and more stably than LSRH", _combine(verdicts),
+                     "; ".join(rows) or "no such runs"))  # fmt: skip
+    # (c) ASR is best on Catcher and Freeway
+    rows, verdicts = [], []
+    for env in GAMES:
+        st = per_env.get(env, {})
+        asr = _best(st, ASR_METHODS)
+        others = [s for m, s in st.items() if m not in ASR_METHODS]
+        if asr is None or not others:
+            continue
+        rival = max(others, key=lambda s: s.auc.mean())
+        d = _diff_ci(asr.auc, rival.auc)
+        verdicts.append(_verdict(d[1], d[2]))
+        rows.append(f"{env}: AUC {asr.method} − {rival.method} (best other) = {_ci(*d)}")
+    out.append(Claim("(c) ASR is best on Catcher and Freeway", _combine(verdicts),
+                     "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
+    # (d) ASR gives the original reward a below-average weight early in training
+    early, ks = [], set()
+    for r in runs:
+        if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
+            w = _share(r)
+            n = max(1, int(EARLY_FRACTION * w.size))
+            early.append(float(np.nanmean(w[:n])))
+            ks.add(len(r.weights))
+    if early and len(ks) == 1:
+        k = ks.pop()
+        m = bootstrap_ci([np.array(early)], np.mean)
+        v = _verdict(1.0 / k - m[2], 1.0 / k - m[1])
+        ev = (f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "
+              f"updates, {len(early)} ASR runs: {m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}] against the "
+              f"average 1/K = {1.0 / k:.3f}")  # fmt: skip
+    else:
+        v, ev = "inconclusive (not run)", "no ASR runs with one reward count"
+    out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
+                     "training", v, ev))  # fmt: skip
+    return out
+
+
+def _share(r: Run) -> np.ndarray:
+    """w_original / sum(w) per update (nan where every weight is 0)."""
+    total = np.sum(np.stack(list(r.weights.values())), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(np.where(total > 0, r.weights["original"] / total, np.nan))
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(x.std(ddof=1)) if x.size > 1 else 0.0
+
+
+# --------------------------------------------------------------------------- figures
+def plot_curves(env: str, stats: dict[str, MethodStats], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for m, s in stats.items():
+        sm = np.stack([running_mean(c, SMOOTH) for c in s.curves])
+        x = np.arange(1, sm.shape[1] + 1)
+        k = min(2, sm.shape[0])
+        for ax, (mean, se) in zip(axes, (best_k_mean(sm, k), (sm.mean(0), standard_error(sm))),
+                                  strict=True):  # fmt: skip
+            (line,) = ax.plot(x, mean, label=m, lw=1.2)
+            ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.2)
+    axes[0].set_title(f"{env}: mean of the 2 best seeds (as the paper), ± s.e.")
+    axes[1].set_title(f"{env}: all seeds, mean ± s.e.")
+    for ax in axes:
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(f"original return (running mean of {SMOOTH})")
+    axes[1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_weights(env: str, runs: list[Run], path: Path) -> bool:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    asr = [r for r in runs if r.env == env and r.method in ASR_METHODS and "original" in r.weights
+           and r.status == "done"]  # fmt: skip
+    if not asr:
+        return False
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    k = len(asr[0].weights)
+    for method in sorted({r.method for r in asr}):
+        rs = [r for r in asr if r.method == method]
+        n = min(r.weights["original"].size for r in rs)
+        w = np.stack([running_mean(np.nan_to_num(_share(r)[:n], nan=1.0 / k), 10) for r in rs])
+        x = rs[0].weight_steps[:n]
+        (line,) = ax.plot(x, w.mean(0), label=method)
+        se = standard_error(w)
+        ax.fill_between(x, w.mean(0) - se, w.mean(0) + se, color=line.get_color(), alpha=0.2)
+    ax.axhline(1.0 / k, color="k", ls=":", lw=1, label=f"average 1/K = {1 / k:.2f}")
+    ax.set_xlabel("env step")
+    ax.set_ylabel("share of the original reward, w_orig / sum(w)")
+    ax.set_title(f"{env}: ASR's weight of the original reward (Fig. 3)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+# --------------------------------------------------------------------------- the report
+def write_report(root: str | Path) -> Path:
+    """Write ``<root>/report.md`` and its figures; returns the report's path."""
+    root = Path(root)
+    runs = load_runs(root)
+    envs = sorted({r.env for r in runs}, key=lambda e: ((*CLASSIC, *GAMES) + (e,)).index(e))
+    lines = [f"# Report: {root.name}", ""]
+    counts: dict[str, int] = defaultdict(int)
+    for r in runs:
+        counts[r.status] += 1
+    lines += [
+        f"{len(runs)} runs: {counts['done']} finished, {counts['unfinished']} unfinished, "
+        f"{counts['failed']} failed. Only finished runs enter the tables and figures.",
+        "",
+    ]
+    per_env = {}
+    for env in envs:
+        env_runs = [r for r in runs if r.env == env]
+        n, stats = summarise_env(env_runs)
+        per_env[env] = stats
+        lines += [f"## {env}", ""]
+        if not stats:
+            lines += ["No finished runs.", ""]
+            continue
+        threshold = CLASSIC_THRESHOLDS.get(env)
+        lines += env_table(stats, threshold) + [""]
+        fig = root / f"curves_{env}.png"
+        plot_curves(env, stats, fig)
+        lines += [f"Learning curves over the first {n} episodes: ![curves]({fig.name})", ""]
+        wfig = root / f"weights_{env}.png"
+        if plot_weights(env, env_runs, wfig):
+            lines += [f"ASR's weight of the original reward: ![weights]({wfig.name})", ""]
+    lines += ["## The paper's claims", "", "| claim | verdict | evidence (95% bootstrap CI) |",
+              "|---|---|---|"]  # fmt: skip
+    for c in claims(per_env, runs):
+        lines.append(f"| {c.name} | **{c.verdict}** | {c.evidence} |")
+    lines += ["", "A verdict *holds* when the interval lies above 0 (below, for a spread or for "
+              "the weight against 1/K), *does not* when it lies entirely on the other side, and "
+              "is *inconclusive* otherwise. \"ASR\" is the best of the three ASR strategies by "
+              "mean AUC in that env (choosing the best inflates its edge a little), the "
+              "single-reward rival the best of those run (TRPO, PPO, A2C, ACER).", ""]  # fmt: skip
+    failed = [r for r in runs if r.status == "failed"]
+    if failed:
+        lines += ["## Failed runs", ""]
+        lines += [f"- {r.env}/{r.method}/seed{r.seed}: {r.error}" for r in failed]
+        lines.append("")
+    lines += ["## Definitions", "", __doc__.split("Definitions (stated in the report too):")[1]
+              .strip(), ""]  # fmt: skip
+    path = root / "report.md"
+    tmp = path.with_name("report.md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    return path
+
+
+def summary_json(root: str | Path) -> dict[str, Any]:
+    """The report's numbers as a dict (for tests and scripts)."""
+    runs = load_runs(root)
+    out: dict[str, Any] = {}
+    for env in sorted({r.env for r in runs}):
+        _, stats = summarise_env([r for r in runs if r.env == env])
+        out[env] = {m: {"final": s.final.tolist(), "auc": s.auc.tolist(),
+                        "steps_to": s.steps_to} for m, s in stats.items()}  # fmt: skip
+    return out

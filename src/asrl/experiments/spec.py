@@ -1,0 +1,141 @@
+"""Run specs and the sweep presets (the paper's experiments, section 5, and a quick one).
+
+A ``RunSpec`` names one training run; a preset is a grid of them. ``expand`` builds a preset's
+specs, narrowed or changed by the user, and rejects envs and methods that are not available
+(never skipping them silently).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from asrl.algos import METHODS
+
+PAPER_METHODS = (
+    "trpo", "lsrh", "asr-selection", "asr-shrinking", "asr-maxgrad", "ppo", "a2c", "acer",
+    "ensemble-linear", "ensemble-majority", "ensemble-rank",
+)  # fmt: skip
+"""The 11 methods of the paper's comparison (section 5.1)."""
+
+ASR_METHODS = ("asr-selection", "asr-shrinking", "asr-maxgrad")
+SINGLE_REWARD_METHODS = ("trpo", "ppo", "a2c", "acer")
+MULTI_REWARD_METHODS = ("lsrh", *ASR_METHODS, "ensemble-linear", "ensemble-majority",
+                        "ensemble-rank")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run: env, method, seed, budget, config preset and overrides."""
+
+    env: str
+    method: str
+    seed: int
+    steps: int
+    preset: str = "paper"
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    env_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def run_dir(self, root: str | Path) -> Path:
+        """``<root>/<env>/<method>/seed<k>`` (DESIGN section 6)."""
+        return Path(root) / self.env / self.method / f"seed{self.seed}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.env}/{self.method}/seed{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["overrides"], d["env_options"] = dict(self.overrides), dict(self.env_options)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RunSpec:
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A grid: envs x methods x seeds at ``steps`` each, with per-env options."""
+
+    envs: tuple[str, ...]
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: int
+    description: str
+    config_preset: str = "paper"
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    env_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    thresholds: Mapping[str, float] = field(default_factory=dict)
+
+
+CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+
+PRESETS: dict[str, Preset] = {
+    "paper-classic": Preset(
+        ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
+        "the paper's classic-control experiment (section 5.2): 3 envs x 11 methods x 5 seeds x 1M",
+        thresholds=CLASSIC_THRESHOLDS,
+    ),
+    "paper-games": Preset(
+        ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 10_000_000,
+        "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M",
+        env_options={"Catcher": {"obs": "pixels"}, "Freeway": {"obs": "pixels"}},
+    ),
+    "games-small": Preset(
+        ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
+        "the video games on state / RAM observations, 1M steps",
+        env_options={"Catcher": {"obs": "state"}, "Freeway": {"obs": "ram"}},
+    ),
+    "quick": Preset(
+        ("MountainCar",), ("asr-shrinking", "lsrh", "trpo"), (0, 1), 1_000_000,
+        "a few minutes here: MountainCar, ASR-shrinking vs LSRH vs TRPO, 2 seeds x 1M steps "
+        "(the `shaping` config preset: lambda 0.98)",
+        config_preset="shaping", thresholds=CLASSIC_THRESHOLDS,
+    ),
+}  # fmt: skip
+
+
+def available_envs() -> tuple[str, ...]:
+    from asrl.envs import env_names
+
+    return env_names()
+
+
+def expand(
+    preset: str,
+    envs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    steps: int | None = None,
+) -> list[RunSpec]:
+    """The preset's specs, with its envs / methods / seeds / steps replaced where given."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown sweep preset {preset!r}; valid: {', '.join(PRESETS)}")
+    p = PRESETS[preset]
+    envs = tuple(envs) if envs else p.envs
+    methods = tuple(methods) if methods else p.methods
+    seeds = tuple(seeds) if seeds is not None and len(seeds) else p.seeds
+    steps = p.steps if steps is None else int(steps)
+    if steps <= 0:
+        raise ValueError(f"steps must be positive, got {steps}")
+    missing_m = [m for m in methods if m not in METHODS]
+    if missing_m:
+        raise ValueError(f"preset {preset!r}: method(s) {missing_m} are not available; "
+                         f"valid methods: {', '.join(sorted(METHODS))}")  # fmt: skip
+    have = available_envs()
+    missing_e = [e for e in envs if e not in have]
+    if missing_e:
+        raise ValueError(f"preset {preset!r}: env(s) {missing_e} are not available in this "
+                         f"version; available envs: {', '.join(have)}")  # fmt: skip
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"repeated seeds in {list(seeds)}")
+    return [
+        RunSpec(e, m, int(s), steps, p.config_preset, dict(p.overrides),
+                dict(p.env_options.get(e, {})))
+        for e, m, s in itertools.product(envs, methods, seeds)
+    ]  # fmt: skip

@@ -1,0 +1,246 @@
+"""Run many specs: a local process pool or a Ray cluster, resumable and loss-free.
+
+Local: one run per worker process (``spawn``), every thread pool pinned to one thread. Ray: one
+task per run (``num_cpus=1``) that trains in a scratch folder on whichever node runs it and sends
+the result files back to the driver, which writes them (no shared filesystem is assumed); an
+unfinished run's files travel to the task, so it resumes there from its checkpoint. A Ray
+instance that asrl starts itself listens on 127.0.0.1 only, with the dashboard off unless asked.
+
+A finished run (``done.json``) is skipped; any other resumes from its checkpoint. A run that
+raises is recorded in its ``failed.json`` and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from asrl.experiments.runner import RESULT_FILES, TrainingError, run_spec, write_json_atomic
+from asrl.experiments.spec import RunSpec
+
+BACKENDS = ("local", "ray")
+THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "NUMBA_NUM_THREADS": "1"}  # fmt: skip
+RUN_FILES = (*RESULT_FILES, "failed.json")
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did: specs skipped as finished, run to the end, and failed (with errors)."""
+
+    skipped: list[str] = field(default_factory=list)
+    done: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def run_sweep(
+    specs: Sequence[RunSpec],
+    out: str | os.PathLike[str],
+    backend: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    dashboard: bool = False,
+    progress: bool = True,
+    checkpoint_every: float = 30.0,
+    checkpoint_updates: int | None = None,
+    on_result: Callable[[str, str], None] | None = None,
+) -> SweepResult:
+    """Run every spec into ``<out>/<env>/<method>/seed<k>``."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError("the sweep holds the same env/method/seed twice")
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(root / "sweep.json", {"specs": [s.to_dict() for s in specs]})
+    result = SweepResult()
+    todo = []
+    for s in specs:
+        if (s.run_dir(root) / "done.json").exists():
+            result.skipped.append(s.name)
+        else:
+            todo.append(s)
+    kwargs = {"checkpoint_every": checkpoint_every, "checkpoint_updates": checkpoint_updates}
+    t0 = time.perf_counter()
+    bar = _bar(len(specs), len(result.skipped)) if progress else None
+
+    def record(name: str, status: str, error: str | None) -> None:
+        if status == "done":
+            result.done.append(name)
+        else:
+            result.failed[name] = error or "unknown error"
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix({"failed": len(result.failed)}, refresh=False)
+        if on_result is not None:
+            on_result(name, status)
+
+    try:
+        if not todo:
+            pass
+        elif backend == "local":
+            _run_local(todo, root, workers or min(len(todo), os.cpu_count() or 1), kwargs, record)
+        else:
+            _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record)
+    finally:
+        if bar is not None:
+            bar.close()
+    result.wall_s = round(time.perf_counter() - t0, 2)
+    return result
+
+
+# --------------------------------------------------------------------------- one run
+def _execute(
+    spec_dict: dict[str, Any], root: str, kwargs: dict[str, Any]
+) -> tuple[str, str | None]:
+    """Run one spec (in a worker); errors become ``("failed", message)``, never exceptions."""
+    spec = RunSpec.from_dict(spec_dict)
+    try:
+        run_spec(spec, root, **kwargs)
+        return "done", None
+    except TrainingError as e:  # failed.json already written by the runner
+        return "failed", str(e)
+    except Exception as e:  # noqa: BLE001 - set-up errors (a damaged checkpoint, bad options)
+        msg = f"{type(e).__name__}: {e}"
+        run_dir = spec.run_dir(root)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(
+            run_dir / "failed.json",
+            {"error": msg, "step": None, "traceback": traceback.format_exc()},
+        )
+        return "failed", msg
+
+
+def _pin_threads() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+# --------------------------------------------------------------------------- local
+def _run_local(specs: list[RunSpec], root: Path, workers: int, kwargs: dict[str, Any],
+               record: Callable[[str, str, str | None], None]) -> None:  # fmt: skip
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)  # inherited by the spawned workers before they import numpy
+    try:
+        ctx = get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                 initializer=_pin_threads) as pool:  # fmt: skip
+            futures: dict[Future[tuple[str, str | None]], RunSpec] = {
+                pool.submit(_execute, s.to_dict(), str(root), kwargs): s for s in specs
+            }
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    spec = futures[fut]
+                    try:
+                        status, error = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a worker died (killed, out of memory)
+                        status, error = "failed", f"worker process died: {type(e).__name__}: {e}"
+                        d = spec.run_dir(root)
+                        d.mkdir(parents=True, exist_ok=True)
+                        write_json_atomic(d / "failed.json", {"error": error, "step": None})
+                    record(spec.name, status, error)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+# --------------------------------------------------------------------------- Ray
+def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes],
+              kwargs: dict[str, Any]) -> tuple[str, str | None, dict[str, bytes]]:  # fmt: skip
+    """Runs on a Ray worker: train in a scratch folder, return the run's files."""
+    _pin_threads()
+    spec = RunSpec.from_dict(spec_dict)
+    scratch = Path(tempfile.mkdtemp(prefix="asrl-"))
+    try:
+        run_dir = spec.run_dir(scratch)
+        run_dir.mkdir(parents=True)
+        for name, data in files.items():
+            (run_dir / name).write_bytes(data)
+        status, error = _execute(spec_dict, str(scratch), kwargs)
+        out = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.name in RUN_FILES}
+        return status, error, out
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str | None,
+             dashboard: bool, kwargs: dict[str, Any],
+             record: Callable[[str, str, str | None], None]) -> None:  # fmt: skip
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError("the ray backend needs `pip install 'asrl[ray]'`") from e
+    started = False
+    if not ray.is_initialized():
+        init: dict[str, Any] = {"include_dashboard": dashboard, "log_to_driver": False,
+                                "runtime_env": {"env_vars": dict(THREAD_ENV)}}  # fmt: skip
+        if address:
+            init["address"] = address
+        else:  # our own instance: loopback only
+            init.update(num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1")
+            if dashboard:
+                init["dashboard_host"] = "127.0.0.1"
+        ray.init(**init)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        refs = {}
+        for s in specs:
+            d = s.run_dir(root)
+            files = {n: (d / n).read_bytes() for n in RUN_FILES if (d / n).is_file()}
+            files.pop("failed.json", None)
+            refs[task.remote(s.to_dict(), files, kwargs)] = s
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            spec = refs[ready[0]]
+            try:
+                status, error, out = ray.get(ready[0])
+            except Exception as e:  # noqa: BLE001 - the task or its node died
+                status, error, out = "failed", f"ray task failed: {type(e).__name__}: {e}", {}
+            _write_back(spec.run_dir(root), out, status, error)
+            record(spec.name, status, error)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _write_back(run_dir: Path, files: dict[str, bytes], status: str, error: str | None) -> None:
+    """Write a Ray task's files into the driver's run folder, ``done.json`` last."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if status == "failed" and "failed.json" not in files:
+        write_json_atomic(run_dir / "failed.json", {"error": error, "step": None})
+    for name in sorted(files, key=lambda n: n == "done.json"):
+        tmp = run_dir / (name + ".tmp")
+        with open(tmp, "wb") as f:
+            f.write(files[name])
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, run_dir / name)
+    if status == "done":
+        (run_dir / "failed.json").unlink(missing_ok=True)
+
+
+def _bar(total: int, initial: int) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, unit="run", dynamic_ncols=True, desc="sweep")

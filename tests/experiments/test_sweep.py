@@ -1,0 +1,228 @@
+"""Run specs, resumable runs, sweeps (local and Ray) and their fault handling."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from asrl.experiments.runner import TrainingError, train_run
+from asrl.experiments.spec import PAPER_METHODS, PRESETS, RunSpec, expand
+from asrl.experiments.sweep import run_sweep
+from asrl.logger import cut_csv
+
+
+# --------------------------------------------------------------------------- specs
+def test_presets_expand_to_the_paper_grid() -> None:
+    specs = expand("paper-classic")
+    assert len(specs) == 3 * 11 * 5 and len(PAPER_METHODS) == 11
+    assert {s.steps for s in specs} == {1_000_000}
+    assert specs[0].run_dir("runs/x") == Path("runs/x/CartPole/trpo/seed0")
+    quick = expand("quick")
+    assert {(s.env, s.method) for s in quick} == {
+        ("MountainCar", m) for m in ("asr-shrinking", "lsrh", "trpo")
+    }
+    assert {s.seed for s in quick} == {0, 1} and quick[0].preset == "shaping"
+    small = expand("paper-classic", envs=["Acrobot"], methods=["trpo"], seeds=[3], steps=5000)
+    assert small == [RunSpec("Acrobot", "trpo", 3, 5000)]
+    assert RunSpec.from_dict(small[0].to_dict()) == small[0]
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"preset": "paper-games"}, r"env\(s\) \['Catcher', 'Freeway'\] are not available"),
+    ({"preset": "games-small"}, r"not available in this version"),
+    ({"preset": "quick", "methods": ["trpo", "dqn"]}, r"method\(s\) \['dqn'\] are not available"),
+    ({"preset": "quick", "envs": ["Pong"]}, r"env\(s\) \['Pong'\]"),
+    ({"preset": "nope"}, r"unknown sweep preset 'nope'; valid: paper-classic"),
+    ({"preset": "quick", "steps": 0}, r"steps must be positive"),
+    ({"preset": "quick", "seeds": [1, 1]}, r"repeated seeds"),
+])  # fmt: skip
+def test_missing_envs_and_methods_are_rejected_not_skipped(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        expand(**kwargs)
+
+
+def test_every_preset_names_known_methods() -> None:
+    from asrl.algos import METHODS
+
+    for p in PRESETS.values():
+        assert set(p.methods) <= set(METHODS)
+
+
+# --------------------------------------------------------------------------- CSV repair
+def test_cut_csv_drops_rows_after_the_checkpoint_and_a_torn_line(tmp_path) -> None:
+    p = tmp_path / "e.csv"
+    p.write_bytes(b"step,episode\r\n1,0\r\n2,1\r\n3,2\r\n4,")  # the last line torn by a crash
+    assert cut_csv(p, 2) == 2
+    assert p.read_bytes() == b"step,episode\r\n1,0\r\n2,1\r\n"
+    with pytest.raises(ValueError, match="holds 2 whole rows but the checkpoint saw 3"):
+        cut_csv(p, 3)
+
+
+# --------------------------------------------------------------------------- resumable runs
+def _rows(path: Path, drop: tuple[str, ...] = ("time/wall",)) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(f)]
+
+
+def test_a_failed_run_resumes_to_exactly_the_uninterrupted_run(tmp_path, monkeypatch) -> None:
+    from asrl.algos.asr import ASR
+
+    kw = {"overrides": {"batch_size": 512, "num_envs": 8}, "checkpoint_updates": 3}
+    train_run("MountainCar", "asr-maxgrad", 1, 8192, tmp_path / "ref", **kw)
+
+    real, calls = ASR._update, []
+
+    def crash_at_8(self, roll):  # noqa: ANN001, ANN202
+        calls.append(1)
+        if len(calls) == 8:
+            raise RuntimeError("simulated crash")
+        return real(self, roll)
+
+    monkeypatch.setattr(ASR, "_update", crash_at_8)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingError, match="stopped at step 4096: simulated crash.*step 3072"):
+        train_run("MountainCar", "asr-maxgrad", 1, 8192, out, **kw)
+    failed = json.loads((out / "failed.json").read_text())
+    assert failed["checkpoint_step"] == 3072 and "simulated crash" in failed["error"]
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["num_timesteps"] == 3072
+    assert len(_rows(out / "updates.csv")) == 7  # rows past the checkpoint, cut on resume
+    monkeypatch.setattr(ASR, "_update", real)
+    summary = train_run("MountainCar", "asr-maxgrad", 1, 8192, out, resume=True, **kw)
+    assert summary["resumed_from_step"] == 3072 and not (out / "failed.json").exists()
+    assert (out / "episodes.csv").read_bytes() == (tmp_path / "ref/episodes.csv").read_bytes()
+    assert _rows(out / "updates.csv") == _rows(tmp_path / "ref/updates.csv")
+    # a finished run is left alone
+    before = (out / "done.json").stat().st_mtime_ns
+    assert train_run("MountainCar", "asr-maxgrad", 1, 8192, out, resume=True, **kw) == summary
+    assert (out / "done.json").stat().st_mtime_ns == before
+
+
+def test_a_non_finite_loss_stops_the_run_keeping_the_last_good_checkpoint(
+    tmp_path, monkeypatch
+) -> None:
+    from asrl.algos.trpo import TRPO
+
+    real, calls = TRPO._update, []
+
+    def nan_at_5(self, roll):  # noqa: ANN001, ANN202
+        calls.append(1)
+        stats = real(self, roll)
+        if len(calls) == 5:
+            stats["train/value_loss"] = float("nan")
+        return stats
+
+    monkeypatch.setattr(TRPO, "_update", nan_at_5)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingError, match=r"CartPole: non-finite train/value_loss at step 5120"):
+        train_run("CartPole", "trpo", 0, 20_000, out, checkpoint_updates=2)
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert ckpt["num_timesteps"] == 4096  # update 4's, not the poisoned one
+    assert json.loads((out / "failed.json").read_text())["step"] == 5120
+
+
+def test_resume_refuses_a_folder_of_another_run(tmp_path) -> None:
+    from asrl.experiments.runner import RunExistsError
+
+    out = tmp_path / "run"
+    train_run("CartPole", "trpo", 0, 1024, out)
+    (out / "done.json").unlink()
+    with pytest.raises(RunExistsError, match="holds another run"):
+        train_run("CartPole", "trpo", 1, 1024, out, resume=True)
+
+
+# --------------------------------------------------------------------------- sweeps
+def _specs(steps: int = 4096) -> list[RunSpec]:
+    return [RunSpec("CartPole", "trpo", 0, steps), RunSpec("MountainCar", "lsrh", 1, steps)]
+
+
+def test_local_sweep_records_a_failure_and_goes_on(tmp_path) -> None:
+    bad = RunSpec("CartPole", "trpo", 5, 2048, overrides={"max_kl": -1.0})
+    res = run_sweep([*_specs(2048), bad], tmp_path, workers=2, progress=False)
+    assert sorted(res.done) == ["CartPole/trpo/seed0", "MountainCar/lsrh/seed1"]
+    assert list(res.failed) == ["CartPole/trpo/seed5"] and "max_kl" in res.failed[bad.name]
+    assert "max_kl" in json.loads((bad.run_dir(tmp_path) / "failed.json").read_text())["error"]
+    again = run_sweep(_specs(2048), tmp_path, workers=2, progress=False)
+    assert sorted(again.skipped) == sorted(res.done) and not again.done
+
+
+def test_ray_sweep_writes_the_same_files_as_the_local_one(tmp_path) -> None:
+    import ray  # in the dev extras: this test must run, not skip
+
+    local = run_sweep(_specs(), tmp_path / "local", workers=2, progress=False)
+    assert len(local.done) == 2
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+             log_to_driver=False)  # fmt: skip
+    try:
+        remote = run_sweep(_specs(), tmp_path / "ray", backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert sorted(remote.done) == sorted(local.done)
+    for s in _specs():
+        a, b = s.run_dir(tmp_path / "local"), s.run_dir(tmp_path / "ray")
+        assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
+        assert _rows(a / "updates.csv") == _rows(b / "updates.csv")
+        assert (b / "done.json").exists() and (b / "checkpoint.pt").exists()
+
+
+def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
+    # one worker: run A finishes, run B is killed after a few checkpoints, the rerun resumes B
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "asrl.cli", "sweep", "--preset", "quick", "--methods",
+           "trpo", "asr-shrinking", "--seeds", "0", "--steps", "200000", "--workers", "1",
+           "--checkpoint-every", "0.2", "--no-progress"]  # fmt: skip
+    ref = subprocess.run([*cmd, "--out", str(tmp_path / "ref")], env=env, capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert ref.returncode == 0, ref.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([*cmd, "--out", str(out)], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    first = out / "MountainCar/trpo/seed0"
+    second = out / "MountainCar/asr-shrinking/seed0"
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline:
+            if (first / "done.json").exists() and _checkpoint_step(second) >= 40_000:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the sweep did not reach the kill point")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (second / "done.json").exists()
+    done_before = (first / "done.json").stat().st_mtime_ns
+    rerun = subprocess.run([*cmd, "--out", str(out)], env=env, capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert rerun.returncode == 0, rerun.stderr
+    assert "1 runs finished, 1 already done" in rerun.stdout
+    assert (first / "done.json").stat().st_mtime_ns == done_before  # not recomputed
+    assert json.loads((second / "done.json").read_text())["resumed_from_step"] >= 40_000
+    for run in ("MountainCar/trpo/seed0", "MountainCar/asr-shrinking/seed0"):
+        a, b = tmp_path / "ref" / run, out / run
+        assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
+        assert _rows(a / "updates.csv") == _rows(b / "updates.csv")
+
+
+def _checkpoint_step(run_dir: Path) -> int:
+    try:
+        return int(torch.load(run_dir / "checkpoint.pt", weights_only=True)["num_timesteps"])
+    except Exception:  # noqa: BLE001 - not there yet
+        return -1
+
+
+def test_sweep_argument_errors(tmp_path) -> None:
+    with pytest.raises(ValueError, match="unknown backend 'slurm'"):
+        run_sweep(_specs(), tmp_path, backend="slurm")
+    with pytest.raises(ValueError, match="same env/method/seed twice"):
+        run_sweep(_specs() * 2, tmp_path)
+    assert np.isfinite(1.0)

@@ -1,4 +1,4 @@
-"""Shared pieces of the benchmark scripts (see ../shared/BENCHMARKS.md for how we measure).
+"""Shared pieces of the benchmark scripts (how we measure: one thread per run, side by side).
 
 Importing this module pins every thread pool to one thread *before* numpy or torch is imported, so
 import it first (the scripts do, above an ``# isort: split``).

@@ -226,3 +226,40 @@ def test_init_is_orthogonal_with_baselines_gains() -> None:
 def test_mlp_without_hidden_layers_is_linear() -> None:
     net = mlp(3, (), 2, "tanh", 1.0, torch.Generator().manual_seed(0))
     assert len(net) == 1 and isinstance(net[0], torch.nn.Linear)
+
+
+# --------------------------------------------------------------------------- image trunks
+def test_trunk_follows_the_observation_space() -> None:
+    from gymnasium import spaces
+
+    from asrl.nets import trunk_for
+
+    assert trunk_for(spaces.Box(0, 255, (64, 64), np.uint8)) == "cnn"
+    assert trunk_for(spaces.Box(0, 255, (4, 84, 84), np.uint8)) == "cnn"
+    assert trunk_for(spaces.Box(0, 255, (96, 96, 3), np.uint8)) == "cnn"
+    assert trunk_for(spaces.Box(0, 255, (128,), np.uint8)) == "mlp"  # Atari RAM
+    assert trunk_for(spaces.Box(-1, 1, (64, 64), np.float32)) == "mlp"
+    assert trunk_for(spaces.Box(0, 255, (8, 8), np.uint8)) == "mlp"  # too small to convolve
+
+
+def test_nature_cnn_shapes_layout_and_scaling() -> None:
+    from asrl.nets import Critic, NetSpec
+
+    gen = torch.Generator().manual_seed(0)
+    first = NetSpec(4 * 64 * 64, 3, 2, trunk="cnn", obs_shape=(4, 64, 64))
+    actor = Actor(first, gen)
+    convs = [m for m in actor.net if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [
+        (32, (8, 8), (4, 4)), (64, (4, 4), (2, 2)), (64, (3, 3), (1, 1))]  # fmt: skip
+    assert actor.numpy_snapshot() is None
+    x = torch.randint(0, 256, (5, 4, 64, 64)).float()
+    assert actor(x.reshape(5, -1)).shape == (5, 3)
+    critic = Critic(first, torch.Generator().manual_seed(0))
+    assert critic(x.reshape(5, -1)).shape == (5, 2)
+    # the input is scaled by 1/255 inside: the net on x equals its layers on x / 255
+    ref = actor.net(x / 255.0)
+    torch.testing.assert_close(actor(x.reshape(5, -1)), ref)
+    # channels-last observations (H, W, C) are permuted to (C, H, W)
+    last = NetSpec(64 * 64 * 4, 3, 1, trunk="cnn", obs_shape=(64, 64, 4))
+    a_last = Actor(last, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a_last(x.permute(0, 2, 3, 1).reshape(5, -1)), ref)

@@ -1,4 +1,11 @@
-"""Networks: MLP trunks, the categorical actor and the multi-head critic (one head per reward).
+"""Networks: MLP or NatureCNN trunks, the categorical actor and the multi-head critic (one head
+per reward).
+
+The trunk follows the observation space (``trunk_for``): images (uint8 boxes of shape (H, W),
+(C, H, W) or (H, W, C)) get the NatureCNN of Mnih et al. 2015 (convolutions 32x8x8 stride 4,
+64x4x4 stride 2, 64x3x3 stride 1, then 512 units, ReLU; inputs scaled by 1/255), everything else
+an MLP on the flattened observation. Every network takes flattened observations (B, obs_dim) and
+reshapes them itself, so the algorithms never need to know which trunk they train.
 
 Initialisation follows OpenAI Baselines (``a2c/utils.py: ortho_init``): orthogonal weights with
 gain sqrt(2) in hidden layers, 0.01 in the policy head, 1.0 in the value heads; zero biases.
@@ -60,27 +67,98 @@ class NetSpec:
     num_heads: int
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
+    trunk: str = "mlp"
+    """``mlp`` or ``cnn`` (NatureCNN), from ``trunk_for(observation space)``."""
+    obs_shape: tuple[int, ...] = ()
+    """The observation's shape (the CNN reshapes flattened inputs to it)."""
 
 
-class Actor(nn.Module):
+def trunk_for(space: object) -> str:
+    """``cnn`` for image observations (a uint8 box of 2 or 3 dimensions, each side >= 32 except
+    a channel axis), else ``mlp``."""
+    shape = tuple(getattr(space, "shape", None) or ())
+    if getattr(space, "dtype", None) != np.uint8 or len(shape) not in (2, 3):
+        return "mlp"
+    sides = sorted(shape)[-2:]
+    return "cnn" if min(sides) >= 32 else "mlp"
+
+
+def image_layout(shape: tuple[int, ...]) -> tuple[int, int, int, bool]:
+    """(channels, height, width, channels_last) of an image observation shape."""
+    if len(shape) == 2:
+        return 1, shape[0], shape[1], False
+    if shape[-1] <= 4 and shape[0] > 4:  # (H, W, C), as Gymnasium's image envs
+        return shape[2], shape[0], shape[1], True
+    return shape[0], shape[1], shape[2], False
+
+
+def _conv(c_in: int, c_out: int, k: int, s: int, gen: torch.Generator) -> nn.Conv2d:
+    with torch.random.fork_rng(devices=[]):
+        layer = nn.Conv2d(c_in, c_out, k, s)
+    nn.init.orthogonal_(layer.weight, gain=math.sqrt(2), generator=gen)
+    assert layer.bias is not None
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def nature_cnn(shape: tuple[int, ...], out_dim: int, out_gain: float,
+               gen: torch.Generator) -> nn.Sequential:  # fmt: skip
+    """NatureCNN (Mnih et al. 2015) and a linear head, on (B, C, H, W) inputs in [0, 1]."""
+    c, h, w, _ = image_layout(shape)
+    convs = [_conv(c, 32, 8, 4, gen), nn.ReLU(), _conv(32, 64, 4, 2, gen), nn.ReLU(),
+             _conv(64, 64, 3, 1, gen), nn.ReLU(), nn.Flatten()]  # fmt: skip
+    with torch.no_grad():
+        flat = nn.Sequential(*convs)(torch.zeros(1, c, h, w)).shape[1]
+    return nn.Sequential(*convs, _linear(flat, 512, math.sqrt(2), gen), nn.ReLU(),
+                         _linear(512, out_dim, out_gain, gen))  # fmt: skip
+
+
+class _Net(nn.Module):
+    """A trunk and a linear head; flattened observations in, (B, out) out."""
+
+    spec: NetSpec
+    net: nn.Sequential
+    _image: tuple[int, int, int, bool] | None
+
+    def _build(self, spec: NetSpec, out_dim: int, out_gain: float, gen: torch.Generator) -> None:
+        self.spec = spec
+        if spec.trunk == "cnn":
+            self.net = nature_cnn(spec.obs_shape, out_dim, out_gain, gen)
+            c, h, w, last = image_layout(spec.obs_shape)
+            self._image = (c, h, w, last)
+        elif spec.trunk == "mlp":
+            self.net = mlp(spec.obs_dim, spec.hidden, out_dim, spec.activation, out_gain, gen)
+            self._image = None
+        else:
+            raise ValueError(f"unknown trunk {spec.trunk!r}; valid: mlp, cnn")
+
+    def _inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        if self._image is None:
+            return obs
+        c, h, w, last = self._image
+        x = obs.reshape(obs.shape[0], h, w, c).permute(0, 3, 1, 2) if last else obs.reshape(
+            obs.shape[0], c, h, w)  # fmt: skip
+        return x * (1.0 / 255.0)
+
+
+class Actor(_Net):
     """Categorical policy pi(a|s) = softmax(logits(s))."""
 
     def __init__(self, spec: NetSpec, gen: torch.Generator) -> None:
         super().__init__()
-        self.spec = spec
-        self.net = mlp(spec.obs_dim, spec.hidden, spec.num_actions, spec.activation, 0.01, gen)
+        self._build(spec, spec.num_actions, 0.01, gen)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Logits (B, A)."""
-        return self.net(obs)
+        return self.net(self._inputs(obs))
 
     def log_probs(self, obs: torch.Tensor) -> torch.Tensor:
         """log pi(.|s), (B, A)."""
-        return torch.log_softmax(self.net(obs), dim=-1)
+        return torch.log_softmax(self(obs), dim=-1)
 
     def numpy_snapshot(self) -> NumpyMLP | None:
         """A numpy copy of the current weights, for fast action sampling during a rollout."""
-        if self.spec.activation != "tanh":
+        if self.spec.activation != "tanh" or self.spec.trunk != "mlp":
             return None
         linears = [m for m in self.net if isinstance(m, nn.Linear)]
         return NumpyMLP(
@@ -89,17 +167,16 @@ class Actor(nn.Module):
         )
 
 
-class Critic(nn.Module):
+class Critic(_Net):
     """Multi-head value function: V(s) in R^K, one head per reward column."""
 
     def __init__(self, spec: NetSpec, gen: torch.Generator) -> None:
         super().__init__()
-        self.spec = spec
-        self.net = mlp(spec.obs_dim, spec.hidden, spec.num_heads, spec.activation, 1.0, gen)
+        self._build(spec, spec.num_heads, 1.0, gen)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Values (B, K)."""
-        return self.net(obs)
+        return self.net(self._inputs(obs))
 
 
 class NumpyMLP:

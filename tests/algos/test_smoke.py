@@ -9,20 +9,46 @@ import pytest
 from asrl.algos import METHODS
 from asrl.envs import env_names, make
 
+STATE_ENVS = [(name, {}) for name in env_names() if name != "Freeway"] + [
+    ("Freeway", {"obs": "ram"})
+]
+PIXEL_ENVS = [("Catcher", {"obs": "pixels", "frame_stack": 2}), ("Freeway", {"obs": "pixels"})]
 
-@pytest.mark.parametrize("env_name", env_names())
+
+def test_the_built_in_envs_are_all_covered() -> None:
+    assert {name for name, _ in STATE_ENVS} == set(env_names())
+
+
+@pytest.mark.parametrize(("env_name", "options"), STATE_ENVS, ids=[e for e, _ in STATE_ENVS])
 @pytest.mark.parametrize("method", sorted(METHODS))
-def test_every_method_on_every_env(method: str, env_name: str) -> None:
+def test_every_method_on_every_env(method: str, env_name: str, options: dict) -> None:
+    _run(method, env_name, options, batch=256, updates=3, num_envs=8)
+
+
+@pytest.mark.parametrize(("env_name", "options"), PIXEL_ENVS, ids=[e for e, _ in PIXEL_ENVS])
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_every_method_on_pixels(method: str, env_name: str, options: dict) -> None:
+    model = _run(method, env_name, options, batch=40, updates=2, num_envs=4)
+    assert model.net_spec.trunk == "cnn"
+
+
+def _run(method: str, env_name: str, options: dict, batch: int, updates: int, num_envs: int):
     spec = METHODS[method]
-    small = {"batch_size": 256} if "batch_size" in spec.config_cls.__dataclass_fields__ else {}
+    fields = spec.config_cls.__dataclass_fields__
+    small: dict = {"batch_size": batch} if "batch_size" in fields else {}
+    if "n_steps" in fields:
+        small["n_steps"] = batch // num_envs if method == "acer" else 5
+    if "vf_batch" in fields:
+        small["vf_batch"] = min(64, batch)
     if method == "ppo":
         small["minibatches"] = 4
     if method == "acer":
         small["replay_start"] = 0  # replay from the first update on
     cfg = spec.config("paper", small)
-    env = make(env_name, num_envs=8, gamma=cfg.gamma)
-    model = spec.cls(env, cfg, seed=0).learn(3 * model_batch(cfg, env.num_envs))
-    assert model.num_updates == 3
+    env = make(env_name, num_envs=num_envs, gamma=cfg.gamma, **options)
+    model = spec.cls(env, cfg, seed=0).learn(updates * model_batch(cfg, env.num_envs))
+    env.close()
+    assert model.num_updates == updates
     if method == "acer":
         assert sum(row["train/replay_steps"] for row in model.logger.update_rows) > 0
     for row in model.logger.update_rows:
@@ -31,6 +57,7 @@ def test_every_method_on_every_env(method: str, env_name: str) -> None:
                 assert math.isfinite(value), (key, value)
         weights = [v for k, v in row.items() if k.startswith("weight/")]
         assert weights and all(math.isfinite(w) and w >= 0 for w in weights)
+    return model
 
 
 def model_batch(cfg: object, num_envs: int) -> int:

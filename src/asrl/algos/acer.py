@@ -234,8 +234,10 @@ class ACER(OnPolicyAlgorithm):
         with torch.no_grad():
             x = self._tensor(roll.obs.reshape(t * n, -1))
             mu = torch.softmax(self.actor(x), -1).cpu().numpy().reshape(t, n, -1)
+        space_dtype = getattr(self.env.single_observation_space, "dtype", None)
+        obs_dtype = np.uint8 if space_dtype == np.uint8 else roll.obs.dtype  # pixels: 4x smaller
         tr = Trajectories(
-            obs=np.concatenate([roll.obs, roll.last_obs[None].astype(roll.obs.dtype)]),
+            obs=np.concatenate([roll.obs, roll.last_obs[None]]).astype(obs_dtype, copy=False),
             actions=roll.actions, rewards=roll.rewards[..., 0], terminated=roll.terminated,
             truncated=roll.truncated, mu=mu, final_obs=dict(roll.final_obs),
         )  # fmt: skip

@@ -24,7 +24,7 @@ import torch
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.fast_mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin, tanh_mlp_layers
 from asrl.logger import Logger
-from asrl.nets import Actor, Critic, NetSpec, gumbel_sample
+from asrl.nets import Actor, Critic, NetSpec, gumbel_sample, trunk_for
 from asrl.rollout import Rollout, collect, gae, next_state_values
 
 Self = TypeVar("Self", bound="OnPolicyAlgorithm")
@@ -105,6 +105,8 @@ class OnPolicyAlgorithm:
             num_heads=self._num_heads(),
             hidden=tuple(self.config.hidden),
             activation=self.config.activation,
+            trunk=trunk_for(env.single_observation_space),
+            obs_shape=tuple(env.single_observation_space.shape or ()),
         )
         self._build()
 

@@ -16,6 +16,7 @@ TRPO step under its own KL bound.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -25,7 +26,7 @@ from torch import nn
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.trpo import TRPOConfig, trust_region_step
-from asrl.nets import Actor, NetSpec, gumbel_sample
+from asrl.nets import Actor, gumbel_sample
 from asrl.rollout import Rollout
 
 VOTES = ("linear", "majority", "rank")
@@ -87,8 +88,7 @@ class Ensemble(OnPolicyAlgorithm):
 
     def _build(self) -> None:
         k = self.env.num_rewards
-        single = NetSpec(self.net_spec.obs_dim, self.net_spec.num_actions, 1,
-                         self.net_spec.hidden, self.net_spec.activation)  # fmt: skip
+        single = dataclasses.replace(self.net_spec, num_heads=1)
         self.members: list[Actor] = [
             Actor(single, self._init_gen).to(self.device) for _ in range(k)
         ]

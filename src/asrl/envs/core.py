@@ -19,6 +19,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
@@ -116,3 +117,36 @@ def episode_info(
         info["episode"] = {"r": returns, "l": lengths}
         info["_episode"] = done
     return info
+
+
+class ScalarView(gym.Env):  # type: ignore[misc]
+    """One env of a ``MultiRewardVecEnv`` (``num_envs == 1``) as a plain ``gymnasium.Env`` with
+    the original reward (column 0): what Gymnasium's env checker and single-env tools expect.
+
+    ``step`` returns the true final observation when an episode ends (the vector env has
+    already reset underneath; call ``reset`` next, as for any Gymnasium env).
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 - Gymnasium's convention
+
+    def __init__(self, vec: MultiRewardVecEnv) -> None:
+        if vec.num_envs != 1:
+            raise ValueError(f"ScalarView needs num_envs == 1, got {vec.num_envs}")
+        self.vec = vec
+        self.observation_space = vec.single_observation_space
+        self.action_space = vec.single_action_space
+
+    def reset(self, *, seed: int | None = None,
+              options: dict | None = None) -> tuple[Any, dict[str, Any]]:  # fmt: skip
+        super().reset(seed=seed)
+        obs, _ = self.vec.reset(seed=seed, options=options)
+        return obs[0], {}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, rew, term, trunc, info = self.vec.step(np.asarray([action]))
+        done = bool(term[0] or trunc[0])
+        out = info["final_obs"][0] if done else obs[0]
+        return out, float(rew[0, 0]), bool(term[0]), bool(trunc[0]), {}
+
+    def close(self) -> None:
+        self.vec.close()

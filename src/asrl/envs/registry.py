@@ -9,11 +9,15 @@ from asrl.envs.classic import CLASSIC_SPECS, ClassicVecEnv
 from asrl.envs.core import MultiRewardVecEnv
 
 BUILTIN_OPTIONS = ("scale", "potentials", "max_episode_steps")
+CATCHER_OPTIONS = ("obs", "frame_stack", "scale", "max_episode_steps")
+FREEWAY_OPTIONS = ("obs", "sticky", "noop_max", "frame_stack", "scale", "max_episode_steps",
+                   "num_threads")  # fmt: skip
+GAMES = ("Catcher", "Freeway")
 
 
 def env_names() -> tuple[str, ...]:
     """The built-in env names."""
-    return tuple(CLASSIC_SPECS)
+    return (*CLASSIC_SPECS, *GAMES)
 
 
 def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
@@ -22,6 +26,10 @@ def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
     for name, spec in CLASSIC_SPECS.items():
         desc = f"{spec.gym_id} dynamics, potentials x{spec.default_scale:g}"
         out.append((name, ("original", *spec.potential_names), desc))
+    out.append(("Catcher", ("original", "distance"),
+                "PLE's Catcher (64x64, 3 lives), obs=state|pixels, potential x1"))  # fmt: skip
+    out.append(("Freeway", ("original", "height"),
+                "ALE Freeway-v5 (atari extra), obs=pixels|ram, potential x1"))  # fmt: skip
     return out
 
 
@@ -47,6 +55,16 @@ def make(
     if name in CLASSIC_SPECS:
         _check_options(name, options, BUILTIN_OPTIONS)
         return ClassicVecEnv(CLASSIC_SPECS[name], num_envs, seed, gamma, **options)
+    if name == "Catcher":
+        from asrl.envs.catcher import CatcherVecEnv
+
+        _check_options(name, options, CATCHER_OPTIONS)
+        return CatcherVecEnv(num_envs, seed, gamma, **options)
+    if name == "Freeway":
+        from asrl.envs.freeway import FreewayVecEnv
+
+        _check_options(name, options, FREEWAY_OPTIONS)
+        return FreewayVecEnv(num_envs, seed, gamma, **options)
     from asrl.envs import adapters
 
     return adapters.make_external(name, num_envs, seed, gamma, **options)

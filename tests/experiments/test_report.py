@@ -1,0 +1,137 @@
+"""Reports on synthetic sweeps whose answers are known by construction, and on a real one;
+``asrl eval`` and its GIF."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asrl.cli import main
+from asrl.experiments.report import load_runs, summary_json, write_report
+
+NAMES = ("original", "height", "speed", "position")
+
+
+def _fake_run(root: Path, env: str, method: str, seed: int, returns: np.ndarray,
+              share: float | None = None, steps_per_ep: int = 200) -> None:  # fmt: skip
+    d = root / env / method / f"seed{seed}"
+    d.mkdir(parents=True)
+    steps = steps_per_ep * (np.arange(returns.size) + 1)
+    (d / "config.json").write_text(json.dumps({"env": env, "method": method, "seed": seed,
+                                               "steps": int(steps[-1]),
+                                               "reward_names": list(NAMES)}))  # fmt: skip
+    with open(d / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(("step", "episode", "return", "length"))
+        for i, (s, r) in enumerate(zip(steps, returns, strict=True)):
+            w.writerow((int(s), i, float(r), steps_per_ep))
+    with open(d / "updates.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        keys = [f"weight/{n}" for n in NAMES]
+        w.writerow(("step", *keys, "time/wall"))
+        for u in range(50):
+            if share is None:
+                ws = [1.0, 0.0, 0.0, 0.0]
+            else:  # the original reward's share `share` for the first 10 updates, then 0.25
+                s0 = share if u < 10 else 0.25
+                ws = [s0, (1 - s0) / 3, (1 - s0) / 3, (1 - s0) / 3]
+            w.writerow(((u + 1) * 1024, *ws, 0.1 * u))
+    (d / "done.json").write_text(json.dumps({"wall_time_s": 10.0 + seed}))
+
+
+def _sweep(root: Path, asr_level: float, trpo_level: float, lsrh_level: float) -> None:
+    rng = np.random.default_rng(0)
+    ramp = np.linspace(0, 1, 1200)
+    for seed in range(5):
+        for method, level, share in (("asr-maxgrad", asr_level, 0.05), ("trpo", trpo_level, None),
+                                     ("lsrh", lsrh_level, None)):  # fmt: skip
+            noise = rng.normal(scale=3.0 if method != "lsrh" else 12.0, size=ramp.size)
+            _fake_run(root, "MountainCar", method, seed,
+                      np.clip(-200 + (level + 200) * ramp + noise, -200, 0), share)  # fmt: skip
+
+
+def test_report_tables_and_claims_on_a_known_sweep(tmp_path) -> None:
+    _sweep(tmp_path, asr_level=-100, trpo_level=-200, lsrh_level=-130)
+    _fake_run(tmp_path, "MountainCar", "ppo", 9, np.full(10, -200.0))
+    (tmp_path / "MountainCar/ppo/seed9/done.json").unlink()
+    (tmp_path / "MountainCar/ppo/seed9/failed.json").write_text(json.dumps({"error": "boom"}))
+    path = write_report(tmp_path)
+    text = path.read_text()
+    assert "16 runs: 15 finished, 0 unfinished, 1 failed" in text
+    assert "MountainCar/ppo/seed9: boom" in text
+    assert (tmp_path / "curves_MountainCar.png").stat().st_size > 10_000
+    assert (tmp_path / "weights_MountainCar.png").stat().st_size > 10_000
+    runs = {(r.method, r.seed): r for r in load_runs(tmp_path)}
+    # final return = mean of each run's last 20 episodes, then mean over seeds: by hand
+    finals = [runs[("asr-maxgrad", s)].returns[-20:].mean() for s in range(5)]
+    s = summary_json(tmp_path)["MountainCar"]
+    assert s["asr-maxgrad"]["final"] == pytest.approx(finals)
+    row = next(line for line in text.splitlines() if line.startswith("| asr-maxgrad |"))
+    assert f"| {np.mean(finals):.1f} ± " in row
+    assert s["trpo"]["steps_to"] == [None] * 5  # never reaches -150
+    claims = {line.split("|")[1].strip()[:3]: line for line in text.splitlines()
+              if line.startswith("| (")}  # fmt: skip
+    assert "**holds**" in claims["(a)"]  # ASR and LSRH far above TRPO
+    assert "**holds**" in claims["(b)"]  # ASR above LSRH, whose noise (sd 12 vs 3) spreads seeds
+    assert "**inconclusive (not run)**" in claims["(c)"]
+    assert "**holds**" in claims["(d)"] and "0.050" in claims["(d)"]
+
+
+def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:
+    _sweep(tmp_path, asr_level=-190, trpo_level=-100, lsrh_level=-100)
+    text = write_report(tmp_path).read_text()
+    claims = [line for line in text.splitlines() if line.startswith("| (")]
+    assert "**does not**" in claims[0] and "**does not**" in claims[1]
+
+
+def test_report_errors_name_the_problem(tmp_path, capsys) -> None:
+    with pytest.raises(FileNotFoundError, match="no sweep folder"):
+        write_report(tmp_path / "nope")
+    with pytest.raises(ValueError, match="holds no runs"):
+        write_report(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(["report", str(tmp_path / "nope")])
+    assert e.value.code == 2
+    assert "no sweep folder at" in capsys.readouterr().err
+
+
+def test_sweep_report_and_eval_from_the_command_line(tmp_path, capsys) -> None:
+    out = tmp_path / "q"
+    code = main(["sweep", "--preset", "quick", "--methods", "trpo", "asr-shrinking",
+                 "--seeds", "0", "--steps", "4096", "--out", str(out), "--workers", "1",
+                 "--no-progress"])  # fmt: skip
+    assert code == 0
+    assert "2 runs finished, 0 already done, 0 failed" in capsys.readouterr().out
+    assert main(["report", str(out)]) == 0
+    assert f"report: {out / 'report.md'}" in capsys.readouterr().out
+    run = out / "MountainCar/asr-shrinking/seed0"
+    gif = tmp_path / "ep.gif"
+    assert main(["eval", str(run), "--episodes", "3", "--gif", str(gif)]) == 0
+    text = capsys.readouterr().out
+    assert "3 episodes (deterministic policy), original return -200.0 ± 0.0" in text
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.size == (600, 400) and im.n_frames > 10
+    with pytest.raises(SystemExit) as e:
+        main(["eval", str(tmp_path), "--episodes", "2"])
+    assert e.value.code == 2
+    assert "is not a run folder" in capsys.readouterr().err
+
+
+def test_eval_plays_the_policy_and_the_gif_is_one_episode(tmp_path) -> None:
+    from asrl.experiments.evaluate import evaluate, record_gif
+    from asrl.experiments.runner import train_run
+
+    run = tmp_path / "run"
+    train_run("CartPole", "trpo", 0, 30_000, run, preset="tuned")
+    res = evaluate(run, episodes=4, seed=7)
+    assert res["episodes"] == 4 and res["mean"] == pytest.approx(np.mean(res["returns"]))
+    assert res["mean"] > 30  # a trained policy, not a random one (~22)
+    one = evaluate(run, episodes=1, seed=7)
+    frames = record_gif(run, tmp_path / "a.gif", seed=7)
+    assert frames == one["lengths"][0]  # one frame per step of the same seeded episode

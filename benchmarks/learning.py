@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+# Catcher, Freeway: no threshold in the paper; the figure is the final last-20 mean (and curve)
 
 
 def run(job: dict[str, Any]) -> dict[str, Any]:
@@ -43,7 +44,8 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     overrides = {"lam": job["lam"]} if job["lam"] is not None else {}
     overrides.update(job.get("overrides", {}))
     config = spec.config(job["preset"], overrides)
-    env = make(job["env"], num_envs=config.num_envs, gamma=config.gamma, scale=job["scale"])
+    env = make(job["env"], num_envs=config.num_envs, gamma=config.gamma, scale=job["scale"],
+               **job.get("env_options", {}))  # fmt: skip
     model = spec.cls(env, config, seed=job["seed"])
     hit: list[int] = []
 
@@ -57,11 +59,17 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     weights = [[row["step"]] + [row.get(f"weight/{n}", float("nan")) for n in env.reward_names]
                for row in model.logger.update_rows]  # fmt: skip
+    rows = model.logger.episode_rows
+    curve = []  # the last-20 mean at 10 evenly spaced steps
+    for frac in np.linspace(0.1, 1.0, 10):
+        upto = [r[2] for r in rows if r[0] <= frac * job["steps"]][-20:]
+        curve.append(round(float(np.mean(upto)), 2) if upto else None)
+    env.close()
     lam = getattr(config, "lam", None)
     return {**job, "lam": lam, "steps_to_threshold": hit[0] if hit else None,
             "final20": model.logger.recent_return(20), "wall_s": round(wall, 2),
             "steps_per_s": round(model.num_timesteps / wall), "reward_names": env.reward_names,
-            "weights": weights}  # fmt: skip
+            "weights": weights, "curve_last20_at_tenths": curve}  # fmt: skip
 
 
 def jobs_from(args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -74,9 +82,20 @@ def jobs_from(args: argparse.Namespace) -> list[dict[str, Any]]:
         for scale in scales:
             jobs.append({"env": args.env, "method": method, "preset": preset, "lam": lam,
                          "scale": scale, "seed": seed, "steps": args.steps,
-                         "threshold": threshold,
+                         "threshold": threshold, "env_options": _env_options(args.env_opt),
                          "overrides": _overrides(method, args.set)})  # fmt: skip
     return jobs
+
+
+def _env_options(pairs: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        try:
+            out[key] = int(value)
+        except ValueError:
+            out[key] = value
+    return out
 
 
 def _overrides(method: str, pairs: list[str]) -> dict[str, Any]:
@@ -160,7 +179,10 @@ def plot_weights(rows: list[dict[str, Any]], path: str, window: int = 25) -> Non
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="CartPole", choices=sorted(THRESHOLDS))
+    p.add_argument("--env", default="CartPole",
+                   choices=[*sorted(THRESHOLDS), "Catcher", "Freeway"])  # fmt: skip
+    p.add_argument("--env-opt", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="env options, e.g. obs=pixels")  # fmt: skip
     p.add_argument("--methods", nargs="+", default=["trpo"])
     p.add_argument("--presets", nargs="+", default=None)
     p.add_argument("--scales", nargs="+", type=float, default=[1.0])

@@ -10,8 +10,16 @@
     warm-up), then ``learn`` of ``--train-steps`` more env steps, repeated, alternating with a raw
     stepping measurement of the same env (16 envs), median; printed as the ratio training / raw.
 
+(c) ``--section games``: the video games. Raw steps/s of Catcher (state, pixels) with 1 and 16
+    envs beside PLE's own Catcher as measured on this machine (one env stepped in Python: about
+    74,000 steps/s with state and 13,600 with grayscale pixels; PLE is not on PyPI, so the
+    figures are constants here), and of Freeway (ram, pixels; 16 envs) on envpool beside ale-py's
+    own vector env (the backend choice); then TRPO and ASR (maxgrad) training steps/s on each game
+    and observation type (state / ram: MLP; pixels: NatureCNN).
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/throughput.py            # ~1 minute
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/throughput.py --quick    # ~20 s
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/throughput.py --section games
 """
 
 from __future__ import annotations
@@ -142,6 +150,116 @@ def train_benchmark(name: str, warm_steps: int, train_steps: int, reps: int,
     }  # fmt: skip
 
 
+PLE_CATCHER = {"state": 74_000, "pixels": 13_600}  # steps/s, one env, this machine (reference)
+GAME_CASES = (("Catcher", {"obs": "state"}), ("Catcher", {"obs": "pixels"}),
+              ("Freeway", {"obs": "ram"}), ("Freeway", {"obs": "pixels"}))  # fmt: skip
+
+
+def games_benchmark(pairs: int, target_s: float, train_steps: dict[str, int]) -> dict[str, Any]:
+    raw = []
+    for name, opts in GAME_CASES:
+        counts = (1, NUM_ENVS) if name == "Catcher" else (NUM_ENVS,)
+        sides = [Stepper(f"asrl {name} {opts['obs']}", n,
+                         lambda n=n, name=name, opts=opts: asrl.envs.make(name, num_envs=n, **opts),
+                         3) for n in counts]  # fmt: skip
+        if name == "Freeway" and opts["obs"] == "pixels":
+            try:
+                from ale_py.vector_env import AtariVectorEnv
+
+                sides.append(
+                    Stepper(
+                        "ale-py AtariVectorEnv (no RAM)",
+                        NUM_ENVS,
+                        lambda: _AleVec(
+                            AtariVectorEnv("freeway", NUM_ENVS, repeat_action_probability=0.25)
+                        ),
+                        3,
+                    )
+                )
+            except ImportError:
+                pass
+        for s in sides:
+            s.calibrate(target_s)
+        rates: list[list[float]] = [[] for _ in sides]
+        for _ in range(pairs):
+            for j, s in enumerate(sides):
+                rates[j].append(s.rate(s.run()))
+        for s, r in zip(sides, rates, strict=True):
+            row = {"env": name, "obs": opts["obs"], "impl": s.label, "num_envs": s.num_envs,
+                   "steps_per_s_median": _common.median(r), "steps_per_s": r}  # fmt: skip
+            if name == "Catcher":
+                row["ple_reference_steps_per_s"] = PLE_CATCHER[opts["obs"]]
+                row["ratio_vs_ple"] = row["steps_per_s_median"] / PLE_CATCHER[opts["obs"]]
+            raw.append(row)
+            s.env.close()
+    train = []
+    for name, opts in GAME_CASES:
+        for method in ("trpo", "asr-maxgrad"):
+            spec = asrl.METHODS[method]
+            cfg = spec.config("paper", {})
+            env = asrl.envs.make(name, num_envs=cfg.num_envs, gamma=cfg.gamma, **opts)
+            model = spec.cls(env, cfg, seed=0)
+            model.learn(cfg.batch_size)  # warm-up: one update
+            steps = train_steps["pixels" if opts["obs"] == "pixels" else "state"]
+            t0 = time.perf_counter()
+            model.learn(cfg.batch_size + steps)
+            dt = time.perf_counter() - t0
+            done = model.num_timesteps - cfg.batch_size
+            train.append({"env": name, "obs": opts["obs"], "method": method,
+                          "trunk": model.net_spec.trunk, "steps": done,
+                          "train_steps_per_s": done / dt})  # fmt: skip
+            env.close()
+    return {"raw": raw, "training": train}
+
+
+class _AleVec:
+    """ale-py's vector env behind the Stepper interface (reset(seed=...), step(actions))."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def reset(self, seed: int = 0) -> Any:
+        return self.env.reset(seed=seed)
+
+    def step(self, a: np.ndarray) -> Any:
+        return self.env.step(a)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def main_games(args: argparse.Namespace, q: bool) -> None:
+    _common.set_one_thread()
+    env_info = _common.environment(["gymnasium", "numba", "envpool"])
+    _common.print_environment(env_info)
+    t_start = time.perf_counter()
+    pairs = args.pairs or (3 if q else 5)
+    target_s = args.target_s or (0.2 if q else 0.5)
+    train_steps = {"state": 10_240 if q else 51_200, "pixels": 1024 if q else 4096}
+    res = games_benchmark(pairs, target_s, train_steps)
+    print(f"\n(c) raw env steps/s, random actions, median of {pairs} rounds")
+    print(_common.table(
+        ["env", "obs", "implementation", "num_envs", "steps/s", "vs PLE (one env, Python)"],
+        [[r["env"], r["obs"], r["impl"], r["num_envs"], f"{r['steps_per_s_median']:,.0f}",
+          f"{r['ratio_vs_ple']:.1f}x" if "ratio_vs_ple" in r else "-"] for r in res["raw"]],
+    ))  # fmt: skip
+    print("\n(d) training steps/s (paper preset: 16 envs x 64 steps per update), after one update")
+    print(_common.table(
+        ["env", "obs", "method", "trunk", "steps", "train steps/s"],
+        [[r["env"], r["obs"], r["method"], r["trunk"], f"{r['steps']:,}",
+          f"{r['train_steps_per_s']:,.0f}"] for r in res["training"]],
+    ))  # fmt: skip
+    elapsed = time.perf_counter() - t_start
+    out = args.out or _common.RESULTS_DIR / ("throughput_games_quick.json" if q
+                                             else "throughput_games.json")  # fmt: skip
+    path = _common.write_json(out, {"benchmark": "throughput_games", **env_info,
+                                    "settings": {"quick": q, "pairs": pairs,
+                                                 "target_s_per_measurement": target_s,
+                                                 "train_steps": train_steps},
+                                    **res, "elapsed_s": round(elapsed, 1)})  # fmt: skip
+    print(f"\nwrote {path}  ({elapsed:.0f} s)")
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="fewer pairs and steps (make bench)")
@@ -155,8 +273,12 @@ def main(argv: list[str] | None = None) -> None:
         "--out", type=Path, default=None,
         help="JSON path (default benchmarks/results/throughput[_quick].json)",
     )  # fmt: skip
+    p.add_argument("--section", choices=("classic", "games"), default="classic")
     args = p.parse_args(argv)
     q = args.quick
+    if args.section == "games":
+        main_games(args, q)
+        return
     pairs = args.pairs or (5 if q else 9)
     target_s = args.target_s or (0.1 if q else 0.3)
     train_steps = args.train_steps or (20_000 if q else 50_000)

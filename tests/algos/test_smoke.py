@@ -28,7 +28,9 @@ def test_every_method_on_every_env(method: str, env_name: str, options: dict) ->
 @pytest.mark.parametrize(("env_name", "options"), PIXEL_ENVS, ids=[e for e, _ in PIXEL_ENVS])
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_on_pixels(method: str, env_name: str, options: dict) -> None:
-    model = _run(method, env_name, options, batch=40, updates=2, num_envs=4)
+    # one update on Freeway (ALE-bound, ~2k steps/s), two on Catcher
+    model = _run(method, env_name, options, batch=40, updates=1 if env_name == "Freeway" else 2,
+                 num_envs=4)  # fmt: skip
     assert model.net_spec.trunk == "cnn"
 
 

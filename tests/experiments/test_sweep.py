@@ -32,14 +32,17 @@ def test_presets_expand_to_the_paper_grid() -> None:
         ("MountainCar", m) for m in ("asr-shrinking", "lsrh", "trpo")
     }
     assert {s.seed for s in quick} == {0, 1} and quick[0].preset == "shaping"
+    games = expand("games-small")
+    assert len(games) == 2 * 11 * 5 and {s.steps for s in games} == {1_000_000}
+    assert {(s.env, s.env_options["obs"]) for s in games} == {("Catcher", "state"),
+                                                              ("Freeway", "ram")}  # fmt: skip
+    assert {s.env_options["obs"] for s in expand("paper-games")} == {"pixels"}
     small = expand("paper-classic", envs=["Acrobot"], methods=["trpo"], seeds=[3], steps=5000)
     assert small == [RunSpec("Acrobot", "trpo", 3, 5000)]
     assert RunSpec.from_dict(small[0].to_dict()) == small[0]
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
-    ({"preset": "paper-games"}, r"env\(s\) \['Catcher', 'Freeway'\] are not available"),
-    ({"preset": "games-small"}, r"not available in this version"),
     ({"preset": "quick", "methods": ["trpo", "dqn"]}, r"method\(s\) \['dqn'\] are not available"),
     ({"preset": "quick", "envs": ["Pong"]}, r"env\(s\) \['Pong'\]"),
     ({"preset": "nope"}, r"unknown sweep preset 'nope'; valid: paper-classic"),

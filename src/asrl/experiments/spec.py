@@ -84,7 +84,7 @@ PRESETS: dict[str, Preset] = {
     "paper-games": Preset(
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 10_000_000,
         "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M",
-        env_options={"Catcher": {"obs": "pixels"}, "Freeway": {"obs": "pixels"}},
+        env_options={"Catcher": {"obs": "pixels", "frame_stack": 4}, "Freeway": {"obs": "pixels"}},
     ),
     "games-small": Preset(
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,

@@ -453,10 +453,14 @@ def test_cartpole_observation_space_equals_gymnasium() -> None:
 
 
 def test_registry_lists_the_builtin_envs() -> None:
-    assert set(env_names()) == set(NAMES)
+    games = {"Catcher": ("original", "distance"), "Freeway": ("original", "height")}
+    assert set(env_names()) == set(NAMES) | set(games)
     for name, reward_names, description in list_envs():
-        assert reward_names == REWARD_NAMES[name]
-        assert GYM_IDS[name] in description
+        if name in games:
+            assert reward_names == games[name]
+        else:
+            assert reward_names == REWARD_NAMES[name]
+            assert GYM_IDS[name] in description
         assert make(name).reward_names == reward_names
 
 

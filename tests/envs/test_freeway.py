@@ -52,6 +52,9 @@ def test_time_limit_resets_in_the_same_step() -> None:
     assert (info["episode"]["l"] == 10).all()
     assert (env.ram[:, 14] == 6).all()  # the new episodes start at the bottom
     assert not np.array_equal(info["final_obs"][0], obs[0])
+    frame = env.render_frame(0)
+    assert frame.shape == (252, 252, 3) and frame.dtype == np.uint8
+    np.testing.assert_array_equal(frame[::3, ::3, 0], obs[0, -1])
 
 
 def test_seeded_reset_repeats() -> None:

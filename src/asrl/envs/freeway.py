@@ -95,6 +95,7 @@ class FreewayVecEnv(MultiRewardVecEnv):
         self._ep_ret = np.zeros(n)
         self._ep_len = np.zeros(n, dtype=np.int64)
         self.ram = np.zeros((n, 128), dtype=np.uint8)
+        self._pixels = np.zeros((n, frame_stack, 84, 84), dtype=np.uint8)
         self._needs_reset = True
 
     def _obs(self, obs: np.ndarray, ram: np.ndarray) -> np.ndarray:
@@ -115,6 +116,7 @@ class FreewayVecEnv(MultiRewardVecEnv):
                                       seed=int(seed), **self._kw)  # fmt: skip
             self._pool_seed = int(seed)
         obs, info = self._pool.reset()
+        self._pixels = np.asarray(obs)
         self.ram[:] = info["ram"]
         self._phi = self.scale * chicken_height(self.ram)
         self._ep_ret[:] = 0.0
@@ -143,6 +145,7 @@ class FreewayVecEnv(MultiRewardVecEnv):
         self._ep_len += 1
         done = term | trunc
         out = self._obs(obs, ram)
+        self._pixels = np.asarray(obs)
         final_obs = out.copy()
         done_ret, done_len = self._ep_ret.copy(), self._ep_len.copy()
         self.ram[:] = ram
@@ -155,11 +158,20 @@ class FreewayVecEnv(MultiRewardVecEnv):
             self.ram[order] = ram2
             out = out.copy()
             out[order] = self._obs(np.asarray(o2), ram2)
+            self._pixels = self._pixels.copy()
+            self._pixels[order] = np.asarray(o2)
             self._phi[order] = self.scale * chicken_height(ram2)
             self._ep_ret[ids] = 0.0
             self._ep_len[ids] = 0
         info_out: dict[str, Any] = {"final_obs": final_obs, "_final_obs": done}
         return out, rewards, term, trunc, episode_info(info_out, done, done_ret, done_len)
+
+    def render_frame(self, i: int = 0, zoom: int = 3) -> np.ndarray:
+        """The newest 84 x 84 grayscale frame of env ``i`` as RGB, ``zoom`` times enlarged."""
+        if self._pool is None:
+            raise RuntimeError(f"{self.name}: call reset() before render_frame()")
+        gray = self._pixels[i, -1]
+        return np.kron(np.repeat(gray[:, :, None], 3, axis=2), np.ones((zoom, zoom, 1), np.uint8))
 
     def close(self) -> None:
         if self._pool is not None:

@@ -72,6 +72,8 @@ def cut_csv(path: str | os.PathLike[str], rows: int) -> int:
     ``ValueError`` if the file holds fewer rows than the checkpoint (it was damaged).
     """
     path = Path(path)
+    if rows == 0 and (not path.exists() or path.stat().st_size == 0):
+        return 0  # stopped before its first update: the sink writes the header afresh
     with open(path, newline="") as f:
         lines = f.read().splitlines(keepends=True)
     if not lines:

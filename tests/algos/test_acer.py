@@ -73,11 +73,12 @@ def test_policy_loss_truncation_and_bias_correction_by_hand() -> None:
     probs = _t([[0.25, 0.75]]).requires_grad_()
     loss, rho = acer_policy_loss(probs, torch.tensor([1]), _t([[1.0, 3.0]]), _t([2.5]),
                                  _t([4.0]), _t([[0.5, 0.5]]), 1.2)  # fmt: skip
-    eps = 1e-6  # Baselines' eps in log(pi + eps) and c / (rho + eps)
-    w_bc = 0.5 * (1.0 - 1.2 / (1.5 + eps)) * 0.75
+    eps = 1e-6  # Baselines' eps in pi / (mu + eps), log(pi + eps) and c / (rho + eps)
+    rho_exact = np.array([[0.25, 0.75]]) / (0.5 + eps)
+    w_bc = 0.5 * (1.0 - 1.2 / (rho_exact[0, 1] + eps)) * 0.75
     assert w_bc == pytest.approx(0.075, rel=1e-5)
     assert float(loss.detach()) == pytest.approx(-(1.8 + w_bc) * math.log(0.75 + eps), rel=1e-12)
-    np.testing.assert_allclose(rho.numpy(), [[0.5, 1.5]])
+    np.testing.assert_allclose(rho.numpy(), rho_exact, rtol=1e-12)
     loss.backward()
     assert probs.grad is not None
     np.testing.assert_allclose(probs.grad.numpy(), [[0.0, -(1.8 + w_bc) / (0.75 + eps)]],

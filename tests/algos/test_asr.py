@@ -155,3 +155,22 @@ def test_asr_improves_mountaincar_over_a_random_policy() -> None:
     returns = np.array([r[2] for r in model.logger.episode_rows])
     assert returns[:50].mean() == -200.0  # the initial, near-uniform policy: never reaches the goal
     assert returns[-20:].mean() > -185.0, returns[-20:]
+
+
+def test_degenerate_updates_do_not_stop_a_run(monkeypatch) -> None:
+    # learn() stops on non-finite weights, but a degenerate ASR update logs nan weights on
+    # purpose (the policy is left unchanged): the run must go on and count them
+    real, calls = asr_module.asr_step, []
+
+    def every_other(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        calls.append(1)
+        stats, w = real(*args, **kwargs)
+        if len(calls) % 2 == 0:
+            return {**stats, **asr_module.SKIPPED}, None
+        return stats, w
+
+    monkeypatch.setattr(asr_module, "asr_step", every_other)
+    model = ASR("MountainCar", ASRConfig(batch_size=512, num_envs=8), seed=0).learn(4096)
+    assert model.num_updates == 8 and model.num_degenerate == 4
+    rows = model.logger.update_rows
+    assert all(np.isnan(r["weight/original"]) == (i % 2 == 1) for i, r in enumerate(rows))

@@ -72,6 +72,8 @@ def test_ppo_resumes_exactly(tmp_path) -> None:
 def test_ppo_config_errors() -> None:
     with pytest.raises(ValueError, match="not a multiple of minibatches"):
         PPOConfig(batch_size=100, minibatches=3)
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        PPOConfig(batch_size=4, minibatches=4)
     with pytest.raises(ValueError, match="unknown preset 'tuned' for PPO; valid: paper"):
         PPOConfig.preset("tuned")
 

@@ -81,6 +81,8 @@ def test_bad_options() -> None:
         make("Freeway", obs="state")
     with pytest.raises(ValueError, match="sticky must be in"):
         make("Freeway", sticky=1.5)
+    with pytest.raises(ValueError, match="max_episode_steps must be >= 1"):
+        make("Freeway", max_episode_steps=0)
     env = make("Freeway", num_envs=1, obs="ram")
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"action 3 of env 0 is not in \{0, 1, 2\}"):

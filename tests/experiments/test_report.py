@@ -78,7 +78,7 @@ def test_report_tables_and_claims_on_a_known_sweep(tmp_path) -> None:
     assert "**holds**" in claims["(a)"]  # ASR and LSRH far above TRPO
     assert "**holds**" in claims["(b)"]  # ASR above LSRH, whose noise (sd 12 vs 3) spreads seeds
     assert "**inconclusive (not run)**" in claims["(c)"]
-    assert "**holds**" in claims["(d)"] and "0.050" in claims["(d)"]
+    assert "**holds**" in claims["(d)"] and "-0.200" in claims["(d)"]  # 0.05 - 1/4
 
 
 def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:

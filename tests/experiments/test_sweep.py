@@ -139,7 +139,9 @@ def test_resume_refuses_a_folder_of_another_run(tmp_path) -> None:
     out = tmp_path / "run"
     train_run("CartPole", "trpo", 0, 1024, out)
     (out / "done.json").unlink()
-    with pytest.raises(RunExistsError, match="holds another run"):
+    with pytest.raises(
+        RunExistsError, match=r"holds a run with other settings: seed 0 \(asked: 1\)"
+    ):
         train_run("CartPole", "trpo", 1, 1024, out, resume=True)
 
 
@@ -229,3 +231,56 @@ def test_sweep_argument_errors(tmp_path) -> None:
     with pytest.raises(ValueError, match="same env/method/seed twice"):
         run_sweep(_specs() * 2, tmp_path)
     assert np.isfinite(1.0)
+
+
+def test_a_killed_worker_is_retried_and_the_sweep_finishes(tmp_path) -> None:
+    import multiprocessing
+    import threading
+
+    specs = [RunSpec("MountainCar", "trpo", 0, 150_000), RunSpec("CartPole", "trpo", 1, 8192)]
+    box = {}
+    th = threading.Thread(target=lambda: box.update(res=run_sweep(
+        specs, tmp_path, workers=1, progress=False, checkpoint_every=0.1)))  # fmt: skip
+    th.start()
+    first = specs[0].run_dir(tmp_path)
+    deadline = time.monotonic() + 120
+    while _checkpoint_step(first) < 20_000 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    for child in multiprocessing.active_children():  # the pool's worker: as the OOM killer would
+        os.kill(child.pid, signal.SIGKILL)
+    th.join(timeout=240)
+    res = box["res"]
+    assert sorted(res.done) == sorted(s.name for s in specs) and not res.failed
+    assert json.loads((first / "done.json").read_text())["resumed_from_step"] >= 20_000
+    ref = tmp_path / "ref"
+    run_sweep(specs[:1], ref, workers=1, progress=False)
+    assert (first / "episodes.csv").read_bytes() == (
+        specs[0].run_dir(ref) / "episodes.csv").read_bytes()  # fmt: skip
+
+
+def test_a_folder_with_other_settings_is_an_error_not_a_skip(tmp_path) -> None:
+    run_sweep(_specs(2048), tmp_path, workers=1, progress=False)
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    msg = r"holds a run with other settings: steps 2048 \(asked: 4096\)"
+    with pytest.raises(ValueError, match=msg):
+        run_sweep(_specs(4096), tmp_path, workers=1, progress=False)
+    after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    assert before == after  # nothing touched
+
+
+def test_a_run_stopped_before_its_first_update_resumes(tmp_path, monkeypatch) -> None:
+    from asrl.algos.trpo import TRPO
+
+    def fail(self, roll):  # noqa: ANN001, ANN202
+        raise MemoryError("simulated")
+
+    monkeypatch.setattr(TRPO, "_update", fail)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingError, match="stopped at step 1024: simulated.*step 0"):
+        train_run("CartPole", "trpo", 0, 2048, out)
+    monkeypatch.undo()
+    summary = train_run("CartPole", "trpo", 0, 2048, out, resume=True)
+    assert summary["resumed_from_step"] == 0 and summary["updates"] == 2
+    ref = tmp_path / "ref"
+    train_run("CartPole", "trpo", 0, 2048, ref)
+    assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()

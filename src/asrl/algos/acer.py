@@ -162,7 +162,7 @@ def acer_policy_loss(
     """
     log_f = torch.log(probs + EPS)
     with torch.no_grad():
-        rho = probs / mu
+        rho = probs / (mu + EPS)  # Baselines: f / (MU + eps); mu may round to 0
         rho_a = rho.gather(1, actions[:, None])[:, 0]
         w_f = (q_ret - values) * torch.clamp(rho_a, max=c)
         w_bc = (q - values[:, None]) * torch.relu(1.0 - c / (rho + EPS)) * probs
@@ -286,7 +286,7 @@ class ACER(OnPolicyAlgorithm):
                     if not tr.terminated[ti, ni]:
                         boot[ti, ni] = v_rest[n + j]
             mu = self._tensor(tr.mu.reshape(b, -1))
-            rho_a = (probs / mu).gather(1, actions[:, None])[:, 0]
+            rho_a = (probs / (mu + EPS)).gather(1, actions[:, None])[:, 0]
             q_a = q.gather(1, actions[:, None])[:, 0]
             q_ret = retrace_targets(
                 self._tensor(tr.rewards), q_a.reshape(t, n), v.reshape(t, n),

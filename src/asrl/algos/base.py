@@ -351,7 +351,10 @@ class OnPolicyAlgorithm:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        torch.save(payload, tmp)
+        with open(tmp, "wb") as f:  # durable before it replaces the last good checkpoint
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
 
     @classmethod
@@ -415,8 +418,12 @@ class OnPolicyAlgorithm:
 
 def _check_finite_stats(env: MultiRewardVecEnv, stats: dict[str, Any], step: int) -> None:
     """Losses and reward weights must be finite (other statistics, such as the explained
-    variance of a constant target, may legitimately be nan)."""
+    variance of a constant target, may legitimately be nan). A step that left the policy
+    unchanged (``train/skipped``, e.g. ASR's degenerate updates) logs nan weights on purpose."""
+    skipped = bool(stats.get("train/skipped"))
     for key, value in stats.items():
+        if skipped and key.startswith("weight/"):
+            continue
         if ("loss" in key or key.startswith("weight/")) and isinstance(value, float):
             if not np.isfinite(value):
                 what = f"weight of reward column {key[7:]!r}" if key.startswith("weight/") else key

@@ -75,6 +75,9 @@ class PPOConfig:
             raise ValueError(
                 f"batch_size {self.batch_size} is not a multiple of minibatches {self.minibatches}"
             )
+        if self.batch_size // self.minibatches < 2:
+            raise ValueError("a PPO minibatch needs at least 2 samples (advantages are "
+                             "standardised per minibatch)")  # fmt: skip
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> PPOConfig:

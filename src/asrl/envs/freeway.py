@@ -74,6 +74,8 @@ class FreewayVecEnv(MultiRewardVecEnv):
         scale = 1.0 if scale is None else float(scale)
         if not np.isfinite(scale):
             raise ValueError(f"Freeway: scale must be finite, got {scale!r}")
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
         self.name = "Freeway"
         self.options: dict[str, Any] = {"obs": obs, "sticky": sticky, "noop_max": noop_max,
                                         "frame_stack": frame_stack,
@@ -86,7 +88,8 @@ class FreewayVecEnv(MultiRewardVecEnv):
         self.scale = scale
         self._kw = {"repeat_action_probability": float(sticky), "noop_max": int(noop_max),
                     "stack_num": frame_stack, "episodic_life": False, "reward_clip": False,
-                    "max_episode_steps": int(max_episode_steps or 27_000),
+                    "max_episode_steps": 27_000 if max_episode_steps is None
+                    else int(max_episode_steps),
                     "num_threads": num_threads}  # fmt: skip
         self._pool: Any = None
         self._pool_seed: int | None = None
@@ -147,7 +150,8 @@ class FreewayVecEnv(MultiRewardVecEnv):
         out = self._obs(obs, ram)
         self._pixels = np.asarray(obs)
         final_obs = out.copy()
-        done_ret, done_len = self._ep_ret.copy(), self._ep_len.copy()
+        done_ret = np.where(done, self._ep_ret, 0.0)  # Gymnasium's layout: 0 where not done
+        done_len = np.where(done, self._ep_len, 0)
         self.ram[:] = ram
         self._phi = phi_next
         if done.any():

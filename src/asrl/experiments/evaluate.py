@@ -54,10 +54,13 @@ def evaluate(
         if not np.isnan(returns).any():
             break
     env.close()
-    done = returns[~np.isnan(returns)]
+    ended = ~np.isnan(returns)
+    if not ended.any():
+        raise ValueError(f"{run_dir}: no episode ended within {max_steps} steps")
+    done = returns[ended]
     return {"episodes": int(done.size), "mean": float(done.mean()), "std": float(done.std()),
             "min": float(done.min()), "max": float(done.max()), "returns": done.tolist(),
-            "lengths": lengths.tolist()}  # fmt: skip
+            "lengths": lengths[ended].tolist()}  # fmt: skip
 
 
 def record_gif(

@@ -260,22 +260,24 @@ def claims(per_env: dict[str, dict[str, MethodStats]], runs: list[Run]) -> list[
     out.append(Claim("(c) ASR is best on Catcher and Freeway", _combine(verdicts),
                      "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
     # (d) ASR gives the original reward a below-average weight early in training
-    early, ks = [], set()
+    early, ks = [], []
     for r in runs:
         if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
             w = _share(r)
             n = max(1, int(EARLY_FRACTION * w.size))
             early.append(float(np.nanmean(w[:n])))
-            ks.add(len(r.weights))
-    if early and len(ks) == 1:
-        k = ks.pop()
-        m = bootstrap_ci([np.array(early)], np.mean)
-        v = _verdict(1.0 / k - m[2], 1.0 / k - m[1])
+            ks.append(len(r.weights))
+    if early:
+        # each run's early share against its own average 1/K (envs differ in K)
+        excess = np.array(early) - 1.0 / np.array(ks)
+        m = bootstrap_ci([excess], np.mean)
+        v = _verdict(-m[2], -m[1])
+        avg = ", ".join(f"1/{k} = {1 / k:.3f}" for k in sorted(set(ks)))
         ev = (f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "
-              f"updates, {len(early)} ASR runs: {m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}] against the "
-              f"average 1/K = {1.0 / k:.3f}")  # fmt: skip
+              f"updates minus the average share ({avg}), {len(early)} ASR runs: "
+              f"{m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}]")  # fmt: skip
     else:
-        v, ev = "inconclusive (not run)", "no ASR runs with one reward count"
+        v, ev = "inconclusive (not run)", "no ASR runs"
     out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
                      "training", v, ev))  # fmt: skip
     return out

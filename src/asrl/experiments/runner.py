@@ -87,6 +87,17 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def settings_mismatch(out: Path, record: Mapping[str, Any]) -> str | None:
+    """None if ``out/config.json`` is of the run ``record`` describes, else what differs."""
+    saved = read_json(out / "config.json")
+    want = json.loads(json.dumps(dict(record), default=str))
+    diff = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
+    if not diff:
+        return None
+    parts = ", ".join(f"{k} {a!r} (asked: {b!r})" for k, (a, b) in diff.items())
+    return f"{out} holds a run with other settings: {parts}; use another folder"
+
+
 def _run_record(
     env: str,
     method: str,
@@ -141,16 +152,15 @@ def train_run(
     out = Path(out)
     record = _run_record(env, method, seed, steps, preset, overrides, env_options)
     resumed_from = None
+    if resume and (out / "config.json").exists():
+        problem = settings_mismatch(out, record)
+        if problem:
+            vec.close()
+            raise RunExistsError(problem)
     if resume and (out / "done.json").exists():
         vec.close()
         return read_json(out / "done.json")
     if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
-        saved = read_json(out / "config.json")
-        if {k: saved.get(k) for k in record} != json.loads(json.dumps(record, default=str)):
-            vec.close()
-            raise RunExistsError(f"{out} holds another run ({saved.get('method')} on "
-                                 f"{saved.get('env')}, seed {saved.get('seed')}, "
-                                 f"{saved.get('steps')} steps); use another folder")  # fmt: skip
         model = cls.load(out / "checkpoint.pt", env=vec)
         cut_csv(out / "episodes.csv", model.logger.num_episodes)
         cut_csv(out / "updates.csv", model.num_updates)
@@ -207,6 +217,12 @@ def train_run(
     }
     write_json_atomic(out / "done.json", summary)
     return summary
+
+
+def spec_record(spec: RunSpec) -> dict[str, Any]:
+    """What ``config.json`` records of a spec (to compare a folder's run with it)."""
+    return _run_record(spec.env, spec.method, spec.seed, spec.steps, spec.preset,
+                       dict(spec.overrides), dict(spec.env_options))  # fmt: skip
 
 
 def run_spec(spec: RunSpec, root: str | Path, **kwargs: Any) -> dict[str, Any]:

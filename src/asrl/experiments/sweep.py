@@ -19,12 +19,20 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from asrl.experiments.runner import RESULT_FILES, TrainingError, run_spec, write_json_atomic
+from asrl.experiments.runner import (
+    RESULT_FILES,
+    TrainingError,
+    run_spec,
+    settings_mismatch,
+    spec_record,
+    write_json_atomic,
+)
 from asrl.experiments.spec import RunSpec
 
 BACKENDS = ("local", "ray")
@@ -64,6 +72,13 @@ def run_sweep(
     if len(set(names)) != len(names):
         raise ValueError("the sweep holds the same env/method/seed twice")
     root = Path(out)
+    # a folder that holds a run of other settings (another budget, preset, ...) is an error
+    # before anything starts: never skipped as if finished, never overwritten
+    clashes = [p for s in specs if (s.run_dir(root) / "config.json").exists()
+               and (p := settings_mismatch(s.run_dir(root), spec_record(s)))]  # fmt: skip
+    if clashes:
+        more = f" (and {len(clashes) - 1} more)" if len(clashes) > 1 else ""
+        raise ValueError(f"{clashes[0]}{more}")
     root.mkdir(parents=True, exist_ok=True)
     write_json_atomic(root / "sweep.json", {"specs": [s.to_dict() for s in specs]})
     result = SweepResult()
@@ -133,34 +148,66 @@ def _pin_threads() -> None:
 # --------------------------------------------------------------------------- local
 def _run_local(specs: list[RunSpec], root: Path, workers: int, kwargs: dict[str, Any],
                record: Callable[[str, str, str | None], None]) -> None:  # fmt: skip
+    """At most ``workers`` runs in flight. A worker that dies (killed, out of memory) breaks
+    the pool: the runs in flight then are retried once in a new pool (they resume from their
+    checkpoints), and a run in flight at two breaks is recorded as failed."""
     saved = {k: os.environ.get(k) for k in THREAD_ENV}
     os.environ.update(THREAD_ENV)  # inherited by the spawned workers before they import numpy
+    queue = list(specs)
+    breaks: dict[str, int] = {}
     try:
-        ctx = get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=_pin_threads) as pool:  # fmt: skip
-            futures: dict[Future[tuple[str, str | None]], RunSpec] = {
-                pool.submit(_execute, s.to_dict(), str(root), kwargs): s for s in specs
-            }
-            pending = set(futures)
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    spec = futures[fut]
-                    try:
-                        status, error = fut.result()
-                    except Exception as e:  # noqa: BLE001 - a worker died (killed, out of memory)
-                        status, error = "failed", f"worker process died: {type(e).__name__}: {e}"
-                        d = spec.run_dir(root)
-                        d.mkdir(parents=True, exist_ok=True)
-                        write_json_atomic(d / "failed.json", {"error": error, "step": None})
-                    record(spec.name, status, error)
+        while queue:
+            queue = _pool_round(queue, root, workers, kwargs, record, breaks)
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _pool_round(queue: list[RunSpec], root: Path, workers: int, kwargs: dict[str, Any],
+                record: Callable[[str, str, str | None], None],
+                breaks: dict[str, int]) -> list[RunSpec]:  # fmt: skip
+    """Run ``queue`` in one pool until it is done or the pool breaks; returns what is left."""
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=_pin_threads) as pool:  # fmt: skip
+        queue = list(queue)
+        flight: dict[Future[tuple[str, str | None]], RunSpec] = {}
+        while queue or flight:
+            while queue and len(flight) < workers:
+                s = queue.pop(0)
+                flight[pool.submit(_execute, s.to_dict(), str(root), kwargs)] = s
+            finished, _ = wait(set(flight), return_when=FIRST_COMPLETED)
+            for fut in finished:
+                spec = flight[fut]
+                try:
+                    status, error = fut.result()
+                except BrokenProcessPool:
+                    return _after_break(flight, queue, root, record, breaks)
+                except Exception as e:  # noqa: BLE001 - e.g. a result that cannot be unpickled
+                    status, error = "failed", f"{type(e).__name__}: {e}"
+                del flight[fut]
+                record(spec.name, status, error)
+    return []
+
+
+def _after_break(flight: dict[Any, RunSpec], queue: list[RunSpec], root: Path,
+                 record: Callable[[str, str, str | None], None],
+                 breaks: dict[str, int]) -> list[RunSpec]:  # fmt: skip
+    retry = []
+    for spec in flight.values():
+        breaks[spec.name] = breaks.get(spec.name, 0) + 1
+        if breaks[spec.name] >= 2:
+            error = "its worker process died twice (killed or out of memory)"
+            d = spec.run_dir(root)
+            d.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(d / "failed.json", {"error": error, "step": None})
+            record(spec.name, "failed", error)
+        else:
+            retry.append(spec)
+    return retry + queue
 
 
 # --------------------------------------------------------------------------- Ray
@@ -229,7 +276,15 @@ def _write_back(run_dir: Path, files: dict[str, bytes], status: str, error: str 
     run_dir.mkdir(parents=True, exist_ok=True)
     if status == "failed" and "failed.json" not in files:
         write_json_atomic(run_dir / "failed.json", {"error": error, "step": None})
-    for name in sorted(files, key=lambda n: n == "done.json"):
+    order = (
+        "config.json",
+        "episodes.csv",
+        "updates.csv",
+        "failed.json",
+        "checkpoint.pt",
+        "done.json",
+    )  # the CSVs before the checkpoint that counts their rows, done last
+    for name in sorted(files, key=lambda n: order.index(n) if n in order else -1):
         tmp = run_dir / (name + ".tmp")
         with open(tmp, "wb") as f:
             f.write(files[name])

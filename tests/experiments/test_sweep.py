@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 
@@ -230,7 +229,8 @@ def test_sweep_argument_errors(tmp_path) -> None:
         run_sweep(_specs(), tmp_path, backend="slurm")
     with pytest.raises(ValueError, match="same env/method/seed twice"):
         run_sweep(_specs() * 2, tmp_path)
-    assert np.isfinite(1.0)
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        run_sweep(_specs(), tmp_path, workers=0)
 
 
 def test_a_killed_worker_is_retried_and_the_sweep_finishes(tmp_path) -> None:

@@ -100,10 +100,6 @@ class A2C(OnPolicyAlgorithm):
 
     steps_per_env_fixed: ClassVar[bool] = True
 
-    @property
-    def n_steps(self) -> int:
-        return self.config.n_steps
-
     def _num_heads(self) -> int:
         return 1
 
@@ -116,16 +112,9 @@ class A2C(OnPolicyAlgorithm):
         )
         self.vf_optim = None
 
-    def _lr(self, roll: Rollout) -> float:
-        cfg = self.config
-        if cfg.lr_decay and self.learn_total_steps:
-            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
-            return cfg.lr * max(0.0, 1.0 - done)
-        return cfg.lr
-
     def _update(self, roll: Rollout) -> dict[str, Any]:
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
-        lr = self._lr(roll)
+        lr = self._decayed_lr(roll)
         if isinstance(self.optim, NumpyJointOptimizer):
             st = self._step_numpy(roll, adv[:, 0], ret[:, 0], lr)
         else:

@@ -191,10 +191,6 @@ class ACER(OnPolicyAlgorithm):
     config: ACERConfig
     steps_per_env_fixed: ClassVar[bool] = True
 
-    @property
-    def n_steps(self) -> int:
-        return self.config.n_steps
-
     def _num_heads(self) -> int:
         # Q(s, a) for every action (the base class checked that the space is discrete)
         return int(getattr(self.env.single_action_space, "n"))  # noqa: B009
@@ -221,13 +217,6 @@ class ACER(OnPolicyAlgorithm):
         if "buffer" in extra:
             self.buffer.load_state_dict(extra["buffer"])
 
-    def _lr(self, roll: Rollout) -> float:
-        cfg = self.config
-        if cfg.lr_decay and self.learn_total_steps:
-            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
-            return cfg.lr * max(0.0, 1.0 - done)
-        return cfg.lr
-
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
         t, n = roll.actions.shape
@@ -242,7 +231,7 @@ class ACER(OnPolicyAlgorithm):
             truncated=roll.truncated, mu=mu, final_obs=dict(roll.final_obs),
         )  # fmt: skip
         self.buffer.put(tr)
-        lr = self._lr(roll)
+        lr = self._decayed_lr(roll)
         for group in self.optim.param_groups:
             group["lr"] = lr
         stats = self._train(tr)

@@ -128,8 +128,20 @@ class OnPolicyAlgorithm:
 
     @property
     def n_steps(self) -> int:
-        """Steps per env per update (derived: batch_size / num_envs)."""
+        """Steps per env per update: the config's ``n_steps`` where it fixes them (A2C, ACER),
+        else derived as batch_size / num_envs."""
+        if self.steps_per_env_fixed:
+            return int(self.config.n_steps)
         return self.config.batch_size // self.env.num_envs
+
+    def _decayed_lr(self, roll: Rollout) -> float:
+        """``config.lr``, decayed linearly to 0 over the learn call if ``config.lr_decay``
+        (Baselines' ``linear`` schedule, read before the update of ``roll``)."""
+        cfg = self.config
+        if cfg.lr_decay and self.learn_total_steps:
+            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
+            return float(cfg.lr * max(0.0, 1.0 - done))
+        return float(cfg.lr)
 
     # -- the loop -----------------------------------------------------------------------------
     def learn(

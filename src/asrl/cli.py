@@ -209,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=100_000, help="env steps over all envs")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True, help="results folder")
-    t.add_argument("--preset", default="paper", choices=("paper", "tuned", "shaping"))
+    t.add_argument("--preset", default="paper", choices=("paper", "tuned", "shaping", "zoo"),
+                   help="config preset (zoo: rl-baselines3-zoo's entry for the env)")  # fmt: skip
     t.add_argument("--num-envs", type=int, default=None)
     t.add_argument("--device", default=None, help="cpu (default), cuda or auto")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -45,8 +45,31 @@ def mlp_backward(
         gb[i] = d.sum(0)
         if i > 0:
             h = hs[i - 1]
-            d = (d @ weights[i].T) * (1.0 - h * h)
+            d = _back(d, weights[i]) * (1.0 - h * h)
     return gw, gb
+
+
+def mlp_backward_into(
+    weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
+    gw: list[np.ndarray], gb: list[np.ndarray],
+) -> None:  # fmt: skip
+    """``mlp_backward`` writing the gradients into preallocated arrays (views of one vector)."""
+    d = dout
+    for i in range(len(weights) - 1, -1, -1):
+        inp = hs[i - 1] if i > 0 else x
+        np.matmul(inp.T, d, out=gw[i])
+        np.sum(d, axis=0, out=gb[i])
+        if i > 0:
+            h = hs[i - 1]
+            d = _back(d, weights[i]) * (1.0 - h * h)
+
+
+def _back(d: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``d @ w.T``; for one output unit the outer product, exactly (one product per entry,
+    no sum) and ~3x faster than numpy's k = 1 matmul."""
+    if w.shape[1] == 1:
+        return d * w[:, 0]
+    return d @ w.T
 
 
 class NumpyAdam:
@@ -83,9 +106,18 @@ class NumpyAdam:
         self.t = int(sd["t"])  # type: ignore[call-overload]
         for dst, key in ((self.m, "m"), (self.v, "v")):
             src = sd[key]
-            assert isinstance(src, list) and len(src) == len(dst), f"bad Adam state {key!r}"
-            for a, s in zip(dst, src, strict=True):
-                a[...] = s.numpy()
+            if not isinstance(src, list) or sum(x.numel() for x in src) != sum(
+                    a.size for a in dst):  # fmt: skip
+                raise ValueError(f"Adam state {key!r} does not fit the network")
+            if len(src) == len(dst):
+                for a, x in zip(dst, src, strict=True):
+                    a[...] = x.numpy().reshape(a.shape)
+            else:  # the same moments, saved per layer or as one vector
+                flat = np.concatenate([x.numpy().ravel() for x in src])
+                off = 0
+                for a in dst:
+                    a[...] = flat[off : off + a.size].reshape(a.shape)
+                    off += a.size
 
 
 def tanh_mlp_layers(net: nn.Module) -> list[nn.Linear] | None:
@@ -235,12 +267,19 @@ class NumpyJointOptimizer:
 class NumpyCriticTrainer:
     """Keeps a numpy copy of a tanh-MLP critic and its Adam state; syncs weights with torch."""
 
-    def __init__(self, layers: list[nn.Linear], lr: float) -> None:
+    def __init__(self, layers: list[nn.Linear], lr: float, eps: float = 1e-8) -> None:
         self.twin = NumpyTwin(layers)
         self.layers = layers
+        # weights, gradients and Adam's moments each in one vector: a few whole-vector
+        # operations per step (elementwise the same arithmetic as per layer)
+        flat = np.empty(sum(p.size for p in self.twin.params), dtype=self.twin.params[0].dtype)
+        self.twin.bind(flat)
+        self.grad = np.zeros_like(flat)
+        views = _views(self.grad, self.twin.params)
+        self.grad_w, self.grad_b = views[0::2], views[1::2]
         self.weights = self.twin.weights
         self.biases = self.twin.biases
-        self.optim = NumpyAdam(self.twin.params, lr)
+        self.optim = NumpyAdam([flat], lr, eps=eps)
 
     def state_dict(self) -> dict[str, object]:
         return self.optim.state_dict()
@@ -273,9 +312,20 @@ class NumpyCriticTrainer:
                 err = out - y
                 total += float(np.mean(err * err))
                 count += 1
-                self.optim.step(self.twin.backward(hs, x, err * (2.0 / err.size)))
+                mlp_backward_into(self.twin.weights, hs, x, err * (2.0 / err.size),
+                                  self.grad_w, self.grad_b)  # fmt: skip
+                self.optim.step([self.grad])
         self.push()
         return total / max(count, 1)
+
+
+def _views(flat: np.ndarray, like: list[np.ndarray]) -> list[np.ndarray]:
+    """Views of consecutive slices of ``flat`` with the shapes of ``like``."""
+    out, off = [], 0
+    for p in like:
+        out.append(flat[off : off + p.size].reshape(p.shape))
+        off += p.size
+    return out
 
 
 def _interleave(ws: list[np.ndarray], bs: list[np.ndarray]) -> list[np.ndarray]:

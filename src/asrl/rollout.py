@@ -82,14 +82,16 @@ def next_state_values(
 class Rollout:
     """T steps of N envs: observations, actions, K rewards, flags and true final observations."""
 
-    obs: np.ndarray  # (T, N, *obs_shape) float32
+    obs: np.ndarray  # (T, N, *obs_shape) float32, as the policy saw them (normalised or not)
     actions: np.ndarray  # (T, N) int64
     rewards: np.ndarray  # (T, N, K) float32
     terminated: np.ndarray  # (T, N) bool
     truncated: np.ndarray  # (T, N) bool
-    last_obs: np.ndarray  # (N, *obs_shape): the observation after the last step
+    last_obs: np.ndarray  # (N, *obs_shape): the observation after the last step (as ``obs``)
     final_obs: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)  # (t, n) -> obs
     episodes: list[tuple[int, float, int]] = field(default_factory=list)  # (step, return, length)
+    raw_obs: np.ndarray | None = None  # (T, N, *obs_shape) the env's, where obs are normalised
+    next_raw_obs: np.ndarray | None = None  # (N, *obs_shape) the env's observation after the last
 
     @property
     def num_steps(self) -> int:
@@ -102,8 +104,13 @@ def collect(
     num_steps: int,
     sample: Callable[[np.ndarray], np.ndarray],
     step_offset: int,
+    normalize: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Rollout:
     """Step ``env`` ``num_steps`` times from ``obs`` with ``actions = sample(obs)``.
+
+    With ``normalize`` (a fixed map of raw observation batches, ``asrl.normalize``), the policy,
+    ``obs``, ``last_obs`` and ``final_obs`` see normalised observations and ``raw_obs`` keeps the
+    env's; ``next_raw_obs`` is always the env's observation to continue from.
 
     ``step_offset`` is the global env step count before the rollout; finished episodes are
     recorded with the global step at which they ended (env index order within a step).
@@ -115,10 +122,14 @@ def collect(
     rew_buf = np.empty((num_steps, n, env.num_rewards), dtype=np.float32)
     term_buf = np.empty((num_steps, n), dtype=bool)
     trunc_buf = np.empty((num_steps, n), dtype=bool)
-    roll = Rollout(obs_buf, act_buf, rew_buf, term_buf, trunc_buf, obs)
+    raw_buf = None if normalize is None else np.empty((num_steps, *obs.shape), dtype=np.float32)
+    roll = Rollout(obs_buf, act_buf, rew_buf, term_buf, trunc_buf, obs, raw_obs=raw_buf)
+    x = obs if normalize is None else normalize(obs)
     for t in range(num_steps):
-        obs_buf[t] = obs
-        a = sample(obs)
+        obs_buf[t] = x
+        if raw_buf is not None:
+            raw_buf[t] = obs
+        a = sample(x)
         act_buf[t] = a
         obs, rew, term, trunc, info = env.step(a)
         rew_buf[t] = rew
@@ -136,9 +147,12 @@ def collect(
                         f"{env.name}: non-finite final observation at step "
                         f"{step_offset + (t + 1) * n} (env {i})"
                     )
-                roll.final_obs[(t, int(i))] = final
-    _check_finite(env, obs_buf, rew_buf, step_offset)
-    roll.last_obs = obs
+                roll.final_obs[(t, int(i))] = final if normalize is None else normalize(
+                    final[None])[0]  # fmt: skip
+        x = obs if normalize is None else normalize(obs)
+    _check_finite(env, obs_buf if raw_buf is None else raw_buf, rew_buf, step_offset)
+    roll.last_obs = x
+    roll.next_raw_obs = obs
     return roll
 
 

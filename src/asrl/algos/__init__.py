@@ -25,12 +25,13 @@ class MethodSpec:
     def config_cls(self) -> Any:
         return self.cls.config_cls
 
-    def config(self, preset: str, overrides: dict[str, Any]) -> Any:
-        """The preset, the fixed fields, then the overrides (which may not contradict them)."""
+    def config(self, preset: str, overrides: dict[str, Any], env: str | None = None) -> Any:
+        """The preset (``zoo``: the env's entry), the fixed fields, then the overrides (which may
+        not contradict them)."""
         clash = {k: v for k, v in overrides.items() if k in self.fixed and self.fixed[k] != v}
         if clash:
             raise ValueError(f"this method fixes {self.fixed}; it cannot take {clash}")
-        return self.config_cls.preset(preset, **{**self.fixed, **overrides})
+        return self.config_cls.preset(preset, env=env, **{**self.fixed, **overrides})
 
 
 METHODS: dict[str, MethodSpec] = {

@@ -15,7 +15,6 @@ and starts its square average at 0 (TensorFlow's inside and at 1; SB3 offers a T
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -23,6 +22,7 @@ import numpy as np
 import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.algos.config import AlgoConfig
 from asrl.fast_mlp import NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import categorical_entropy
 from asrl.pg_grads import a2c_policy_grad
@@ -30,8 +30,10 @@ from asrl.rollout import Rollout
 
 
 @dataclass(frozen=True)
-class A2CConfig:
+class A2CConfig(AlgoConfig):
     """A2C hyperparameters; defaults are the ``paper`` preset (Baselines ``a2c``)."""
+
+    zoo: ClassVar[str | None] = "a2c"
 
     n_steps: int = 5
     """Steps per env per update (Baselines ``nsteps``)."""
@@ -73,16 +75,11 @@ class A2CConfig:
         return 1.0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("n_steps", "num_envs", "lr", "alpha", "eps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> A2CConfig:
-        """``paper``: Baselines ``a2c``'s defaults (the only preset)."""
-        if name != "paper":
-            raise ValueError(f"unknown preset {name!r} for A2C; valid: paper")
-        return dataclasses.replace(cls(), **overrides)
 
 
 class A2C(OnPolicyAlgorithm):

@@ -28,7 +28,6 @@ its buffer holds 16 times as many); a time limit bootstraps from V(final obs).
 from __future__ import annotations
 
 import copy
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -36,6 +35,7 @@ import numpy as np
 import torch
 
 from asrl.algos.base import OnPolicyAlgorithm
+from asrl.algos.config import AlgoConfig
 from asrl.nets import Actor
 from asrl.replay import Trajectories, TrajectoryBuffer
 from asrl.rollout import Rollout
@@ -44,8 +44,10 @@ EPS = 1e-6  # Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (
 
 
 @dataclass(frozen=True)
-class ACERConfig:
+class ACERConfig(AlgoConfig):
     """ACER hyperparameters; defaults are the ``paper`` preset (Baselines ``acer``)."""
+
+    zoo: ClassVar[str | None] = None
 
     n_steps: int = 20
     """Steps per env per segment (Baselines ``nsteps``)."""
@@ -96,6 +98,7 @@ class ACERConfig:
         return self.n_steps * self.num_envs
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("n_steps", "num_envs", "lr", "alpha", "eps", "buffer_size", "c", "delta",
                      "max_grad_norm"):  # fmt: skip
             if not getattr(self, name) > 0:
@@ -110,12 +113,6 @@ class ACERConfig:
                 f"n_steps x num_envs = {self.batch_size} transitions"
             )
 
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> ACERConfig:
-        """``paper``: Baselines ``acer``'s defaults (the only preset)."""
-        if name != "paper":
-            raise ValueError(f"unknown preset {name!r} for ACER; valid: paper")
-        return dataclasses.replace(cls(), **overrides)
 
 
 # --------------------------------------------------------------------------- the math

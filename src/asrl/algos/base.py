@@ -25,6 +25,7 @@ from asrl.envs.core import MultiRewardVecEnv
 from asrl.fast_mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin, tanh_mlp_layers
 from asrl.logger import Logger
 from asrl.nets import Actor, Critic, NetSpec, gumbel_sample, trunk_for
+from asrl.normalize import ObsNormalizer, ReturnScaler
 from asrl.rollout import Rollout, collect, gae, next_state_values
 
 Self = TypeVar("Self", bound="OnPolicyAlgorithm")
@@ -108,6 +109,17 @@ class OnPolicyAlgorithm:
             trunk=trunk_for(env.single_observation_space),
             obs_shape=tuple(env.single_observation_space.shape or ()),
         )
+        cfg = self.config
+        self.obs_norm = (
+            ObsNormalizer(self.net_spec.obs_shape or (1,), cfg.norm_obs_clip, cfg.norm_eps)
+            if cfg.normalize_obs and self.net_spec.trunk != "cnn" else None
+        )  # fmt: skip
+        """Running statistics of the raw observations (None: off, or image observations)."""
+        self.reward_scaler = (
+            ReturnScaler(env.num_envs, env.num_rewards, cfg.gamma, cfg.norm_reward_clip,
+                         cfg.norm_eps) if cfg.normalize_reward else None
+        )  # fmt: skip
+        """Running std of each reward column's discounted return (None: off)."""
         self._build()
 
     # -- to implement -------------------------------------------------------------------------
@@ -134,14 +146,18 @@ class OnPolicyAlgorithm:
             return int(self.config.n_steps)
         return self.config.batch_size // self.env.num_envs
 
+    def _progress_left(self, roll: Rollout) -> float:
+        """1 - (steps before ``roll``) / the learn call's target, at least 0: Baselines'
+        ``linear`` schedule, read before the update of ``roll``."""
+        if not self.learn_total_steps:
+            return 1.0
+        done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
+        return max(0.0, 1.0 - done)
+
     def _decayed_lr(self, roll: Rollout) -> float:
-        """``config.lr``, decayed linearly to 0 over the learn call if ``config.lr_decay``
-        (Baselines' ``linear`` schedule, read before the update of ``roll``)."""
+        """``config.lr``, decayed linearly to 0 over the learn call if ``config.lr_decay``."""
         cfg = self.config
-        if cfg.lr_decay and self.learn_total_steps:
-            done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
-            return float(cfg.lr * max(0.0, 1.0 - done))
-        return float(cfg.lr)
+        return float(cfg.lr * (self._progress_left(roll) if cfg.lr_decay else 1.0))
 
     # -- the loop -----------------------------------------------------------------------------
     def learn(
@@ -160,8 +176,10 @@ class OnPolicyAlgorithm:
         start = self.num_timesteps
         while self.num_timesteps < total_steps:
             sampler = self._sampler()
-            roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps)
-            self._obs = roll.last_obs
+            roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
+                           self.obs_norm)  # fmt: skip
+            self._obs = roll.next_raw_obs
+            self._normalize_rollout(roll)
             self.num_timesteps += roll.num_steps
             self.logger.episodes(roll.episodes)
             stats = self._update(roll)
@@ -182,6 +200,21 @@ class OnPolicyAlgorithm:
         if bar is not None:
             bar.close()
         return self
+
+    def _normalize_rollout(self, roll: Rollout) -> None:
+        """After a rollout: its raw observations join the statistics (the rollout itself was
+        normalised with the statistics from before it), and its rewards are scaled."""
+        if self.obs_norm is not None and roll.raw_obs is not None:
+            self.obs_norm.update(roll.raw_obs)
+        if self.reward_scaler is not None:
+            roll.rewards = self.reward_scaler(roll.rewards, roll.terminated | roll.truncated)
+
+    def policy_input(self, obs: np.ndarray) -> np.ndarray:
+        """Raw observations ``(B, *obs_shape)`` as the networks take them: normalised with the
+        current statistics (frozen: this never updates them), float32."""
+        if self.obs_norm is not None:
+            return self.obs_norm(obs)
+        return np.asarray(obs, dtype=np.float32)
 
     def _sampler(self) -> Callable[[np.ndarray], np.ndarray]:
         """A function obs -> actions, sampling from the current policy (fixed for the rollout)."""
@@ -210,7 +243,7 @@ class OnPolicyAlgorithm:
         """Actions for a batch ``(B, *obs_shape)`` or a single observation."""
         obs = np.asarray(obs, dtype=np.float32)
         single = obs.shape == self.env_obs_shape
-        x = obs[None] if single else obs
+        x = self.policy_input(obs[None] if single else obs)
         with torch.inference_mode():
             logits = self.actor(torch.as_tensor(x, device=self.device).reshape(x.shape[0], -1))
             logits_np = logits.float().cpu().numpy()
@@ -262,8 +295,9 @@ class OnPolicyAlgorithm:
         """The critic's optimiser: numpy Adam for a tanh MLP on the CPU (fast_mlp), else torch."""
         layers = tanh_mlp_layers(self.critic.net) if self.device.type == "cpu" else None
         if layers is not None:
-            return NumpyCriticTrainer(layers, self.config.vf_stepsize)
-        return torch.optim.Adam(self.critic.parameters(), lr=self.config.vf_stepsize)
+            return NumpyCriticTrainer(layers, self.config.vf_stepsize, self.config.vf_eps)
+        return torch.optim.Adam(self.critic.parameters(), lr=self.config.vf_stepsize,
+                                eps=self.config.vf_eps)  # fmt: skip
 
     def _fit_critic(self, obs: np.ndarray, returns: np.ndarray) -> float:
         """Adam on the squared error of every head, ``vf_iters`` epochs of ``vf_batch``.
@@ -359,6 +393,10 @@ class OnPolicyAlgorithm:
             "env_state": _to_tensors(get_env_state()) if get_env_state and self._obs is not None
             else None,
             "extra": self._extra_state(),
+            "normalization": {
+                "obs": None if self.obs_norm is None else self.obs_norm.state_dict(),
+                "reward": None if self.reward_scaler is None else self.reward_scaler.state_dict(),
+            },
         }  # fmt: skip
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -426,6 +464,17 @@ class OnPolicyAlgorithm:
             set_env_state(_to_numpy(payload["env_state"]))
             self._obs = payload["obs"].numpy()
         self._load_extra_state(payload.get("extra") or {})
+        norm = payload.get("normalization") or {}
+        for key, part in (("obs", self.obs_norm), ("reward", self.reward_scaler)):
+            if part is None:
+                continue
+            if norm.get(key) is None:
+                raise ValueError(f"the checkpoint has no {key} normalisation statistics, but "
+                                 f"the config asks for them")  # fmt: skip
+            if isinstance(part, ReturnScaler):  # the envs' running returns: only to go on
+                part.load_state_dict(norm[key], returns=restore_env)
+            else:
+                part.load_state_dict(norm[key])
 
 
 def _check_finite_stats(env: MultiRewardVecEnv, stats: dict[str, Any], step: int) -> None:

@@ -120,7 +120,7 @@ class Ensemble(OnPolicyAlgorithm):
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
         single = obs.shape == self.env_obs_shape
-        x = torch.as_tensor(obs[None] if single else obs, device=self.device)
+        x = torch.as_tensor(self.policy_input(obs[None] if single else obs), device=self.device)
         mu = self._mu(x.reshape(x.shape[0], -1)).cpu().numpy()
         if deterministic:
             a = np.argmax(mu, -1)

@@ -14,7 +14,6 @@ Deviation: separate actor and critic networks (2 x 64 tanh each, as SB3's PPO); 
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -22,6 +21,7 @@ import numpy as np
 import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.algos.config import AlgoConfig
 from asrl.fast_mlp import NumpyAdam, NumpyJointOptimizer
 from asrl.nets import categorical_entropy
 from asrl.pg_grads import log_softmax, ppo_policy_grad, ppo_value_grad
@@ -29,8 +29,10 @@ from asrl.rollout import Rollout
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(AlgoConfig):
     """PPO hyperparameters; defaults are the ``paper`` preset (Baselines ``ppo2``)."""
+
+    zoo: ClassVar[str | None] = "ppo"
 
     batch_size: int = 2048
     """Env steps per update over all envs (Baselines ``nsteps`` with one env)."""
@@ -41,7 +43,10 @@ class PPOConfig:
     lam: float = 0.95
     """GAE lambda (Baselines ``lam``)."""
     lr: float = 3e-4
-    """Adam learning rate, constant (Baselines ``lr``)."""
+    """Adam learning rate (Baselines ``lr``)."""
+    lr_decay: bool = False
+    """Decay the learning rate linearly to 0 over the learn call (Baselines ppo2: constant;
+    the zoo's ``lin_`` schedules)."""
     adam_eps: float = 1e-5
     """Adam epsilon (Baselines ppo2 model: 1e-5)."""
     epochs: int = 4
@@ -50,6 +55,8 @@ class PPOConfig:
     """Minibatches per pass (Baselines ``nminibatches``)."""
     clip: float = 0.2
     """Ratio and value clipping range (Baselines ``cliprange``)."""
+    clip_decay: bool = False
+    """Decay the clipping range linearly to 0 over the learn call, as ``lr_decay``."""
     vf_coef: float = 0.5
     """Value loss weight (Baselines ``vf_coef``)."""
     ent_coef: float = 0.0
@@ -68,6 +75,7 @@ class PPOConfig:
     """``cpu``, ``cuda`` or ``auto``."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("batch_size", "num_envs", "lr", "epochs", "minibatches", "clip"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PPOConfig.{name} must be > 0, got {getattr(self, name)!r}")
@@ -79,12 +87,6 @@ class PPOConfig:
             raise ValueError("a PPO minibatch needs at least 2 samples (advantages are "
                              "standardised per minibatch)")  # fmt: skip
 
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> PPOConfig:
-        """``paper``: Baselines ``ppo2``'s defaults (the only preset)."""
-        if name != "paper":
-            raise ValueError(f"unknown preset {name!r} for PPO; valid: paper")
-        return dataclasses.replace(cls(), **overrides)
 
 
 def clipped_surrogate_loss(
@@ -135,11 +137,17 @@ class PPO(OnPolicyAlgorithm):
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        lr = self._decayed_lr(roll)
+        clip = self.config.clip * (self._progress_left(roll) if self.config.clip_decay else 1.0)
         if isinstance(self.optim, NumpyJointOptimizer):
-            means = self._epochs_numpy(roll, adv[:, 0], ret[:, 0], values[:, 0])
+            self.optim.optim.lr = lr
+            means = self._epochs_numpy(roll, adv[:, 0], ret[:, 0], values[:, 0], clip)
         else:
-            means = self._epochs_torch(roll, adv[:, 0], ret[:, 0], values[:, 0])
+            for group in self.optim.param_groups:
+                group["lr"] = lr
+            means = self._epochs_torch(roll, adv[:, 0], ret[:, 0], values[:, 0], clip)
         return {
+            "train/lr": lr, "train/clip_range": clip,
             "train/policy_loss": means[0], "train/value_loss": means[1],
             "train/entropy": means[2], "train/kl": means[3], "train/clip_fraction": means[4],
             "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
@@ -147,7 +155,7 @@ class PPO(OnPolicyAlgorithm):
         }  # fmt: skip
 
     def _epochs_numpy(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, old_v: np.ndarray
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, old_v: np.ndarray, clip: float
     ) -> np.ndarray:
         cfg = self.config
         opt = self.optim
@@ -158,7 +166,7 @@ class PPO(OnPolicyAlgorithm):
         adv, ret, old_v = (x.astype(np.float32) for x in (adv, ret, old_v))
         logp_old = log_softmax(actor.forward(obs)[0])[np.arange(n), actions]
         mb = n // cfg.minibatches
-        vclip = cfg.clip if cfg.clip_value else None
+        vclip = clip if cfg.clip_value else None
         sums = np.zeros(5)
         for _ in range(cfg.epochs):
             perm = self.shuffle_rng.permutation(n)
@@ -169,7 +177,7 @@ class PPO(OnPolicyAlgorithm):
                 a = a - a.mean()
                 a /= np.sqrt(np.dot(a, a) / (a.size - 1)) + 1e-8  # torch's std: unbiased
                 logits, ha = actor.forward(x)
-                st, dlogits = ppo_policy_grad(logits, actions[idx], logp_old[idx], a, cfg.clip,
+                st, dlogits = ppo_policy_grad(logits, actions[idx], logp_old[idx], a, clip,
                                               cfg.ent_coef)  # fmt: skip
                 v, hc = critic.forward(x)
                 vf, dv = ppo_value_grad(v[:, 0], old_v[idx], ret[idx], vclip)
@@ -181,7 +189,7 @@ class PPO(OnPolicyAlgorithm):
         return sums / (cfg.epochs * cfg.minibatches)
 
     def _epochs_torch(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, values: np.ndarray
+        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, values: np.ndarray, clip: float
     ) -> np.ndarray:
         cfg = self.config
         n = roll.num_steps
@@ -201,10 +209,10 @@ class PPO(OnPolicyAlgorithm):
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 logp_all = self.actor.log_probs(obs[idx])
                 logp = logp_all.gather(1, actions[idx, None])[:, 0]
-                pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, cfg.clip)
+                pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, clip)
                 v = self.critic(obs[idx])[:, 0]
                 if cfg.clip_value:
-                    vf = clipped_value_loss(v, old_v[idx], ret_t[idx], cfg.clip)
+                    vf = clipped_value_loss(v, old_v[idx], ret_t[idx], clip)
                 else:
                     vf = 0.5 * ((v - ret_t[idx]) ** 2).mean()
                 ent = categorical_entropy(logp_all).mean()

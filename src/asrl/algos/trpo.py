@@ -15,7 +15,6 @@ scalarisation (1/K) sum_k r_k (DESIGN section 5). The update follows OpenAI Base
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -24,14 +23,33 @@ import torch
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.algos.config import AlgoConfig
 from asrl.nets import Actor, categorical_entropy, categorical_kl
 from asrl.rollout import Rollout
 from asrl.trust_region import backtracking_line_search, conjugate_gradient, policy_fvp
 
+TRPO_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    # A larger trust region and GAE lambda < 1: measured on CartPole in benchmarks/ (README).
+    "tuned": {"max_kl": 0.01, "lam": 0.95, "vf_stepsize": 1e-3, "vf_iters": 5},
+    # The paper's settings with GAE lambda 0.98: shaping changes learning only through the
+    # critic and GAE's bias, and the MountainCar sweep in benchmarks/learning.py (README) found
+    # lambda 0.98 best for ASR (maxgrad, selection) among {0.95, 0.98, 1.0}.
+    "shaping": {"lam": 0.98},
+}
+
 
 @dataclass(frozen=True)
-class TRPOConfig:
-    """TRPO hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``."""
+class TRPOConfig(AlgoConfig):
+    """TRPO hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``.
+
+    Presets: ``paper`` (Baselines' defaults), ``tuned`` (faster on classic control), ``shaping``
+    (paper with lambda 0.98, for multi-reward comparisons) and ``zoo`` (rl-baselines3-zoo's tuned
+    sb3-contrib entry for the env; ``asrl.algos.zoo``).
+    """
+
+    presets: ClassVar[dict[str, dict[str, Any]]] = TRPO_PRESETS
+    zoo: ClassVar[str | None] = "trpo"
 
     batch_size: int = 1024
     """Env steps per update, over all envs (Baselines ``timesteps_per_batch``)."""
@@ -53,10 +71,14 @@ class TRPOConfig:
     """Halvings of the step before giving up (Baselines: 10)."""
     line_search_kl_factor: float = 1.5
     """Accept a step whose KL is at most this times max_kl (Baselines: 1.5)."""
+    line_search_shrink: float = 0.5
+    """Factor of each backtrack (Baselines: halving; sb3-contrib: 0.8)."""
     ent_coef: float = 0.0
     """Entropy bonus in the surrogate (Baselines ``entcoeff``)."""
     vf_stepsize: float = 3e-4
     """Critic Adam learning rate (Baselines ``vf_stepsize``)."""
+    vf_eps: float = 1e-8
+    """Critic Adam epsilon (Baselines' MpiAdam: 1e-8; SB3's policies: 1e-5)."""
     vf_iters: int = 3
     """Critic epochs per update (Baselines ``vf_iters``)."""
     vf_batch: int = 64
@@ -75,6 +97,7 @@ class TRPOConfig:
     """``cpu``, ``cuda`` or ``auto``."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         positive = ("batch_size", "num_envs", "max_kl", "cg_iters", "vf_stepsize", "vf_batch",
                     "fvp_subsample", "line_search_backtracks")  # fmt: skip
         for name in positive:
@@ -84,25 +107,9 @@ class TRPOConfig:
             raise ValueError(f"gamma and lam must be in [0, 1], got {self.gamma}, {self.lam}")
         if self.vf_iters < 0 or self.cg_damping < 0:
             raise ValueError("vf_iters and cg_damping must be >= 0")
-
-    @classmethod
-    def preset(cls, name: str, **overrides: Any) -> TRPOConfig:
-        """``paper`` (Baselines' defaults), ``tuned`` (faster on classic control) or ``shaping``
-        (paper with lambda 0.98, for multi-reward comparisons); see the README."""
-        if name not in TRPO_PRESETS:
-            raise ValueError(f"unknown preset {name!r}; valid: {sorted(TRPO_PRESETS)}")
-        return dataclasses.replace(cls(**TRPO_PRESETS[name]), **overrides)
-
-
-TRPO_PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    # A larger trust region and GAE lambda < 1: measured on CartPole in benchmarks/ (README).
-    "tuned": {"max_kl": 0.01, "lam": 0.95, "vf_stepsize": 1e-3, "vf_iters": 5},
-    # The paper's settings with GAE lambda 0.98: shaping changes learning only through the
-    # critic and GAE's bias, and the MountainCar sweep in benchmarks/learning.py (README) found
-    # lambda 0.98 best for ASR (maxgrad, selection) among {0.95, 0.98, 1.0}.
-    "shaping": {"lam": 0.98},
-}
+        if not 0 < self.line_search_shrink < 1 or not self.vf_eps > 0:
+            raise ValueError(f"line_search_shrink must be in (0, 1) and vf_eps > 0, got "
+                             f"{self.line_search_shrink}, {self.vf_eps}")  # fmt: skip
 
 
 SKIPPED = {"train/kl": 0.0, "train/gain": 0.0, "train/step_frac": 0.0, "train/backtracks": 0.0,
@@ -176,7 +183,8 @@ def search_step(
         return float(gain) - base, float(kl)
 
     ls = backtracking_line_search(
-        evaluate, cfg.max_kl, cfg.line_search_kl_factor, cfg.line_search_backtracks
+        evaluate, cfg.max_kl, cfg.line_search_kl_factor, cfg.line_search_backtracks,
+        cfg.line_search_shrink,
     )
     if not ls.accepted:
         with torch.no_grad():

@@ -38,8 +38,11 @@ class TrainingError(RuntimeError):
     """Training failed after it started; what was written so far (and a checkpoint) is kept."""
 
 
-def build_config(method: str, preset: str, overrides: Mapping[str, Any]) -> Any:
-    """The method's config from a preset plus field overrides (errors name the valid choices)."""
+def build_config(
+    method: str, preset: str, overrides: Mapping[str, Any], env: str | None = None
+) -> Any:
+    """The method's config from a preset (``zoo`` depends on ``env``) plus field overrides
+    (errors name the valid choices)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid methods: {', '.join(sorted(METHODS))}")
     spec = METHODS[method]
@@ -49,7 +52,7 @@ def build_config(method: str, preset: str, overrides: Mapping[str, Any]) -> Any:
         raise ValueError(
             f"unknown option(s) {unknown} for method {method!r}; valid: {', '.join(sorted(fields))}"
         )
-    return spec.config(preset, dict(overrides))
+    return spec.config(preset, dict(overrides), env)
 
 
 def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
@@ -146,7 +149,7 @@ def train_run(
         raise ValueError(f"steps must be positive, got {steps}")
     # Set-up first: bad input raises here, before anything is written.
     overrides, env_options = dict(overrides or {}), dict(env_options or {})
-    config = build_config(method, preset, overrides)
+    config = build_config(method, preset, overrides, env)
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
     cls = METHODS[method].cls
     out = Path(out)

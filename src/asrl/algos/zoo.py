@@ -1,0 +1,146 @@
+"""The ``zoo`` presets: rl-baselines3-zoo's tuned hyperparameters, mapped onto our configs.
+
+Sources: ``hyperparams/trpo.yml`` (sb3-contrib TRPO), ``hyperparams/ppo.yml`` and
+``hyperparams/a2c.yml`` (Stable-Baselines3) of the rl-baselines3-zoo repository, for CartPole-v1,
+MountainCar-v0 and Acrobot-v1. A field the zoo leaves out takes the library's default, and those
+defaults are mapped too (the third column says which is which). LSRH, ASR and the ensembles take
+TRPO's entry. ``zoo: normalize: true`` is VecNormalize with its defaults (``norm_obs`` and
+``norm_reward``, gamma the learner's, clip 10, epsilon 1e-8): here ``normalize_obs`` and
+``normalize_reward`` (``asrl.normalize``).
+
+TRPO (sb3-contrib ``TRPO``):
+
+=====================================  ==========================  ==========  ==========  =======
+zoo / sb3-contrib field                our ``TRPOConfig`` field    CartPole    MountainCar Acrobot
+=====================================  ==========================  ==========  ==========  =======
+normalize                              normalize_obs,              no          yes         yes
+                                       normalize_reward
+n_envs                                 num_envs                    2           2           2
+n_steps (per env) x n_envs             batch_size                  512x2=1024  1024x2=2048 2048
+batch_size (critic minibatch; 128)     vf_batch                    512         128         128
+n_critic_updates (10)                  vf_iters                    20          20          10
+learning_rate (1e-3, critic Adam)      vf_stepsize                 1e-3        1e-3        1e-3
+Adam eps (SB3 policies: 1e-5)          vf_eps                      1e-5        1e-5        1e-5
+gamma (0.99)                           gamma                       0.99        0.99        0.99
+gae_lambda (0.95)                      lam                         0.98        0.95        0.95
+target_kl (0.01): step size            max_kl                      0.01        0.01        0.01
+target_kl: acceptance ``kl < target``  line_search_kl_factor       1.0         1.0         1.0
+cg_damping (0.1)                       cg_damping                  1e-3        0.1         0.1
+cg_max_steps (15)                      cg_iters                    15          15          15
+sub_sampling_factor (1)                fvp_subsample               1           1           1
+line_search_max_iter (10)              line_search_backtracks      10          10          10
+line_search_shrinking_factor (0.8)     line_search_shrink          0.8         0.8         0.8
+normalize_advantage (True)             normalize_advantages        yes         yes         yes
+timeouts bootstrapped (SB3 buffers)    bootstrap_truncated         yes         yes         yes
+net_arch pi/vf [64, 64], Tanh          hidden, activation          64x64 tanh  64x64 tanh  same
+ortho_init (gains sqrt 2, 0.01, 1)     (always, ``asrl.nets``)     yes         yes         yes
+=====================================  ==========================  ==========  ==========  =======
+
+Not expressed: sb3-contrib takes KL(new || old) in its line search, we KL(old || new) (equal to
+second order, and the step size uses the same Fisher); it accepts ``kl < target_kl`` and a strict
+improvement, we ``<=`` and ``>= 0``.
+
+PPO (SB3 ``PPO``):
+
+=====================================  ==========================  ==========  ==========  =======
+zoo / SB3 field                        our ``PPOConfig`` field     CartPole    MountainCar Acrobot
+=====================================  ==========================  ==========  ==========  =======
+normalize                              normalize_obs/_reward       no          yes         yes
+n_envs                                 num_envs                    8           16          16
+n_steps x n_envs                       batch_size                  32x8=256    16x16=256   256x16
+batch_size (minibatch; 64)             minibatches = batch / mb    256: 1      64: 4       64: 64
+n_epochs (10)                          epochs                      20          4           4
+gamma (0.99)                           gamma                       0.98        0.99        0.99
+gae_lambda (0.95)                      lam                         0.8         0.98        0.94
+learning_rate (3e-4; ``lin_``: linear) lr, lr_decay                1e-3, yes   3e-4, no    3e-4, no
+clip_range (0.2; ``lin_``: linear)     clip, clip_decay            0.2, yes    0.2, no     0.2, no
+clip_range_vf (None)                   clip_value                  no          no          no
+vf_coef (0.5) x mse                    vf_coef x 0.5 mse           1.0         1.0         1.0
+ent_coef (0.0)                         ent_coef                    0.0         0.0         0.0
+max_grad_norm (0.5)                    max_grad_norm               0.5         0.5         0.5
+Adam eps (1e-5)                        adam_eps                    1e-5        1e-5        1e-5
+=====================================  ==========================  ==========  ==========  =======
+
+A2C (SB3 ``A2C``):
+
+=====================================  ==========================  ==========  ==========  =======
+zoo / SB3 field                        our ``A2CConfig`` field     CartPole    MountainCar Acrobot
+=====================================  ==========================  ==========  ==========  =======
+normalize                              normalize_obs/_reward       no          yes         yes
+n_envs                                 num_envs                    8           16          16
+n_steps (5)                            n_steps                     5           5           5
+learning_rate (7e-4, constant)         lr, lr_decay                7e-4, no    7e-4, no    same
+RMSprop alpha 0.99, rms_prop_eps 1e-5  alpha, eps                  0.99, 1e-5  same        same
+gae_lambda (1.0)                       (always 1: n-step return)   1.0         1.0         1.0
+vf_coef (0.5) x mse                    vf_coef x mse               0.5         0.5         0.5
+ent_coef (0.0)                         ent_coef                    0.0         0.0         0.0
+max_grad_norm (0.5)                    max_grad_norm               0.5         0.5         0.5
+normalize_advantage (False)            (never)                     no          no          no
+=====================================  ==========================  ==========  ==========  =======
+
+Not expressed: SB3 evaluates linear schedules on the progress after the rollout, we before it
+(Baselines' order); for PPO the difference is one rollout in the whole run.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+_NORMALIZE = {"normalize_obs": True, "normalize_reward": True}
+_TRPO_COMMON = {"num_envs": 2, "vf_stepsize": 1e-3, "vf_eps": 1e-5, "gamma": 0.99, "lam": 0.95,
+                "max_kl": 0.01, "line_search_kl_factor": 1.0, "cg_damping": 0.1, "cg_iters": 15,
+                "fvp_subsample": 1, "line_search_backtracks": 10, "line_search_shrink": 0.8,
+                "normalize_advantages": True, "bootstrap_truncated": True, "vf_batch": 128,
+                "vf_iters": 10}  # fmt: skip
+_PPO_COMMON = {"epochs": 10, "gamma": 0.99, "lam": 0.95, "lr": 3e-4, "lr_decay": False,
+               "clip": 0.2, "clip_decay": False, "clip_value": False, "vf_coef": 1.0,
+               "ent_coef": 0.0, "max_grad_norm": 0.5, "adam_eps": 1e-5}  # fmt: skip
+_A2C_COMMON = {"n_steps": 5, "lr": 7e-4, "lr_decay": False, "alpha": 0.99, "eps": 1e-5,
+               "vf_coef": 0.5, "ent_coef": 0.0, "max_grad_norm": 0.5, "gamma": 0.99}  # fmt: skip
+
+ZOO: dict[str, dict[str, dict[str, Any]]] = {
+    "trpo": {
+        "CartPole": {**_TRPO_COMMON, "batch_size": 1024, "vf_batch": 512, "cg_damping": 1e-3,
+                     "lam": 0.98, "vf_iters": 20},  # fmt: skip
+        "MountainCar": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048, "vf_iters": 20},
+        "Acrobot": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048},
+    },
+    "ppo": {
+        "CartPole": {**_PPO_COMMON, "num_envs": 8, "batch_size": 256, "minibatches": 1,
+                     "epochs": 20, "gamma": 0.98, "lam": 0.8, "lr": 1e-3, "lr_decay": True,
+                     "clip_decay": True},  # fmt: skip
+        "MountainCar": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 16, "batch_size": 256,
+                        "minibatches": 4, "epochs": 4, "lam": 0.98},  # fmt: skip
+        "Acrobot": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 16, "batch_size": 4096,
+                    "minibatches": 64, "epochs": 4, "lam": 0.94},  # fmt: skip
+    },
+    "a2c": {
+        "CartPole": {**_A2C_COMMON, "num_envs": 8},
+        "MountainCar": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 16},
+        "Acrobot": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 16},
+    },
+}
+"""algorithm -> our env name -> config fields."""
+
+GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
+"""Our classic env names and the Gymnasium ids the zoo tuned them on."""
+
+BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
+"""Steps for the TRPO comparison (the zoo's TRPO budgets; MountainCar 150k where the zoo has
+100k, as our BENCHMARKS figures)."""
+
+
+def zoo_fields(algo: str | None, config_name: str, env: str | None) -> dict[str, Any]:
+    """The zoo's fields for ``algo`` on ``env`` (our name or its Gymnasium id); errors name the
+    envs that have an entry."""
+    if algo is None or algo not in ZOO:
+        raise ValueError(f"{config_name} has no zoo preset (rl-baselines3-zoo tunes TRPO, PPO "
+                         "and A2C here); use paper")  # fmt: skip
+    table = ZOO[algo]
+    valid = ", ".join(f"{n} ({GYM_IDS[n]})" for n in table)
+    if env is None:
+        raise ValueError(f"the zoo preset depends on the env; it has entries for {valid}")
+    name = next((n for n, gid in GYM_IDS.items() if env in (n, gid)), env)
+    if name not in table:
+        raise ValueError(f"no zoo preset for env {env!r}; the zoo preset exists for {valid}")
+    return dict(table[name])

@@ -1,0 +1,296 @@
+"""Observation normalisation and return scaling: against closed forms, Gymnasium's running
+statistics and hand-run loops; resume, save/load, raw potentials, presets."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from asrl import TRPO, TRPOConfig
+from asrl.algos import METHODS, ACERConfig, ASRConfig, PPOConfig
+from asrl.envs import make
+from asrl.experiments.runner import train_run
+from asrl.normalize import ObsNormalizer, ReturnScaler, RunningMeanStd
+
+
+# --------------------------------------------------------------------------- the statistics
+def test_running_mean_std_equals_the_closed_form_of_all_batches() -> None:
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, size=(n, 2, 3)) for n in (1, 7, 64, 5)]
+    rms = RunningMeanStd((2, 3))
+    for b in batches:
+        rms.update(b)
+    x = np.concatenate(batches)
+    eps = 1e-4  # the prior: eps pseudo-samples of mean 0 and variance 1
+    n = eps + len(x)
+    mean = x.sum(0) / n
+    m2 = eps * (1.0 + mean**2) + ((x - mean) ** 2).sum(0)
+    np.testing.assert_allclose(rms.mean, mean, rtol=1e-12)
+    np.testing.assert_allclose(rms.var, m2 / n, rtol=1e-10)
+    assert rms.count == pytest.approx(n)
+
+
+def test_running_mean_std_matches_gymnasiums() -> None:
+    from gymnasium.wrappers.utils import RunningMeanStd as GymRMS
+
+    rng = np.random.default_rng(1)
+    ours, ref = RunningMeanStd((4,)), GymRMS(shape=(4,))
+    for n in (3, 1, 50, 8):
+        b = rng.normal(size=(n, 4)) * [1, 10, 0.01, 100]
+        ours.update(b)
+        ref.update(b)
+    np.testing.assert_allclose(ours.mean, ref.mean, rtol=1e-12)
+    np.testing.assert_allclose(ours.var, ref.var, rtol=1e-12)
+
+
+def test_obs_normalizer_standardises_clips_and_freezes() -> None:
+    norm = ObsNormalizer((2,), clip=3.0)
+    np.testing.assert_allclose(norm(np.array([[0.5, -2.0]])), [[0.5, -2.0]], rtol=1e-6)  # prior
+    data = np.random.default_rng(2).normal([5.0, -1.0], [2.0, 0.01], size=(10_000, 2))
+    norm.update(data)
+    z = norm(data)
+    assert z.dtype == np.float32
+    np.testing.assert_allclose(z.mean(0), 0.0, atol=0.02)
+    np.testing.assert_allclose(z.std(0), 1.0, atol=0.02)
+    assert norm(np.array([[5.0 + 100.0, -1.0]]))[0, 0] == 3.0  # clipped
+    before = (norm.rms.mean.copy(), norm.rms.var.copy())
+    norm(data)  # applying never updates
+    np.testing.assert_array_equal(norm.rms.mean, before[0])
+
+
+def test_return_scaler_equals_a_step_by_step_loop() -> None:
+    rng = np.random.default_rng(3)
+    t, n, k, gamma = 6, 3, 2, 0.9
+    rewards = rng.normal(size=(2, t, n, k)) * [1.0, 50.0]
+    done = rng.random((2, t, n)) < 0.3
+    scaler = ReturnScaler(n, k, gamma, clip=5.0)
+    got = [scaler(rewards[i], done[i]) for i in range(2)]
+    # by hand: discounted returns per env and column, reset after a done
+    ret = np.zeros((n, k))
+    seen = []
+    for i in range(2):
+        for s in range(t):
+            ret = gamma * ret + rewards[i, s]
+            seen.append(ret.copy())
+            ret[done[i, s]] = 0.0
+        ref = RunningMeanStd((k,))
+        ref.update(np.concatenate(seen))
+        want = np.clip(rewards[i] / np.sqrt(ref.var + 1e-8), -5.0, 5.0)
+        np.testing.assert_allclose(got[i], want, rtol=1e-6)
+    # each column by its own return scale: the 50x column is not 50x larger after scaling
+    ratio = np.abs(got[1][..., 1]).mean() / np.abs(got[1][..., 0]).mean()
+    assert 0.2 < ratio < 5
+
+
+# --------------------------------------------------------------------------- in the learner
+def _rows(path) -> list[dict[str, str]]:  # noqa: ANN001
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k != "time/wall"} for r in csv.DictReader(f)]
+
+
+def _zoo_like(**kw) -> TRPOConfig:
+    return TRPOConfig.preset("zoo", env="MountainCar", batch_size=256, vf_iters=2, **kw)
+
+
+def test_the_learner_normalises_the_rollout_with_the_statistics_from_before_it() -> None:
+    model = TRPO("MountainCar", _zoo_like(), seed=0)
+    model.learn(256)
+    assert model.obs_norm is not None and model.reward_scaler is not None
+    rms = model.obs_norm.rms
+    assert rms.count == pytest.approx(256 + 1e-4)
+    np.testing.assert_array_less(np.sqrt(rms.var), [0.3, 0.02])  # raw MountainCar scales
+    seen: dict = {}
+
+    def spy(m):  # noqa: ANN001, ANN202
+        seen["obs"] = m.logger  # after the second update
+
+    real = model._update
+
+    def capture(roll):  # noqa: ANN001, ANN202
+        seen["roll"] = roll
+        return real(roll)
+
+    model._update = capture  # type: ignore[method-assign]
+    before = (rms.mean.copy(), np.sqrt(rms.var + 1e-8))
+    model.learn(512, callback=spy)
+    roll = seen["roll"]
+    np.testing.assert_allclose(
+        roll.obs, np.clip((roll.raw_obs - before[0]) / before[1], -10, 10), rtol=1e-5, atol=1e-6
+    )
+    assert model.obs_norm.rms.count == pytest.approx(512 + 1e-4)
+    assert np.abs(roll.rewards).max() <= 10.0  # scaled and clipped, not -1 per step any more
+    assert not np.allclose(np.abs(roll.rewards[..., 0]), 1.0)
+
+
+def test_potentials_see_raw_observations() -> None:
+    """A potential that reads the velocity: raw |v| <= 0.07; normalised it would be ~1."""
+    seen: list[np.ndarray] = []
+
+    def velocity(obs: np.ndarray) -> np.ndarray:
+        seen.append(np.array(obs))
+        return np.abs(obs[:, 1]) / 0.07
+
+    env = make("MountainCar", num_envs=4, seed=0, potentials={"speed": velocity})
+    model = TRPO(env, _zoo_like(num_envs=4), seed=0).learn(1024)
+    assert model.obs_norm is not None and model.obs_norm.rms.var[1] < 1e-3
+    obs = np.concatenate(seen)
+    assert np.abs(obs[:, 1]).max() <= 0.07 + 1e-6 and obs[:, 0].min() >= -1.2 - 1e-6
+    # the rewards of a rollout are still R + gamma Phi(s') - Phi(s) of the raw states
+    from asrl.rollout import collect
+
+    roll = collect(env, model._obs, 8, model._sampler(), 0, model.obs_norm)
+    raw = np.concatenate([roll.raw_obs, roll.next_raw_obs[None]])
+    phi = np.abs(raw[..., 1]) / 0.07
+    live = ~(roll.terminated | roll.truncated)
+    want = -1.0 + 0.99 * phi[1:] - phi[:-1]
+    np.testing.assert_allclose(roll.rewards[..., 1][live], want[live], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["trpo", "asr-selection", "ppo", "a2c", "ensemble-rank"])
+def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeypatch,
+                                                               method) -> None:  # fmt: skip
+    from asrl.experiments.runner import TrainingError
+
+    cls = METHODS[method].cls
+    small = {"trpo": {"batch_size": 256, "vf_iters": 2}, "ppo": {"batch_size": 256, "epochs": 2},
+             "a2c": {}}  # fmt: skip
+    over = {**small.get(method.split("-")[0], {"batch_size": 256, "vf_iters": 2}),
+            "normalize_obs": True, "normalize_reward": True, "num_envs": 4}  # fmt: skip
+    steps = 2560 if method != "a2c" else 800
+    kw = {"overrides": over, "checkpoint_updates": 3}
+    train_run("MountainCar", method, 2, steps, tmp_path / "ref", **kw)
+    real, calls = cls._update, []
+
+    def crash(self, roll):  # noqa: ANN001, ANN202
+        calls.append(1)
+        if len(calls) == 5:
+            raise RuntimeError("simulated crash")
+        return real(self, roll)
+
+    monkeypatch.setattr(cls, "_update", crash)
+    out = tmp_path / "run"
+    with pytest.raises(TrainingError, match="simulated crash"):
+        train_run("MountainCar", method, 2, steps, out, **kw)
+    monkeypatch.setattr(cls, "_update", real)
+    summary = train_run("MountainCar", method, 2, steps, out, resume=True, **kw)
+    assert summary["resumed_from_step"] > 0
+    assert (out / "episodes.csv").read_bytes() == (tmp_path / "ref/episodes.csv").read_bytes()
+    assert _rows(out / "updates.csv") == _rows(tmp_path / "ref/updates.csv")  # but wall time
+    saved = torch.load(out / "checkpoint.pt", weights_only=True)["normalization"]
+    assert saved["obs"]["mean"].dtype == torch.float64 and saved["reward"]["returns"].shape == (4, 4)
+
+
+def test_predict_after_load_uses_the_saved_statistics(tmp_path) -> None:
+    model = TRPO("MountainCar", _zoo_like(num_envs=4), seed=1).learn(2048)
+    obs = np.random.default_rng(0).uniform([-1.2, -0.07], [0.6, 0.07], size=(200, 2))
+    before = model.predict(obs.astype(np.float32))
+    logits = model.actor(torch.as_tensor(model.policy_input(obs)))
+    model.save(tmp_path / "m.pt")
+    loaded = TRPO.load(tmp_path / "m.pt")
+    np.testing.assert_array_equal(loaded.predict(obs.astype(np.float32)), before)
+    np.testing.assert_array_equal(loaded.obs_norm.rms.mean, model.obs_norm.rms.mean)
+    # the statistics matter: the same actor on raw inputs acts otherwise on some states
+    raw = model.actor(torch.as_tensor(obs, dtype=torch.float32))
+    assert not torch.allclose(raw, logits)
+    assert loaded.predict(obs[0].astype(np.float32)) == before[0]  # a single observation
+
+
+def test_a_checkpoint_without_statistics_is_refused_when_the_config_needs_them(tmp_path) -> None:
+    model = TRPO("MountainCar", _zoo_like(num_envs=4), seed=1)
+    model.save(tmp_path / "m.pt")
+    payload = torch.load(tmp_path / "m.pt", weights_only=True)
+    payload["normalization"] = {"obs": None, "reward": None}
+    torch.save(payload, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="no obs normalisation statistics"):
+        TRPO.load(tmp_path / "bad.pt")
+
+
+def test_image_observations_are_not_normalised() -> None:
+    env = make("Catcher", num_envs=2, seed=0, obs="pixels")
+    model = TRPO(env, TRPOConfig(batch_size=64, num_envs=2, normalize_obs=True), seed=0)
+    assert model.obs_norm is None
+
+
+def test_paper_runs_are_unchanged_by_the_normalisation_fields() -> None:
+    a = TRPO("CartPole", TRPOConfig(batch_size=512), seed=4).learn(1024)
+    assert a.obs_norm is None and a.reward_scaler is None
+    b = TRPO("CartPole", TRPOConfig(batch_size=512, normalize_obs=False), seed=4).learn(1024)
+    assert a.logger.episode_rows == b.logger.episode_rows
+
+
+# --------------------------------------------------------------------------- zoo presets
+def test_zoo_presets_map_the_zoo_entries() -> None:
+    mc = TRPOConfig.preset("zoo", env="MountainCar-v0")
+    assert (mc.num_envs, mc.batch_size, mc.vf_iters, mc.vf_batch) == (2, 2048, 20, 128)
+    assert mc.normalize_obs and mc.normalize_reward and mc.line_search_shrink == 0.8
+    cp = TRPOConfig.preset("zoo", env="CartPole")
+    assert (cp.batch_size, cp.vf_batch, cp.cg_damping, cp.lam) == (1024, 512, 1e-3, 0.98)
+    assert not cp.normalize_obs
+    asr = ASRConfig.preset("zoo", env="Acrobot", strategy="maxgrad")
+    assert asr.batch_size == 2048 and asr.normalize_obs and asr.strategy == "maxgrad"
+    ppo = PPOConfig.preset("zoo", env="Acrobot")
+    assert (ppo.num_envs, ppo.batch_size, ppo.minibatches, ppo.lam) == (16, 4096, 64, 0.94)
+    assert not ppo.clip_value and ppo.vf_coef == 1.0
+    assert PPOConfig.preset("zoo", env="CartPole").lr_decay
+
+
+def test_zoo_preset_errors_name_the_envs_that_have_one() -> None:
+    with pytest.raises(ValueError, match=r"no zoo preset for env 'Catcher'.*MountainCar"):
+        TRPOConfig.preset("zoo", env="Catcher")
+    with pytest.raises(ValueError, match="depends on the env"):
+        TRPOConfig.preset("zoo")
+    with pytest.raises(ValueError, match="ACERConfig has no zoo preset"):
+        ACERConfig.preset("zoo", env="CartPole")
+    with pytest.raises(ValueError, match="unknown preset 'fast' for PPOConfig; valid: paper, zoo"):
+        PPOConfig.preset("fast")
+
+
+def test_cli_zoo_preset_is_an_error_naming_the_envs_elsewhere(tmp_path, capsys) -> None:
+    from asrl.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--env", "Catcher", "--method", "trpo", "--preset", "zoo",
+              "--out", str(tmp_path / "r"), "--steps", "100"])  # fmt: skip
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "zoo preset exists for CartPole (CartPole-v1), MountainCar" in err
+    assert "Traceback" not in err and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("bad", [{"norm_eps": 0.0}, {"norm_obs_clip": float("nan")},
+                                 {"norm_reward_clip": -1.0}])  # fmt: skip
+def test_normalisation_fields_are_checked(bad) -> None:
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        TRPOConfig(**bad)
+
+
+def test_zoo_trpo_learns_mountaincar_fast() -> None:
+    """The zoo preset reaches a last-20 mean of -150 well inside 80k steps on seed 0 (sb3-contrib
+    with the zoo's settings: 33k-42k; Baselines' defaults need ~800k)."""
+    model = TRPO("MountainCar", TRPOConfig.preset("zoo", env="MountainCar"), seed=0)
+    model.learn(80_000)
+    rets = [r[2] for r in model.logger.episode_rows]
+    best = max(np.mean(rets[i - 20 : i]) for i in range(20, len(rets) + 1))
+    assert best >= -150
+
+
+def test_eval_of_a_normalised_run_uses_its_frozen_statistics(tmp_path) -> None:
+    from asrl.experiments.evaluate import evaluate, load_run_model
+
+    out = tmp_path / "run"
+    train_run("MountainCar", "trpo", 0, 4096, out, preset="zoo")
+    model, env = load_run_model(out, 3, seed=5)
+    saved = torch.load(out / "checkpoint.pt", weights_only=True)["normalization"]["obs"]
+    np.testing.assert_array_equal(model.obs_norm.rms.mean, saved["mean"].numpy())
+    obs, _ = env.reset(seed=5)
+    want = model.actor(torch.as_tensor(model.policy_input(obs))).argmax(-1).numpy()
+    np.testing.assert_array_equal(model.predict(obs), want)
+    a, b = evaluate(out, 3, seed=5), evaluate(out, 3, seed=5)
+    assert a == b and a["episodes"] == 3
+    # loaded for more envs than it trained on: acts, without the training envs' running returns
+    other = make("MountainCar", num_envs=4, seed=0)
+    m4 = TRPO.load(out / "checkpoint.pt", env=other, restore_env=False)
+    assert m4.predict(np.zeros((4, 2), np.float32)).shape == (4,)

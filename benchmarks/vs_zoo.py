@@ -51,25 +51,27 @@ OUT = _common.RESULTS_DIR / "vs_zoo.json"
 
 # rl-baselines3-zoo's entries, verbatim (hyperparams/trpo.yml, ppo.yml, a2c.yml): n_envs, whether
 # to wrap in VecNormalize, and the algorithm's keyword arguments (the rest: the library defaults).
+# fmt: off
 ZOO_SB3: dict[str, dict[str, tuple[int, bool, dict[str, Any]]]] = {
     "trpo": {
         "CartPole": (2, False, {"n_steps": 512, "batch_size": 512, "cg_damping": 1e-3,
                                 "gae_lambda": 0.98, "gamma": 0.99, "learning_rate": 1e-3,
-                                "n_critic_updates": 20}),  # fmt: skip
+                                "n_critic_updates": 20}),
         "MountainCar": (2, True, {"n_steps": 1024, "n_critic_updates": 20}),
         "Acrobot": (2, True, {"n_steps": 1024}),
     },
     "ppo": {
         "MountainCar": (16, True, {"n_steps": 16, "gae_lambda": 0.98, "gamma": 0.99,
-                                   "n_epochs": 4, "ent_coef": 0.0}),  # fmt: skip
+                                   "n_epochs": 4, "ent_coef": 0.0}),
         "Acrobot": (16, True, {"n_steps": 256, "gae_lambda": 0.94, "gamma": 0.99, "n_epochs": 4,
-                               "ent_coef": 0.0}),  # fmt: skip
+                               "ent_coef": 0.0}),
     },
     "a2c": {
         "MountainCar": (16, True, {"ent_coef": 0.0}),
         "Acrobot": (16, True, {"ent_coef": 0.0}),
     },
 }
+# fmt: on
 
 
 def steps_to_threshold(episodes: list[tuple[int, float]], threshold: float) -> int | None:
@@ -151,6 +153,10 @@ def key(lib: str, algo: str, env: str, seed: int) -> str:
     return f"{lib}/{algo}/{env}/{seed}"
 
 
+def _ratio(x: float | None, y: float | None) -> float | None:
+    return x / y if x and y else None
+
+
 def summarise(runs: dict[str, Any], algos: list[str], seeds: list[int]) -> list[dict[str, Any]]:
     rows = []
     for algo in algos:
@@ -172,10 +178,8 @@ def summarise(runs: dict[str, Any], algos: list[str], seeds: list[int]) -> list[
                     "median_wall_s": statistics.median([r["wall_s"] for r in rs]) if rs else None,
                 }  # fmt: skip
             a, b = row["asrl"], row["sb3"]
-            row["steps_ratio"] = (a["median_steps"] / b["median_steps"]
-                                  if a["median_steps"] and b["median_steps"] else None)  # fmt: skip
-            row["wall_speedup"] = (b["median_wall_s"] / a["median_wall_s"]
-                                   if a["median_wall_s"] and b["median_wall_s"] else None)  # fmt: skip
+            row["steps_ratio"] = _ratio(a["median_steps"], b["median_steps"])
+            row["wall_speedup"] = _ratio(b["median_wall_s"], a["median_wall_s"])
             rows.append(row)
     return rows
 
@@ -240,8 +244,11 @@ def main() -> None:
         for fut, job in futures.items():
             res = fut.result()
             runs[key(*job)] = res
-            print(f"{key(*job)}: steps to threshold {res['steps_to_threshold']}, "
-                  f"final {res['final_last20']:.1f}, wall {res['wall_s']:.1f} s", flush=True)
+            print(
+                f"{key(*job)}: steps to threshold {res['steps_to_threshold']}, "
+                f"final {res['final_last20']:.1f}, wall {res['wall_s']:.1f} s",
+                flush=True,
+            )
             save()
     save()
     print_table(summarise(runs, args.algos, args.seeds))

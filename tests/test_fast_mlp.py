@@ -316,8 +316,22 @@ def test_critic_trainer_pull_and_push() -> None:
         val = critic(x)
     expected = (0.5 * h.sum(1, keepdim=True) - 1.0).expand(5, 3)
     torch.testing.assert_close(val, expected, rtol=1e-6, atol=1e-6)
-    # the numpy arrays are still the optimiser's parameters (pull/push work in place)
-    assert trainer.optim.params[-2] is trainer.weights[-1]
+    # the numpy arrays are still views of the optimiser's one parameter vector (in place)
+    assert np.shares_memory(trainer.optim.params[0], trainer.weights[-1])
+    assert np.shares_memory(trainer.optim.params[0], trainer.biases[0])
+
+
+def test_adam_state_saved_per_layer_loads_into_one_vector() -> None:
+    rng = np.random.default_rng(0)
+    shapes = [(4, 3), (3,), (3, 1), (1,)]
+    per_layer = NumpyAdam([rng.normal(size=s) for s in shapes], 1e-3)
+    per_layer.step([rng.normal(size=s) for s in shapes])
+    flat = NumpyAdam([np.zeros(sum(int(np.prod(s)) for s in shapes))], 1e-3)
+    flat.load_state_dict(per_layer.state_dict())
+    np.testing.assert_array_equal(flat.m[0], np.concatenate([m.ravel() for m in per_layer.m]))
+    assert flat.t == 1
+    with pytest.raises(ValueError, match="does not fit"):
+        NumpyAdam([np.zeros(3)], 1e-3).load_state_dict(per_layer.state_dict())
 
 
 # --------------------------------------------------------------------------- RMSprop, clipping

@@ -180,7 +180,10 @@ def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeyp
     assert (out / "episodes.csv").read_bytes() == (tmp_path / "ref/episodes.csv").read_bytes()
     assert _rows(out / "updates.csv") == _rows(tmp_path / "ref/updates.csv")  # but wall time
     saved = torch.load(out / "checkpoint.pt", weights_only=True)["normalization"]
-    assert saved["obs"]["mean"].dtype == torch.float64 and saved["reward"]["returns"].shape == (4, 4)
+    assert saved["obs"]["mean"].dtype == torch.float64 and saved["reward"]["returns"].shape == (
+        4,
+        4,
+    )
 
 
 def test_predict_after_load_uses_the_saved_statistics(tmp_path) -> None:

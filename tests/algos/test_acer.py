@@ -220,5 +220,5 @@ def test_acer_config_errors() -> None:
         ACERConfig(buffer_size=100)
     with pytest.raises(ValueError, match="polyak"):
         ACERConfig(polyak=1.0)
-    with pytest.raises(ValueError, match="unknown preset 'tuned' for ACER; valid: paper"):
+    with pytest.raises(ValueError, match="unknown preset 'tuned' for ACERConfig; valid: paper"):
         ACERConfig.preset("tuned")

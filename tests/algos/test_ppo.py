@@ -74,7 +74,7 @@ def test_ppo_config_errors() -> None:
         PPOConfig(batch_size=100, minibatches=3)
     with pytest.raises(ValueError, match="at least 2 samples"):
         PPOConfig(batch_size=4, minibatches=4)
-    with pytest.raises(ValueError, match="unknown preset 'tuned' for PPO; valid: paper"):
+    with pytest.raises(ValueError, match="unknown preset 'tuned' for PPOConfig; valid: paper, zoo"):
         PPOConfig.preset("tuned")
 
 

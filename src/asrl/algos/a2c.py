@@ -81,7 +81,6 @@ class A2CConfig(AlgoConfig):
                 raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-
 class A2C(OnPolicyAlgorithm):
     """A2C on the original reward (column 0).
 

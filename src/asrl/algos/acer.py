@@ -114,7 +114,6 @@ class ACERConfig(AlgoConfig):
             )
 
 
-
 # --------------------------------------------------------------------------- the math
 def retrace_targets(
     rewards: torch.Tensor, q_taken: torch.Tensor, values: torch.Tensor, rho_bar: torch.Tensor,

@@ -178,7 +178,7 @@ class OnPolicyAlgorithm:
             sampler = self._sampler()
             roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
                            self.obs_norm)  # fmt: skip
-            self._obs = roll.next_raw_obs
+            self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
             self._normalize_rollout(roll)
             self.num_timesteps += roll.num_steps
             self.logger.episodes(roll.episodes)

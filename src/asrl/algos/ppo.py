@@ -88,7 +88,6 @@ class PPOConfig(AlgoConfig):
                              "standardised per minibatch)")  # fmt: skip
 
 
-
 def clipped_surrogate_loss(
     logp: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor, clip: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

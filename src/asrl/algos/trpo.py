@@ -183,7 +183,10 @@ def search_step(
         return float(gain) - base, float(kl)
 
     ls = backtracking_line_search(
-        evaluate, cfg.max_kl, cfg.line_search_kl_factor, cfg.line_search_backtracks,
+        evaluate,
+        cfg.max_kl,
+        cfg.line_search_kl_factor,
+        cfg.line_search_backtracks,
         cfg.line_search_shrink,
     )
     if not ls.accepted:

@@ -86,33 +86,34 @@ from __future__ import annotations
 
 from typing import Any
 
+# fmt: off
 _NORMALIZE = {"normalize_obs": True, "normalize_reward": True}
 _TRPO_COMMON = {"num_envs": 2, "vf_stepsize": 1e-3, "vf_eps": 1e-5, "gamma": 0.99, "lam": 0.95,
                 "max_kl": 0.01, "line_search_kl_factor": 1.0, "cg_damping": 0.1, "cg_iters": 15,
                 "fvp_subsample": 1, "line_search_backtracks": 10, "line_search_shrink": 0.8,
                 "normalize_advantages": True, "bootstrap_truncated": True, "vf_batch": 128,
-                "vf_iters": 10}  # fmt: skip
+                "vf_iters": 10}
 _PPO_COMMON = {"epochs": 10, "gamma": 0.99, "lam": 0.95, "lr": 3e-4, "lr_decay": False,
                "clip": 0.2, "clip_decay": False, "clip_value": False, "vf_coef": 1.0,
-               "ent_coef": 0.0, "max_grad_norm": 0.5, "adam_eps": 1e-5}  # fmt: skip
+               "ent_coef": 0.0, "max_grad_norm": 0.5, "adam_eps": 1e-5}
 _A2C_COMMON = {"n_steps": 5, "lr": 7e-4, "lr_decay": False, "alpha": 0.99, "eps": 1e-5,
-               "vf_coef": 0.5, "ent_coef": 0.0, "max_grad_norm": 0.5, "gamma": 0.99}  # fmt: skip
+               "vf_coef": 0.5, "ent_coef": 0.0, "max_grad_norm": 0.5, "gamma": 0.99}
 
 ZOO: dict[str, dict[str, dict[str, Any]]] = {
     "trpo": {
         "CartPole": {**_TRPO_COMMON, "batch_size": 1024, "vf_batch": 512, "cg_damping": 1e-3,
-                     "lam": 0.98, "vf_iters": 20},  # fmt: skip
+                     "lam": 0.98, "vf_iters": 20},
         "MountainCar": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048, "vf_iters": 20},
         "Acrobot": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048},
     },
     "ppo": {
         "CartPole": {**_PPO_COMMON, "num_envs": 8, "batch_size": 256, "minibatches": 1,
                      "epochs": 20, "gamma": 0.98, "lam": 0.8, "lr": 1e-3, "lr_decay": True,
-                     "clip_decay": True},  # fmt: skip
+                     "clip_decay": True},
         "MountainCar": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 16, "batch_size": 256,
-                        "minibatches": 4, "epochs": 4, "lam": 0.98},  # fmt: skip
+                        "minibatches": 4, "epochs": 4, "lam": 0.98},
         "Acrobot": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 16, "batch_size": 4096,
-                    "minibatches": 64, "epochs": 4, "lam": 0.94},  # fmt: skip
+                    "minibatches": 64, "epochs": 4, "lam": 0.94},
     },
     "a2c": {
         "CartPole": {**_A2C_COMMON, "num_envs": 8},
@@ -120,14 +121,11 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
         "Acrobot": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 16},
     },
 }
-"""algorithm -> our env name -> config fields."""
+# fmt: on
+# ZOO: algorithm -> our env name -> config fields.
 
 GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
 """Our classic env names and the Gymnasium ids the zoo tuned them on."""
-
-BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
-"""Steps for the TRPO comparison (the zoo's TRPO budgets; MountainCar 150k where the zoo has
-100k, as our BENCHMARKS figures)."""
 
 
 def zoo_fields(algo: str | None, config_name: str, env: str | None) -> dict[str, Any]:

@@ -202,8 +202,13 @@ def gumbel_sample(logits: np.ndarray, uniform: np.ndarray) -> np.ndarray:
 
     argmax(logits - log(-log U)) is distributed as softmax(logits) exactly.
     """
+    return np.argmax(logits + gumbel_noise(uniform), axis=-1)
+
+
+def gumbel_noise(uniform: np.ndarray) -> np.ndarray:
+    """-log(-log U) of uniforms in [0, 1) (clipped to [1e-12, 1 - 1e-12])."""
     u = np.clip(uniform, 1e-12, 1.0 - 1e-12)
-    return np.argmax(logits - np.log(-np.log(u)), axis=-1)
+    return -np.log(-np.log(u))
 
 
 def categorical_kl(logp_old: torch.Tensor, logp_new: torch.Tensor) -> torch.Tensor:

@@ -24,7 +24,7 @@ import torch
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.fast_mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin, tanh_mlp_layers
 from asrl.logger import Logger
-from asrl.nets import Actor, Critic, NetSpec, gumbel_sample, trunk_for
+from asrl.nets import Actor, Critic, NetSpec, gumbel_noise, gumbel_sample, trunk_for
 from asrl.normalize import ObsNormalizer, ReturnScaler
 from asrl.rollout import Rollout, collect, gae, next_state_values
 
@@ -175,7 +175,7 @@ class OnPolicyAlgorithm:
         wall0 = self.wall_time
         start = self.num_timesteps
         while self.num_timesteps < total_steps:
-            sampler = self._sampler()
+            sampler = self._sampler(self.n_steps)
             roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
                            self.obs_norm)  # fmt: skip
             self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
@@ -216,11 +216,26 @@ class OnPolicyAlgorithm:
             return self.obs_norm(obs)
         return np.asarray(obs, dtype=np.float32)
 
-    def _sampler(self) -> Callable[[np.ndarray], np.ndarray]:
-        """A function obs -> actions, sampling from the current policy (fixed for the rollout)."""
+    def _sampler(self, num_steps: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
+        """A function obs -> actions, sampling from the current policy (fixed for the rollout).
+
+        ``num_steps``: the rollout's length; the Gumbel noise of all its steps is then drawn at
+        once (the same uniforms, in the same order, as one draw per step), and the sampler
+        must be called exactly that many times with a batch of every env.
+        """
         snap = self.actor.numpy_snapshot() if self.device.type == "cpu" else None
         rng = self.action_rng
         num_actions = self.net_spec.num_actions
+
+        if snap is not None and num_steps:
+            noise = gumbel_noise(rng.random((num_steps, self.env.num_envs, num_actions)))
+            steps = iter(range(num_steps))
+
+            def sample_drawn(obs: np.ndarray) -> np.ndarray:
+                logits = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
+                return np.argmax(logits + noise[next(steps)], axis=-1)
+
+            return sample_drawn
 
         if snap is not None:
 

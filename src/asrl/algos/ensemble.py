@@ -106,7 +106,7 @@ class Ensemble(OnPolicyAlgorithm):
             probs = torch.stack([a.log_probs(obs).exp() for a in self.members])
         return behaviour_policy(probs, self.config.vote, self.config.temperature)
 
-    def _sampler(self) -> Any:
+    def _sampler(self, num_steps: int | None = None) -> Any:
         num_actions = self.net_spec.num_actions
 
         def sample(obs: np.ndarray) -> np.ndarray:

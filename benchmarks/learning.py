@@ -43,7 +43,7 @@ def run(job: dict[str, Any]) -> dict[str, Any]:
     spec = METHODS[job["method"]]
     overrides = {"lam": job["lam"]} if job["lam"] is not None else {}
     overrides.update(job.get("overrides", {}))
-    config = spec.config(job["preset"], overrides)
+    config = spec.config(job["preset"], overrides, job["env"])
     env = make(job["env"], num_envs=config.num_envs, gamma=config.gamma, scale=job["scale"],
                **job.get("env_options", {}))  # fmt: skip
     model = spec.cls(env, config, seed=job["seed"])

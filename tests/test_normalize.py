@@ -61,25 +61,30 @@ def test_obs_normalizer_standardises_clips_and_freezes() -> None:
     np.testing.assert_array_equal(norm.rms.mean, before[0])
 
 
-def test_return_scaler_equals_a_step_by_step_loop() -> None:
+def _gym_normalized(ref, x: np.ndarray, clip: float = 10.0) -> np.ndarray:  # noqa: ANN001
+    return np.clip((x - ref.mean) / np.sqrt(ref.var + 1e-8), -clip, clip)
+
+
+def test_return_scaler_equals_vecnormalize_step_by_step() -> None:
+    """VecNormalize's reward path by hand, with Gymnasium's running statistics: R = gamma R + r,
+    update with the N returns, divide this step's rewards by the std, reset R where done."""
+    from gymnasium.wrappers.utils import RunningMeanStd as GymRMS
+
     rng = np.random.default_rng(3)
     t, n, k, gamma = 6, 3, 2, 0.9
     rewards = rng.normal(size=(2, t, n, k)) * [1.0, 50.0]
     done = rng.random((2, t, n)) < 0.3
     scaler = ReturnScaler(n, k, gamma, clip=5.0)
     got = [scaler(rewards[i], done[i]) for i in range(2)]
-    # by hand: discounted returns per env and column, reset after a done
-    ret = np.zeros((n, k))
-    seen = []
+    ret, ref = np.zeros((n, k)), GymRMS(shape=(k,))
     for i in range(2):
         for s in range(t):
             ret = gamma * ret + rewards[i, s]
-            seen.append(ret.copy())
+            ref.update(ret)
+            want = np.clip(rewards[i, s] / np.sqrt(ref.var + 1e-8), -5.0, 5.0)
+            np.testing.assert_allclose(got[i][s], want, rtol=1e-6)
             ret[done[i, s]] = 0.0
-        ref = RunningMeanStd((k,))
-        ref.update(np.concatenate(seen))
-        want = np.clip(rewards[i] / np.sqrt(ref.var + 1e-8), -5.0, 5.0)
-        np.testing.assert_allclose(got[i], want, rtol=1e-6)
+    np.testing.assert_allclose(scaler.returns, ret, rtol=1e-12)
     # each column by its own return scale: the 50x column is not 50x larger after scaling
     ratio = np.abs(got[1][..., 1]).mean() / np.abs(got[1][..., 0]).mean()
     assert 0.2 < ratio < 5
@@ -95,32 +100,35 @@ def _zoo_like(**kw) -> TRPOConfig:
     return TRPOConfig.preset("zoo", env="MountainCar", batch_size=256, vf_iters=2, **kw)
 
 
-def test_the_learner_normalises_the_rollout_with_the_statistics_from_before_it() -> None:
-    model = TRPO("MountainCar", _zoo_like(), seed=0)
-    model.learn(256)
-    assert model.obs_norm is not None and model.reward_scaler is not None
-    rms = model.obs_norm.rms
-    assert rms.count == pytest.approx(256 + 1e-4)
-    np.testing.assert_array_less(np.sqrt(rms.var), [0.3, 0.02])  # raw MountainCar scales
+def test_the_learner_normalises_like_vecnormalize_step_by_step() -> None:
+    """The reset observations, then each step's, join the statistics before the policy sees
+    them; checked against Gymnasium's running statistics fed the raw observations by hand."""
+    from gymnasium.wrappers.utils import RunningMeanStd as GymRMS
+
+    model = TRPO("MountainCar", _zoo_like(num_envs=4), seed=0)
     seen: dict = {}
-
-    def spy(m):  # noqa: ANN001, ANN202
-        seen["obs"] = m.logger  # after the second update
-
     real = model._update
 
     def capture(roll):  # noqa: ANN001, ANN202
-        seen["roll"] = roll
+        seen.setdefault("roll", roll)
         return real(roll)
 
     model._update = capture  # type: ignore[method-assign]
-    before = (rms.mean.copy(), np.sqrt(rms.var + 1e-8))
-    model.learn(512, callback=spy)
-    roll = seen["roll"]
-    np.testing.assert_allclose(
-        roll.obs, np.clip((roll.raw_obs - before[0]) / before[1], -10, 10), rtol=1e-5, atol=1e-6
-    )
-    assert model.obs_norm.rms.count == pytest.approx(512 + 1e-4)
+    model.learn(256)
+    roll, ref = seen["roll"], GymRMS(shape=(2,))
+    for t in range(roll.obs.shape[0]):
+        ref.update(roll.raw_obs[t].astype(np.float64))
+        np.testing.assert_allclose(roll.obs[t], _gym_normalized(ref, roll.raw_obs[t]),
+                                   rtol=1e-5, atol=1e-6)  # fmt: skip
+    assert not roll.final_obs  # no time limit within these 64 steps
+    ref.update(roll.next_raw_obs.astype(np.float64))
+    np.testing.assert_allclose(roll.last_obs, _gym_normalized(ref, roll.next_raw_obs), rtol=1e-5,
+                               atol=1e-6)  # fmt: skip
+    rms = model.obs_norm.rms
+    assert rms.count == pytest.approx(4 * 65 + 1e-4)
+    np.testing.assert_allclose(rms.mean, ref.mean, rtol=1e-10)
+    np.testing.assert_allclose(rms.var, ref.var, rtol=1e-9)
+    np.testing.assert_array_less(np.sqrt(rms.var), [0.3, 0.02])  # raw MountainCar scales
     assert np.abs(roll.rewards).max() <= 10.0  # scaled and clipped, not -1 per step any more
     assert not np.allclose(np.abs(roll.rewards[..., 0]), 1.0)
 

@@ -12,9 +12,12 @@ raw state, and so that the statistics travel with the model's checkpoint:
   discounted return ``R_t = gamma R_{t-1} + r_t`` (reset to 0 when an episode ends), no centring,
   then clipped; one statistic per column.
 
-The learner normalises a rollout with the statistics it had when the rollout began (so the stored
-observations are exactly what the policy acted on), then adds the rollout's raw observations to
-the statistics. Rewards are scaled after the rollout, with statistics that include it.
+The statistics follow VecNormalize step by step: the observations are added to them at the
+reset and at every step, each batch of the N envs' observations *before* it is normalised (so the
+policy acts on exactly what is stored in the rollout); a true final observation at a time limit
+is normalised with the statistics of its step. The discounted returns are added step by step and
+each step's rewards divided by the std of that moment. The kernels are numba-compiled (one call
+per step, ~1 us), the arithmetic that of the parallel update.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import torch
 
@@ -51,27 +55,91 @@ class NormalizationConfig:
                                  f"got {value!r}")  # fmt: skip
 
 
+@numba.njit(cache=True)
+def _rms_update(x: np.ndarray, mean: np.ndarray, var: np.ndarray, count: np.ndarray) -> None:
+    """Add the rows of ``x`` (B, D) to (mean, var, count) in place: Chan et al.'s combination
+    of the batch's two-pass mean and population variance with the running ones."""
+    b, d = x.shape
+    if b == 0:
+        return
+    n = count[0]
+    total = n + b
+    for j in range(d):
+        s = 0.0
+        for i in range(b):
+            s += x[i, j]
+        b_mean = s / b
+        ss = 0.0
+        for i in range(b):
+            dv = x[i, j] - b_mean
+            ss += dv * dv
+        b_var = ss / b
+        delta = b_mean - mean[j]
+        m2 = var[j] * n + b_var * b + delta * delta * (n * b / total)
+        mean[j] = mean[j] + delta * (b / total)
+        var[j] = m2 / total
+    count[0] = total
+
+
+@numba.njit(cache=True)
+def _normalize(x: np.ndarray, mean: np.ndarray, var: np.ndarray, eps: float, clip: float,
+               out: np.ndarray) -> None:  # fmt: skip
+    """out = clip((x - mean) / sqrt(var + eps), -clip, clip), rows of (B, D)."""
+    b, d = x.shape
+    for j in range(d):
+        std = np.sqrt(var[j] + eps)
+        for i in range(b):
+            z = (x[i, j] - mean[j]) / std
+            out[i, j] = min(max(z, -clip), clip)
+
+
+@numba.njit(cache=True)
+def _scale_rewards(r: np.ndarray, done: np.ndarray, returns: np.ndarray, mean: np.ndarray,
+                   var: np.ndarray, count: np.ndarray, gamma: float, eps: float, clip: float,
+                   out: np.ndarray) -> None:  # fmt: skip
+    """VecNormalize's reward scaling over a rollout (T, N, K), step by step, in place."""
+    t_len, n, k = r.shape
+    for t in range(t_len):
+        for i in range(n):
+            for c in range(k):
+                returns[i, c] = returns[i, c] * gamma + r[t, i, c]
+        _rms_update(returns, mean, var, count)
+        for c in range(k):
+            std = np.sqrt(var[c] + eps)
+            for i in range(n):
+                out[t, i, c] = min(max(r[t, i, c] / std, -clip), clip)
+        for i in range(n):
+            if done[t, i]:
+                for c in range(k):
+                    returns[i, c] = 0.0
+
+
 class RunningMeanStd:
     """Running mean and (population) variance over the leading axis of batches."""
 
     def __init__(self, shape: tuple[int, ...], epsilon: float = 1e-4) -> None:
-        self.mean = np.zeros(shape, dtype=np.float64)
-        self.var = np.ones(shape, dtype=np.float64)
-        self.count = float(epsilon)
+        self.shape = tuple(shape)
+        size = int(np.prod(self.shape))
+        self._mean = np.zeros(size, dtype=np.float64)
+        self._var = np.ones(size, dtype=np.float64)
+        self._count = np.array([float(epsilon)])
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self._mean.reshape(self.shape)
+
+    @property
+    def var(self) -> np.ndarray:
+        return self._var.reshape(self.shape)
+
+    @property
+    def count(self) -> float:
+        return float(self._count[0])
 
     def update(self, batch: np.ndarray) -> None:
         """Add a batch ``(B, *shape)``: the exact combination of two sets' moments."""
-        x = np.asarray(batch, dtype=np.float64)
-        n = x.shape[0]
-        if n == 0:
-            return
-        b_mean, b_var = x.mean(axis=0), x.var(axis=0)
-        delta = b_mean - self.mean
-        total = self.count + n
-        m2 = self.var * self.count + b_var * n + delta**2 * (self.count * n / total)
-        self.mean = self.mean + delta * (n / total)
-        self.var = m2 / total
-        self.count = total
+        x = np.asarray(batch, dtype=np.float64).reshape(-1, self._mean.size)
+        _rms_update(x, self._mean, self._var, self._count)
 
     def state_dict(self) -> dict[str, Any]:
         return {"mean": torch.from_numpy(self.mean.copy()),
@@ -80,10 +148,12 @@ class RunningMeanStd:
     def load_state_dict(self, sd: dict[str, Any]) -> None:
         mean = _array(sd["mean"])
         var = _array(sd["var"])
-        if mean.shape != self.mean.shape or var.shape != self.var.shape:
+        if mean.shape != self.shape or var.shape != self.shape:
             raise ValueError(f"normalisation statistics of shape {tuple(mean.shape)} do not fit "
-                             f"observations of shape {self.mean.shape}")  # fmt: skip
-        self.mean, self.var, self.count = mean, var, float(sd["count"])
+                             f"observations of shape {self.shape}")  # fmt: skip
+        self._mean[:] = mean.ravel()
+        self._var[:] = var.ravel()
+        self._count[0] = float(sd["count"])
 
 
 class ObsNormalizer:
@@ -92,28 +162,32 @@ class ObsNormalizer:
     def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8) -> None:
         self.rms = RunningMeanStd(shape)
         self.clip, self.eps = float(clip), float(eps)
-        self._std = np.sqrt(self.rms.var + self.eps)
+        self._size = int(np.prod(self.rms.shape))
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Normalise a batch ``(B, *shape)`` with the current (frozen) statistics; float32
         (computed in float64, as VecNormalize)."""
-        z = np.subtract(obs, self.rms.mean, dtype=np.float64)
-        z /= self._std
-        np.clip(z, -self.clip, self.clip, out=z)
-        return z.astype(np.float32)
+        obs = np.asarray(obs)
+        x = obs.reshape(-1, self._size)
+        out = np.empty(x.shape, dtype=np.float32)
+        _normalize(x, self.rms._mean, self.rms._var, self.eps, self.clip, out)
+        return out.reshape(obs.shape)
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """Add a batch of raw observations to the statistics, then normalise it (VecNormalize's
+        order: what the envs return at a step is counted before the policy sees it)."""
+        self.update(obs)
+        return self(obs)
 
     def update(self, raw_obs: np.ndarray) -> None:
         """Add raw observations ``(..., *shape)`` (any leading axes) to the statistics."""
-        shape = self.rms.mean.shape
-        self.rms.update(np.asarray(raw_obs).reshape(-1, *shape))
-        self._std = np.sqrt(self.rms.var + self.eps)
+        self.rms.update(raw_obs)
 
     def state_dict(self) -> dict[str, Any]:
         return self.rms.state_dict()
 
     def load_state_dict(self, sd: dict[str, Any]) -> None:
         self.rms.load_state_dict(sd)
-        self._std = np.sqrt(self.rms.var + self.eps)
 
 
 class ReturnScaler:
@@ -129,22 +203,16 @@ class ReturnScaler:
     def __call__(self, rewards: np.ndarray, done: np.ndarray) -> np.ndarray:
         """Scale a rollout's rewards ``(T, N, K)``; ``done`` ``(T, N)`` ends the returns.
 
-        The statistics are updated with the rollout's T x N discounted returns first (one
-        parallel update: the statistics VecNormalize holds at the rollout's end), then every
-        reward of the rollout is divided by that std and clipped (VecNormalize divides each
-        step's reward by the std of that moment).
+        Step by step as VecNormalize: R = gamma R + r, the N returns join the statistics, the
+        step's rewards are divided by the std of that moment and clipped, and R is reset to 0
+        where an episode ended (terminated or truncated).
         """
-        r = np.asarray(rewards, dtype=np.float64)
-        rets = np.empty_like(r)
-        ret = self.returns
-        for t in range(r.shape[0]):
-            ret = ret * self.gamma + r[t]
-            rets[t] = ret
-            ret = np.where(done[t][:, None], 0.0, ret)
-        self.returns = ret
-        self.rms.update(rets.reshape(-1, r.shape[-1]))
-        scaled = r / np.sqrt(self.rms.var + self.eps)
-        return np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+        r = np.ascontiguousarray(rewards, dtype=np.float64)
+        out = np.empty(r.shape, dtype=np.float32)
+        rms = self.rms
+        _scale_rewards(r, np.ascontiguousarray(done, dtype=np.bool_), self.returns, rms._mean,
+                       rms._var, rms._count, self.gamma, self.eps, self.clip, out)  # fmt: skip
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {**self.rms.state_dict(), "returns": torch.from_numpy(self.returns.copy())}

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from asrl.envs.core import MultiRewardVecEnv
+from asrl.normalize import ObsNormalizer
 
 
 def gae(
@@ -104,13 +105,15 @@ def collect(
     num_steps: int,
     sample: Callable[[np.ndarray], np.ndarray],
     step_offset: int,
-    normalize: Callable[[np.ndarray], np.ndarray] | None = None,
+    normalize: ObsNormalizer | None = None,
 ) -> Rollout:
     """Step ``env`` ``num_steps`` times from ``obs`` with ``actions = sample(obs)``.
 
-    With ``normalize`` (a fixed map of raw observation batches, ``asrl.normalize``), the policy,
-    ``obs``, ``last_obs`` and ``final_obs`` see normalised observations and ``raw_obs`` keeps the
-    env's; ``next_raw_obs`` is always the env's observation to continue from.
+    With ``normalize`` the policy, ``obs``, ``last_obs`` and ``final_obs`` see normalised
+    observations and ``raw_obs`` keeps the env's; each step's returned observations join the
+    statistics before they are normalised (``obs`` itself must already be in them), and a final
+    observation is normalised with the statistics of its step, as VecNormalize does.
+    ``next_raw_obs`` is always the env's observation to continue from.
 
     ``step_offset`` is the global env step count before the rollout; finished episodes are
     recorded with the global step at which they ended (env index order within a step).
@@ -132,6 +135,7 @@ def collect(
         a = sample(x)
         act_buf[t] = a
         obs, rew, term, trunc, info = env.step(a)
+        x = obs if normalize is None else normalize.observe(obs)
         rew_buf[t] = rew
         term_buf[t] = term
         trunc_buf[t] = trunc
@@ -149,7 +153,6 @@ def collect(
                     )
                 roll.final_obs[(t, int(i))] = final if normalize is None else normalize(
                     final[None])[0]  # fmt: skip
-        x = obs if normalize is None else normalize(obs)
     _check_finite(env, obs_buf if raw_buf is None else raw_buf, rew_buf, step_offset)
     roll.last_obs = x
     roll.next_raw_obs = obs

@@ -170,6 +170,8 @@ class OnPolicyAlgorithm:
         self.learn_total_steps = total_steps
         if self._obs is None:
             self._obs, _ = self.env.reset(seed=self._env_seed)
+            if self.obs_norm is not None:  # VecNormalize counts the reset observations too
+                self.obs_norm.update(self._obs)
         bar = _progress_bar(total_steps, self.num_timesteps) if progress else None
         t0 = time.perf_counter()
         wall0 = self.wall_time
@@ -202,10 +204,8 @@ class OnPolicyAlgorithm:
         return self
 
     def _normalize_rollout(self, roll: Rollout) -> None:
-        """After a rollout: its raw observations join the statistics (the rollout itself was
-        normalised with the statistics from before it), and its rewards are scaled."""
-        if self.obs_norm is not None and roll.raw_obs is not None:
-            self.obs_norm.update(roll.raw_obs)
+        """After a rollout: its rewards are scaled (its observations were normalised, and the
+        statistics updated, step by step in ``collect``)."""
         if self.reward_scaler is not None:
             roll.rewards = self.reward_scaler(roll.rewards, roll.terminated | roll.truncated)
 

@@ -107,6 +107,7 @@ def _cmd_envs(_: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from asrl.algos import METHODS
     from asrl.envs import env_names
+    from asrl.experiments.lock import FolderBusyError
     from asrl.experiments.runner import RunExistsError, TrainingError, train_run
 
     if args.method not in METHODS:
@@ -128,11 +129,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
             args.env, args.method, args.seed, args.steps, args.out, preset=args.preset,
             overrides=overrides, env_options=env_options, progress=not args.no_progress,
             tensorboard=args.tensorboard, force=args.force, resume=args.resume,
+            checkpoint_every=args.checkpoint_every,
         )  # fmt: skip
     except TrainingError as e:
         sys.stderr.write(f"asrl: error: {e}\n")
         return 1
-    except (ValueError, TypeError, ImportError, RunExistsError) as e:
+    except (ValueError, TypeError, ImportError, RunExistsError, FolderBusyError, OSError) as e:
         _fail(str(e))
     print(
         f"{args.method} on {args.env}: {summary['steps']} steps, {summary['episodes']} episodes, "
@@ -145,6 +147,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from asrl.experiments.lock import FolderBusyError
     from asrl.experiments.spec import PRESETS, expand
     from asrl.experiments.sweep import run_sweep
 
@@ -159,8 +162,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                         ray_address=args.ray_address, dashboard=args.dashboard,
                         progress=not args.no_progress,
                         checkpoint_every=args.checkpoint_every)  # fmt: skip
-    except (ValueError, ImportError) as e:
+    except (ValueError, ImportError, FolderBusyError, OSError) as e:
         _fail(str(e))
+    except RuntimeError as e:  # e.g. a Ray instance that could not be made loopback-only
+        sys.stderr.write(f"asrl: error: {e}\n")
+        return 1
     print(f"{len(res.done)} runs finished, {len(res.skipped)} already done, "
           f"{len(res.failed)} failed, in {res.wall_s:.0f} s")  # fmt: skip
     for name, err in res.failed.items():
@@ -174,7 +180,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     try:
         path = write_report(args.sweep_dir)
-    except (FileNotFoundError, ValueError) as e:
+    except (FileNotFoundError, ValueError, OSError) as e:
         _fail(str(e))
     print(f"report: {path}")
     return 0
@@ -185,10 +191,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     deterministic = not args.stochastic
     try:
-        res = evaluate(args.run_dir, args.episodes, seed=args.seed, deterministic=deterministic)
-        frames = record_gif(args.run_dir, args.gif, seed=args.seed,
-                            deterministic=deterministic) if args.gif else None  # fmt: skip
-    except (FileNotFoundError, ValueError, ImportError) as e:
+        res = evaluate(args.run_dir, args.episodes, seed=args.seed, deterministic=deterministic,
+                       allow_import=args.allow_import)  # fmt: skip
+        frames = record_gif(args.run_dir, args.gif, seed=args.seed, deterministic=deterministic,
+                            allow_import=args.allow_import) if args.gif else None  # fmt: skip
+    except (FileNotFoundError, ValueError, ImportError, OSError) as e:
         _fail(str(e))
     policy = "deterministic" if deterministic else "stochastic"
     print(
@@ -217,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config field, e.g. --set max_kl=0.01")  # fmt: skip
     t.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
                    help="env option, e.g. --env-opt scale=100")  # fmt: skip
+    t.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                   help="seconds between checkpoints (default 30)")  # fmt: skip
     t.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--force", action="store_true", help="replace results already in --out")
@@ -246,6 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, default=12345, help="seed of the evaluation envs")
     v.add_argument("--stochastic", action="store_true", help="sample actions (default: argmax)")
     v.add_argument("--gif", default=None, metavar="PATH", help="record one episode here")
+    v.add_argument("--allow-import", action="store_true",
+                   help="let the run folder's env id import a module (module:Env)")  # fmt: skip
     v.set_defaults(func=_cmd_eval)
     e = sub.add_parser("envs", help="list the built-in envs and their rewards")
     e.set_defaults(func=_cmd_envs)

@@ -89,12 +89,14 @@ class OnPolicyAlgorithm:
         self.seed = int(seed)
         self.device = resolve_device(self.config.device)
         self.logger = logger if logger is not None else Logger()
-        seeds = np.random.SeedSequence(self.seed).spawn(4)
+        seeds = np.random.SeedSequence(self.seed).spawn(5)
         torch_seed = int(seeds[0].generate_state(1, np.uint64)[0] >> np.uint64(1))
         self._init_gen = torch.Generator().manual_seed(torch_seed)
         self._env_seed = int(seeds[1].generate_state(1)[0])
         self.action_rng = np.random.default_rng(seeds[2])
         self.shuffle_rng = np.random.default_rng(seeds[3])
+        self.predict_rng = np.random.default_rng(seeds[4])
+        """``predict(deterministic=False)``'s own stream: acting never changes training."""
         self.num_timesteps = 0
         self.num_updates = 0
         self.wall_time = 0.0  # seconds spent in learn(), over every call and resume
@@ -256,8 +258,7 @@ class OnPolicyAlgorithm:
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """Actions for a batch ``(B, *obs_shape)`` or a single observation."""
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.shape == self.env_obs_shape
+        obs, single = self._check_obs(obs)
         x = self.policy_input(obs[None] if single else obs)
         with torch.inference_mode():
             logits = self.actor(torch.as_tensor(x, device=self.device).reshape(x.shape[0], -1))
@@ -265,8 +266,20 @@ class OnPolicyAlgorithm:
         if deterministic:
             a = np.argmax(logits_np, axis=-1)
         else:
-            a = gumbel_sample(logits_np, self.action_rng.random(logits_np.shape))
+            a = gumbel_sample(logits_np, self.predict_rng.random(logits_np.shape))
         return a[0] if single else a
+
+    def _check_obs(self, obs: Any) -> tuple[np.ndarray, bool]:
+        """``obs`` as float32 and whether it is a single observation; a clear error for any
+        shape other than ``obs_shape`` or ``(B, *obs_shape)``."""
+        x = np.asarray(obs, dtype=np.float32)
+        shape = self.env_obs_shape
+        if x.shape == shape:
+            return x, True
+        if x.ndim == len(shape) + 1 and x.shape[1:] == shape:
+            return x, False
+        raise ValueError(f"predict: an observation of shape {x.shape}; this model takes "
+                         f"{shape} or a batch {('B', *shape)}")  # fmt: skip
 
     @property
     def env_obs_shape(self) -> tuple[int, ...]:
@@ -403,7 +416,8 @@ class OnPolicyAlgorithm:
             "state": self._state_dicts(),
             "optim_format": self._optim_format(),
             "rng": {"action": self.action_rng.bit_generator.state,
-                    "shuffle": self.shuffle_rng.bit_generator.state},  # fmt: skip
+                    "shuffle": self.shuffle_rng.bit_generator.state,
+                    "predict": self.predict_rng.bit_generator.state},  # fmt: skip
             "obs": None if self._obs is None else torch.from_numpy(np.array(self._obs)),
             "env_state": _to_tensors(get_env_state()) if get_env_state and self._obs is not None
             else None,
@@ -414,13 +428,19 @@ class OnPolicyAlgorithm:
             },
         }  # fmt: skip
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{path} is a folder; save() needs the path of a file")
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:  # durable before it replaces the last good checkpoint
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        try:
+            with open(tmp, "wb") as f:  # durable before it replaces the last good checkpoint
+                torch.save(payload, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # a full disk keeps the last good checkpoint, no debris
+            raise
 
     @classmethod
     def load(
@@ -474,6 +494,8 @@ class OnPolicyAlgorithm:
         if "action" in rng:
             self.action_rng.bit_generator.state = rng["action"]
             self.shuffle_rng.bit_generator.state = rng["shuffle"]
+        if "predict" in rng:
+            self.predict_rng.bit_generator.state = rng["predict"]
         set_env_state = getattr(self.env, "set_state", None)
         if restore_env and payload.get("env_state") is not None and set_env_state is not None:
             set_env_state(_to_numpy(payload["env_state"]))
@@ -549,6 +571,8 @@ def _to_numpy(obj: Any) -> Any:
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """``torch.load(weights_only=True)`` with errors that name the file and the problem."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{path}: not a checkpoint file (it is a folder or a device)")
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -22,6 +23,22 @@ class AlgoConfig(NormalizationConfig):
 
     presets: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}}
     zoo: ClassVar[str | None] = None
+
+    def __post_init__(self) -> None:
+        """Checks every config shares: finite numbers, a network that can be built."""
+        super().__post_init__()
+        name = type(self).__name__
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"{name}.{f.name} must be a finite number, got {value!r}")
+        hidden = getattr(self, "hidden", None)
+        if hidden is not None and (
+            not isinstance(hidden, tuple) or not hidden
+            or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden)
+        ):  # fmt: skip
+            raise ValueError(f"{name}.hidden must be one or more positive layer sizes, e.g. "
+                             f"(64, 64), got {hidden!r}")  # fmt: skip
 
     @classmethod
     def preset(cls: type[C], name: str, env: str | None = None, **overrides: Any) -> C:

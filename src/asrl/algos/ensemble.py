@@ -118,14 +118,13 @@ class Ensemble(OnPolicyAlgorithm):
         return sample
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32)
-        single = obs.shape == self.env_obs_shape
+        obs, single = self._check_obs(obs)
         x = torch.as_tensor(self.policy_input(obs[None] if single else obs), device=self.device)
         mu = self._mu(x.reshape(x.shape[0], -1)).cpu().numpy()
         if deterministic:
             a = np.argmax(mu, -1)
         else:
-            a = gumbel_sample(np.log(np.maximum(mu, 1e-30)), self.action_rng.random(mu.shape))
+            a = gumbel_sample(np.log(np.maximum(mu, 1e-30)), self.predict_rng.random(mu.shape))
         return a[0] if single else a
 
     def _update(self, roll: Rollout) -> dict[str, Any]:

@@ -224,8 +224,9 @@ class ExternalVecEnv(MultiRewardVecEnv):
         if max_episode_steps is not None:
             make_kwargs["max_episode_steps"] = int(max_episode_steps)
 
-        first = gym.make(name, **make_kwargs)
+        first = _gym_make(name, make_kwargs)
         try:
+            _check_spaces(name, first)
             k_vec = _vector_reward_dim(first, name, make_kwargs)
             self.is_multi_objective = k_vec is not None
             if k_vec is not None:
@@ -409,3 +410,23 @@ class ExternalVecEnv(MultiRewardVecEnv):
         """Close every env."""
         for env in self.envs:
             env.close()
+
+
+def _gym_make(name: str, kwargs: Mapping[str, Any]) -> gym.Env:
+    """``gymnasium.make`` with a one-line error when the id needs a package that is missing."""
+    try:
+        return gym.make(name, **kwargs)
+    except (gym.error.DependencyNotInstalled, ImportError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ImportError(f"{name} needs a package that is not installed: {first}") from None
+
+
+def _check_spaces(name: str, env: gym.Env) -> None:
+    """A Box or Discrete observation space (the networks take arrays) and a finite action
+    space of integers or a Box (checked again by each method)."""
+    space = env.observation_space
+    if not isinstance(space, gym.spaces.Box | gym.spaces.Discrete | gym.spaces.MultiBinary):
+        raise ValueError(
+            f"{name}: observation space {type(space).__name__} is not supported (asrl needs a "
+            "Box or Discrete one); wrap the env in gymnasium.wrappers.FlattenObservation"
+        )

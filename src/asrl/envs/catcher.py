@@ -39,6 +39,7 @@ import numpy as np
 from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.shaping import check_time_limit
 
 njit = numba.njit(cache=True, nogil=True)
 
@@ -197,9 +198,8 @@ class CatcherVecEnv(MultiRewardVecEnv):
         scale = 1.0 if scale is None else float(scale)
         if not np.isfinite(scale):
             raise ValueError(f"Catcher: scale must be finite, got {scale!r}")
-        steps = 10_000 if max_episode_steps is None else int(max_episode_steps)
-        if steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+        max_episode_steps = check_time_limit("Catcher", max_episode_steps)
+        steps = 10_000 if max_episode_steps is None else max_episode_steps
         self.name = "Catcher"
         self.options: dict[str, Any] = {"obs": obs, "frame_stack": frame_stack,
                                         "scale": None if scale == 1.0 else scale,

@@ -30,7 +30,13 @@ import numpy as np
 from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.envs.shaping import Potential, PotentialFn, potentials_from_mapping, shaped_rewards
+from asrl.envs.shaping import (
+    Potential,
+    PotentialFn,
+    check_time_limit,
+    potentials_from_mapping,
+    shaped_rewards,
+)
 
 njit = numba.njit(cache=True, nogil=True)
 
@@ -417,6 +423,7 @@ class ClassicVecEnv(MultiRewardVecEnv):
     ) -> None:
         self.spec = spec
         self.name = spec.name
+        max_episode_steps = check_time_limit(spec.name, max_episode_steps)
         self.options: dict[str, Any] = {
             "scale": dict(scale) if isinstance(scale, Mapping) else scale,
             "max_episode_steps": max_episode_steps,

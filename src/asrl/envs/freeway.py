@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.shaping import check_time_limit
 
 HEIGHT_RAM, HEIGHT_MIN, HEIGHT_MAX = 14, 6.0, 177.0
 ACTIONS = ("noop", "up", "down")
@@ -74,8 +75,12 @@ class FreewayVecEnv(MultiRewardVecEnv):
         scale = 1.0 if scale is None else float(scale)
         if not np.isfinite(scale):
             raise ValueError(f"Freeway: scale must be finite, got {scale!r}")
-        if max_episode_steps is not None and int(max_episode_steps) < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+        max_episode_steps = check_time_limit("Freeway", max_episode_steps)
+        if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
+            raise ValueError(f"Freeway: num_threads must be an integer >= 0 (0: one per core), "
+                             f"got {num_threads!r}")  # fmt: skip
+        if not isinstance(noop_max, int) or isinstance(noop_max, bool) or noop_max < 0:
+            raise ValueError(f"Freeway: noop_max must be an integer >= 0, got {noop_max!r}")
         self.name = "Freeway"
         self.options: dict[str, Any] = {"obs": obs, "sticky": sticky, "noop_max": noop_max,
                                         "frame_stack": frame_stack,

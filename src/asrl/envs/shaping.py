@@ -34,7 +34,9 @@ class Potential:
     scale: float = 1.0
 
     def __call__(self, features: np.ndarray) -> np.ndarray:
-        values = np.asarray(self.fn(features), dtype=np.float64)
+        """Phi of a batch; the function gets a copy, so one that writes into its input cannot
+        change the observations the env returns."""
+        values = np.asarray(self.fn(np.array(features)), dtype=np.float64)
         if values.shape != (len(features),):
             raise ValueError(
                 f"potential {self.name!r} returned shape {values.shape} for a batch of "
@@ -45,10 +47,22 @@ class Potential:
         return values * self.scale
 
 
+def check_time_limit(name: str, value: object) -> int | None:
+    """``max_episode_steps``: None (the env's default) or an integer >= 1."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name}: max_episode_steps must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 def potentials_from_mapping(
     potentials: Mapping[str, PotentialFn | Potential], scale: float | Mapping[str, float] = 1.0
 ) -> tuple[Potential, ...]:
     """Turn ``{"name": fn}`` into ``Potential`` objects, applying a global or per-name scale."""
+    if not isinstance(potentials, Mapping):
+        raise ValueError(f"potentials must be a mapping name -> function of the observations "
+                         f"(the Python API), got {potentials!r}")  # fmt: skip
     out = []
     for name, fn in potentials.items():
         if not callable(fn):

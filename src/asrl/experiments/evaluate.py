@@ -16,12 +16,29 @@ from asrl.algos import METHODS
 from asrl.envs import make
 
 
-def load_run_model(run_dir: str | os.PathLike[str], num_envs: int, seed: int) -> tuple[Any, Any]:
-    """The trained model of a run folder and a fresh env of ``num_envs`` copies to play it on."""
+def load_run_model(
+    run_dir: str | os.PathLike[str], num_envs: int, seed: int, allow_import: bool = False
+) -> tuple[Any, Any]:
+    """The trained model of a run folder and a fresh env of ``num_envs`` copies to play it on.
+
+    An env id of the form ``module:Env`` makes Gymnasium import ``module``: code chosen by
+    whoever wrote the folder, so it is refused unless ``allow_import``.
+    """
     d = Path(run_dir)
     if not (d / "config.json").is_file():
         raise FileNotFoundError(f"{d} is not a run folder (no config.json)")
-    cfg = json.loads((d / "config.json").read_text())
+    try:
+        cfg = json.loads((d / "config.json").read_text())
+    except ValueError as e:
+        raise ValueError(f"{d}/config.json: not readable JSON ({e})") from None
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("env"), str):
+        raise ValueError(f"{d}/config.json: no env id in it")
+    if ":" in cfg["env"] and not allow_import:
+        raise ValueError(
+            f"{d}/config.json names the env {cfg['env']!r}, which imports the module "
+            f"{cfg['env'].split(':')[0]!r}; pass --allow-import if you trust whoever wrote "
+            "the folder"
+        )
     method = cfg.get("method")
     if method not in METHODS:
         raise ValueError(f"{d}/config.json: unknown method {method!r}")
@@ -36,12 +53,12 @@ def load_run_model(run_dir: str | os.PathLike[str], num_envs: int, seed: int) ->
 
 def evaluate(
     run_dir: str | os.PathLike[str], episodes: int = 10, seed: int = 12345,
-    deterministic: bool = True, max_steps: int = 1_000_000,
+    deterministic: bool = True, max_steps: int = 1_000_000, allow_import: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
     """Play ``episodes`` episodes (one per env copy, from seeded resets); original returns."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    model, env = load_run_model(run_dir, episodes, seed)
+    model, env = load_run_model(run_dir, episodes, seed, allow_import)
     obs, _ = env.reset(seed=seed)
     returns = np.full(episodes, np.nan)
     lengths = np.zeros(episodes, dtype=np.int64)
@@ -66,6 +83,7 @@ def evaluate(
 def record_gif(
     run_dir: str | os.PathLike[str], path: str | os.PathLike[str], seed: int = 12345,
     deterministic: bool = True, fps: int = 30, max_frames: int = 2000,
+    allow_import: bool = False,
 ) -> int:  # fmt: skip
     """Record one episode as an animated GIF; returns the number of frames.
 
@@ -74,7 +92,7 @@ def record_gif(
     """
     from PIL import Image
 
-    model, env = load_run_model(run_dir, 1, seed)
+    model, env = load_run_model(run_dir, 1, seed, allow_import)
     render = _renderer(env)
     obs, _ = env.reset(seed=seed)
     frames = []

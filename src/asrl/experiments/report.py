@@ -20,6 +20,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,42 +65,81 @@ class Run:
 
 
 def load_runs(root: str | Path) -> list[Run]:
-    """Every run folder under ``root`` (``<env>/<method>/seed<k>`` with a ``config.json``)."""
+    """Every readable run folder under ``root`` (``<env>/<method>/seed<k>`` with a
+    ``config.json``); a damaged one is skipped with a warning naming its file."""
+    runs, damaged = load_runs_checked(root)
+    for path, why in damaged:
+        warnings.warn(f"skipped a damaged run: {path}: {why}", stacklevel=2)
+    return runs
+
+
+def load_runs_checked(root: str | Path) -> tuple[list[Run], list[tuple[Path, str]]]:
+    """The readable runs under ``root`` and the damaged ones (a file and what is wrong)."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"no sweep folder at {root}")
-    runs = []
+    runs, damaged = [], []
     for cfg_path in sorted(root.glob("*/*/seed*/config.json")):
-        d = cfg_path.parent
         try:
-            cfg = json.loads(cfg_path.read_text())
-        except ValueError as e:
-            raise ValueError(f"{cfg_path}: not readable JSON ({e})") from e
-        status = "done" if (d / "done.json").exists() else (
-            "failed" if (d / "failed.json").exists() else "unfinished")  # fmt: skip
-        run = Run(cfg["env"], cfg["method"], int(cfg["seed"]), d, status,
+            runs.append(_load_run(cfg_path))
+        except _Damaged as e:
+            damaged.append((e.path, e.why))
+    if not runs:
+        extra = f"; {len(damaged)} damaged, the first: {damaged[0][0]}: {damaged[0][1]}" if (
+            damaged) else ""  # fmt: skip
+        raise ValueError(f"{root} holds no readable runs (expected "
+                         f"<env>/<method>/seed<k>/config.json){extra}")  # fmt: skip
+    return runs, damaged
+
+
+class _Damaged(Exception):
+    def __init__(self, path: Path, why: str) -> None:
+        super().__init__(f"{path}: {why}")
+        self.path, self.why = path, why
+
+
+def _json_object(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise _Damaged(path, f"not readable JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise _Damaged(path, f"expected a JSON object, found a {type(data).__name__}")
+    return data
+
+
+def _load_run(cfg_path: Path) -> Run:
+    d = cfg_path.parent
+    cfg = _json_object(cfg_path)
+    try:
+        run = Run(str(cfg["env"]), str(cfg["method"]), int(cfg["seed"]), d, "unfinished",
                   reward_names=tuple(cfg.get("reward_names", ())),
                   budget=int(cfg.get("steps", 0)))  # fmt: skip
-        if status == "failed":
-            try:
-                run.error = json.loads((d / "failed.json").read_text()).get("error", "")
-            except ValueError:
-                run.error = "failed.json unreadable"
-        if status == "done":
-            run.wall_s = float(json.loads((d / "done.json").read_text()).get("wall_time_s", "nan"))
-        ep = _read_csv(d / "episodes.csv")
-        run.steps = np.array([int(r["step"]) for r in ep], dtype=np.int64)
-        run.returns = np.array([float(r["return"]) for r in ep])
-        up = _read_csv(d / "updates.csv")
-        if up:
-            run.weight_steps = np.array([int(r["step"]) for r in up])
-            for key in up[0]:
-                if key.startswith("weight/"):
-                    run.weights[key[7:]] = np.array([float(r[key] or "nan") for r in up])
-        runs.append(run)
-    if not runs:
-        raise ValueError(f"{root} holds no runs (expected <env>/<method>/seed<k>/config.json)")
-    return runs
+    except (KeyError, TypeError, ValueError) as e:
+        raise _Damaged(cfg_path, f"missing or bad field {e}") from None
+    if (d / "done.json").exists():
+        run.status = "done"
+        run.wall_s = float(_json_object(d / "done.json").get("wall_time_s", "nan"))
+    elif (d / "failed.json").exists():
+        run.status = "failed"
+        try:
+            run.error = str(_json_object(d / "failed.json").get("error", ""))
+        except _Damaged:
+            run.error = "failed.json unreadable"
+    for name in ("episodes.csv", "updates.csv"):
+        try:
+            rows = _read_csv(d / name)
+            if name == "episodes.csv":
+                run.steps = np.array([int(r["step"]) for r in rows], dtype=np.int64)
+                run.returns = np.array([float(r["return"]) for r in rows])
+            elif rows:
+                run.weight_steps = np.array([int(r["step"]) for r in rows])
+                for key in rows[0]:
+                    if key.startswith("weight/"):
+                        run.weights[key[7:]] = np.array([float(r[key] or "nan") for r in rows])
+        except (OSError, KeyError, ValueError, TypeError) as e:
+            raise _Damaged(d / name, f"unreadable rows ({type(e).__name__}: {e})") from None
+    return run
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -358,7 +399,9 @@ def plot_weights(env: str, runs: list[Run], path: Path) -> bool:
 def write_report(root: str | Path) -> Path:
     """Write ``<root>/report.md`` and its figures; returns the report's path."""
     root = Path(root)
-    runs = load_runs(root)
+    runs, damaged = load_runs_checked(root)
+    for path, why in damaged:
+        sys.stderr.write(f"asrl: warning: skipped a damaged run: {path}: {why}\n")
     envs = sorted({r.env for r in runs}, key=lambda e: ((*CLASSIC, *GAMES) + (e,)).index(e))
     lines = [f"# Report: {root.name}", ""]
     counts: dict[str, int] = defaultdict(int)
@@ -369,6 +412,12 @@ def write_report(root: str | Path) -> Path:
         f"{counts['failed']} failed. Only finished runs enter the tables and figures.",
         "",
     ]
+    if damaged:
+        lines += [
+            f"{len(damaged)} damaged run(s) skipped: "
+            + "; ".join(f"`{p.relative_to(root)}` ({why})" for p, why in damaged),
+            "",
+        ]
     per_env = {}
     for env in envs:
         env_runs = [r for r in runs if r.env == env]

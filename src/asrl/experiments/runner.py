@@ -8,9 +8,11 @@ failed has ``failed.json`` instead (error, step, traceback). Runs resume from th
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
+import math
 import os
 import platform
 import time
@@ -23,7 +25,9 @@ import numpy as np
 import torch
 
 from asrl.algos import METHODS
+from asrl.algos.base import load_checkpoint
 from asrl.envs import make
+from asrl.experiments.lock import FolderLock
 from asrl.experiments.spec import RunSpec
 from asrl.logger import Logger, cut_csv
 
@@ -58,11 +62,15 @@ def build_config(
 def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
     """Write JSON to a temporary file, fsync it, then rename over ``path``."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True, default=str)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2, sort_keys=True, default=str)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _prepare_dir(out: Path, force: bool) -> None:
@@ -145,8 +153,9 @@ def train_run(
     One thread makes a run bit-for-bit reproducible: torch's BLAS may otherwise change how it
     splits a product across threads with the machine's load, and so the rounding.
     """
-    if steps <= 0:
-        raise ValueError(f"steps must be positive, got {steps}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    check_checkpoint_every(checkpoint_every, checkpoint_updates)
     # Set-up first: bad input raises here, before anything is written.
     overrides, env_options = dict(overrides or {}), dict(env_options or {})
     config = build_config(method, preset, overrides, env)
@@ -154,72 +163,145 @@ def train_run(
     cls = METHODS[method].cls
     out = Path(out)
     record = _run_record(env, method, seed, steps, preset, overrides, env_options)
-    resumed_from = None
-    if resume and (out / "config.json").exists():
-        problem = settings_mismatch(out, record)
-        if problem:
-            vec.close()
-            raise RunExistsError(problem)
-    if resume and (out / "done.json").exists():
-        vec.close()
-        return read_json(out / "done.json")
-    if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
-        model = cls.load(out / "checkpoint.pt", env=vec)
-        cut_csv(out / "episodes.csv", model.logger.num_episodes)
-        cut_csv(out / "updates.csv", model.num_updates)
-        (out / "failed.json").unlink(missing_ok=True)
-        resumed_from = model.num_timesteps
-    else:
-        model = cls(vec, config, seed=seed)
-        _prepare_dir(out, force or resume)
-        write_json_atomic(out / "config.json", {
-            **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
-            "config": dataclasses.asdict(config),
-            "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                         "numpy": np.__version__},
-        })  # fmt: skip
-        model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
-    episodes_before = model.logger.num_episodes
-    logger = Logger.to_dir(out, tensorboard=tensorboard)
-    logger.resume(episodes_before)
-    model.logger = logger
-    saver = _Checkpointer(out / "checkpoint.pt", logger, checkpoint_every, checkpoint_updates)
-    saver.last_step = model.num_timesteps
-    threads_before = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(threads)
     try:
-        model.learn(steps, callback=saver, progress=progress)
-    except BaseException as e:
-        logger.flush(sync=True)
-        if isinstance(e, Exception):
-            msg = (
-                f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
-                f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
-            )
-            write_json_atomic(out / "failed.json", {
-                "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
-                "checkpoint_step": saver.last_step,
-                "traceback": traceback.format_exc(),
-            })  # fmt: skip
-            raise TrainingError(msg) from e
-        raise
-    finally:
-        torch.set_num_threads(threads_before)
-        logger.close()
+        lock = FolderLock(out, "run folder").acquire()  # one writer; before reading anything
+    except BaseException:
         vec.close()
-    model.save(out / "checkpoint.pt")
-    returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
-    summary = {
-        "steps": model.num_timesteps,
-        "updates": model.num_updates,
-        "episodes": len(returns),
-        "last20_return": float(np.mean(returns[-20:])) if returns else float("nan"),
-        "wall_time_s": round(model.wall_time, 3),
-        "resumed_from_step": resumed_from,
-    }
-    write_json_atomic(out / "done.json", summary)
-    return summary
+        raise
+    with lock:
+        resumed_from = None
+        if resume and (out / "config.json").exists():
+            problem = settings_mismatch(out, record)
+            if problem:
+                vec.close()
+                raise RunExistsError(problem)
+        if resume and (out / "done.json").exists():
+            vec.close()
+            return read_json(out / "done.json")
+        if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
+            problem = _checkpoint_mismatch(out / "checkpoint.pt", config, seed, vec)
+            if problem:
+                vec.close()
+                raise RunExistsError(problem)
+            model = cls.load(out / "checkpoint.pt", env=vec)
+            cut_csv(out / "episodes.csv", model.logger.num_episodes)
+            cut_csv(out / "updates.csv", model.num_updates)
+            (out / "failed.json").unlink(missing_ok=True)
+            resumed_from = model.num_timesteps
+        else:
+            kept = [] if force else _results_without_checkpoint(out)
+            if resume and kept:
+                vec.close()
+                raise RunExistsError(
+                    f"{out} holds results ({', '.join(kept)}) but no checkpoint to resume from; "
+                    "pass --force to discard them and start afresh"
+                )
+            model = cls(vec, config, seed=seed)
+            _prepare_dir(out, force or resume)
+            write_json_atomic(out / "config.json", {
+                **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
+                "config": dataclasses.asdict(config),
+                "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                             "numpy": np.__version__},
+            })  # fmt: skip
+            model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
+        episodes_before = model.logger.num_episodes
+        logger = Logger.to_dir(out, tensorboard=tensorboard)
+        logger.resume(episodes_before)
+        model.logger = logger
+        saver = _Checkpointer(out / "checkpoint.pt", logger, checkpoint_every, checkpoint_updates)
+        saver.last_step = model.num_timesteps
+        threads_before = torch.get_num_threads()
+        if threads is not None:
+            torch.set_num_threads(threads)
+        try:
+            model.learn(steps, callback=saver, progress=progress)
+        except BaseException as e:
+            logger.flush(sync=True)
+            if isinstance(e, Exception):
+                msg = (
+                    f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
+                    f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
+                )
+                write_json_atomic(out / "failed.json", {
+                    "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
+                    "checkpoint_step": saver.last_step,
+                    "traceback": traceback.format_exc(),
+                })  # fmt: skip
+                raise TrainingError(msg) from e
+            raise
+        finally:
+            torch.set_num_threads(threads_before)
+            logger.close()
+            vec.close()
+        try:
+            model.save(out / "checkpoint.pt")
+            returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
+            summary = {
+                "steps": model.num_timesteps,
+                "updates": model.num_updates,
+                "episodes": len(returns),
+                "last20_return": float(np.mean(returns[-20:])) if returns else float("nan"),
+                "wall_time_s": round(model.wall_time, 3),
+                "resumed_from_step": resumed_from,
+            }
+            write_json_atomic(out / "done.json", summary)
+        except OSError as e:  # a full disk, a folder gone read-only: the last checkpoint stands
+            msg = (f"{method} on {env} trained {model.num_timesteps} steps but its results could "
+                   f"not be written ({e}); the checkpoint of step {saver.last_step} is kept in "
+                   f"{out}, --resume continues from it")  # fmt: skip
+            with contextlib.suppress(OSError):
+                write_json_atomic(
+                    out / "failed.json",
+                    {
+                        "error": f"{type(e).__name__}: {e}",
+                        "step": model.num_timesteps,
+                        "checkpoint_step": saver.last_step,
+                    },
+                )
+            raise TrainingError(msg) from e
+        return summary
+
+
+def check_checkpoint_every(every: float, updates: int | None) -> None:
+    """Seconds between checkpoints: a finite number > 0; updates: None or an integer >= 1."""
+    if isinstance(every, bool) or not isinstance(every, int | float) or not (
+            math.isfinite(every) and every > 0):  # fmt: skip
+        raise ValueError(f"checkpoint_every must be a finite number of seconds > 0, got {every!r}")
+    if updates is not None and (isinstance(updates, bool) or not isinstance(updates, int)
+                                or updates < 1):  # fmt: skip
+        raise ValueError(f"checkpoint_updates must be an integer >= 1, got {updates!r}")
+
+
+def _results_without_checkpoint(out: Path) -> list[str]:
+    """The result files in ``out`` that hold data (CSV rows past the header, a summary)."""
+    kept = [n for n in ("done.json", "checkpoint.pt") if (out / n).exists()]
+    for name in ("episodes.csv", "updates.csv"):
+        try:
+            with open(out / name, "rb") as f:
+                if sum(1 for _ in f) > 1:
+                    kept.append(name)
+        except OSError:
+            pass
+    return kept
+
+
+def _checkpoint_mismatch(path: Path, config: Any, seed: int, env: Any) -> str | None:
+    """None if the checkpoint was saved by the run now asked for, else its first difference
+    (the config's fields but the device, which a resume may change; the seed; the env options)."""
+    payload = load_checkpoint(path)
+    asked = json.loads(json.dumps(dataclasses.asdict(config), default=str))
+    saved = json.loads(json.dumps(payload.get("config", {}), default=str))
+    pairs = [(f"config field {k}", saved.get(k), v) for k, v in asked.items() if k != "device"]
+    pairs.append(("seed", payload.get("seed"), seed))
+    opts = getattr(env, "options", None)
+    if payload.get("env_options") is not None and opts is not None:
+        pairs.append(("env options", payload["env_options"], opts))
+    for what, was, now in pairs:
+        if was != now:
+            return (f"{path} was saved with {what} {was!r}, but this run asks for {now!r}; "
+                    "resume with the checkpoint's settings, or use another folder")  # fmt: skip
+    return None
 
 
 def spec_record(spec: RunSpec) -> dict[str, Any]:

@@ -4,7 +4,8 @@ Local: one run per worker process (``spawn``), every thread pool pinned to one t
 task per run (``num_cpus=1``) that trains in a scratch folder on whichever node runs it and sends
 the result files back to the driver, which writes them (no shared filesystem is assumed); an
 unfinished run's files travel to the task, so it resumes there from its checkpoint. A Ray
-instance that asrl starts itself listens on 127.0.0.1 only, with the dashboard off unless asked.
+instance that asrl starts itself listens on 127.0.0.1 only, with the dashboard off unless asked,
+and none of its processes or files outlive the driver (``asrl.experiments.ray_local``).
 
 A finished run (``done.json``) is skipped; any other resumes from its checkpoint. A run that
 raises is recorded in its ``failed.json`` and the sweep goes on.
@@ -25,9 +26,11 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from asrl.experiments.lock import FolderLock
 from asrl.experiments.runner import (
     RESULT_FILES,
     TrainingError,
+    check_checkpoint_every,
     run_spec,
     settings_mismatch,
     spec_record,
@@ -66,12 +69,23 @@ def run_sweep(
     """Run every spec into ``<out>/<env>/<method>/seed<k>``."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):  # fmt: skip
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_checkpoint_every(checkpoint_every, checkpoint_updates)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("the sweep holds the same env/method/seed twice")
     root = Path(out)
+    with FolderLock(root, "sweep folder"):  # one sweep per folder; runs lock their own folders
+        return _sweep_locked(specs, root, backend, workers, ray_address, dashboard, progress,
+                             checkpoint_every, checkpoint_updates, on_result)  # fmt: skip
+
+
+def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: int | None,
+                  ray_address: str | None, dashboard: bool, progress: bool,
+                  checkpoint_every: float, checkpoint_updates: int | None,
+                  on_result: Callable[[str, str], None] | None) -> SweepResult:  # fmt: skip
     # a folder that holds a run of other settings (another budget, preset, ...) is an error
     # before anything starts: never skipped as if finished, never overwritten
     clashes = [p for s in specs if (s.run_dir(root) / "config.json").exists()
@@ -145,6 +159,23 @@ def _pin_threads() -> None:
     torch.set_num_threads(1)
 
 
+def _init_local_worker() -> None:
+    """A local sweep worker: one thread, and it dies with its driver (a daemon thread polls the
+    parent pid; SIGKILL of the driver reparents the worker, which then exits within ~0.5 s)."""
+    import threading
+
+    _pin_threads()
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.25)
+            if os.getppid() != parent:
+                os._exit(70)
+
+    threading.Thread(target=watch, name="asrl-driver-watch", daemon=True).start()
+
+
 # --------------------------------------------------------------------------- local
 def _run_local(specs: list[RunSpec], root: Path, workers: int, kwargs: dict[str, Any],
                record: Callable[[str, str, str | None], None]) -> None:  # fmt: skip
@@ -172,7 +203,7 @@ def _pool_round(queue: list[RunSpec], root: Path, workers: int, kwargs: dict[str
     """Run ``queue`` in one pool until it is done or the pool breaks; returns what is left."""
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                             initializer=_pin_threads) as pool:  # fmt: skip
+                             initializer=_init_local_worker) as pool:  # fmt: skip
         queue = list(queue)
         flight: dict[Future[tuple[str, str | None]], RunSpec] = {}
         while queue or flight:
@@ -237,16 +268,22 @@ def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str
     except ImportError as e:
         raise ImportError("the ray backend needs `pip install 'asrl[ray]'`") from e
     started = False
+    local = None
     if not ray.is_initialized():
-        init: dict[str, Any] = {"include_dashboard": dashboard, "log_to_driver": False,
+        init: dict[str, Any] = {"log_to_driver": False,
                                 "runtime_env": {"env_vars": dict(THREAD_ENV)}}  # fmt: skip
+        if dashboard:
+            import importlib.util
+
+            if importlib.util.find_spec("aiohttp") is None:
+                raise ImportError("--dashboard needs Ray's dashboard: pip install 'ray[default]'")
         if address:
-            init["address"] = address
-        else:  # our own instance: loopback only
-            init.update(num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1")
-            if dashboard:
-                init["dashboard_host"] = "127.0.0.1"
-        ray.init(**init)
+            _check_reachable(address)
+            ray.init(address=address, **init)
+        else:  # our own instance: loopback only, cleaned up however the driver ends
+            from asrl.experiments.ray_local import start_local_ray
+
+            local = start_local_ray(workers or os.cpu_count() or 1, dashboard, init)
         started = True
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
@@ -267,8 +304,24 @@ def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str
             _write_back(spec.run_dir(root), out, status, error)
             record(spec.name, status, error)
     finally:
-        if started:
+        if local is not None:
+            local.stop()
+        elif started:
             ray.shutdown()
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A ``host:port`` address must accept a TCP connection within ``timeout`` seconds (Ray
+    itself retries an unreachable one for minutes); other forms (``auto``, ``ray://``) pass."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if not sep or "/" in address or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise ValueError(f"cannot reach a Ray cluster at {address} ({e.strerror or e})") from None
 
 
 def _write_back(run_dir: Path, files: dict[str, bytes], status: str, error: str | None) -> None:

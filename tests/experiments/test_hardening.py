@@ -1,0 +1,218 @@
+"""One writer per folder, workers and Ray processes that die with their driver, a Ray instance
+that listens on loopback only, and resumes that never lose results."""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from asrl.experiments.lock import FolderBusyError, FolderLock
+from asrl.experiments.runner import RunExistsError, train_run
+from asrl.experiments.spec import RunSpec
+from asrl.experiments.sweep import run_sweep
+
+CLI = [sys.executable, "-m", "asrl.cli"]
+
+
+def _wait_for(cond, timeout: float, what: str):  # noqa: ANN001, ANN202
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        got = cond()
+        if got:
+            return got
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _lock_holder(folder: Path) -> int | None:
+    try:
+        text = (folder / ".lock").read_text().strip()
+    except OSError:
+        return None
+    return int(text) if text else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+# --------------------------------------------------------------------------- locks
+def test_folder_lock_refuses_a_second_holder_and_names_the_first(tmp_path) -> None:
+    with FolderLock(tmp_path / "f", "run folder"):
+        with pytest.raises(
+            FolderBusyError, match=rf"in use by another asrl process \(pid {os.getpid()}\)"
+        ):  # noqa: E501
+            FolderLock(tmp_path / "f", "run folder").acquire()
+    FolderLock(tmp_path / "f").acquire().release()  # released: free again
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="cannot hold a run folder there"):
+        FolderLock(tmp_path / "file" / "sub", "run folder").acquire()
+
+
+def test_two_writers_on_one_run_folder(tmp_path) -> None:
+    out = tmp_path / "run"
+    args = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "150000",
+            "--no-progress"]  # fmt: skip
+    first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        _wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first writer's lock")
+        with pytest.raises(FolderBusyError, match=f"pid {first.pid}"):
+            train_run("CartPole", "trpo", 0, 150000, out, resume=True)
+        second = subprocess.run([*CLI, *args, "--out", str(out), "--resume"],
+                                capture_output=True, text=True)  # fmt: skip
+        assert second.returncode == 2 and "Traceback" not in second.stderr
+        assert f"in use by another asrl process (pid {first.pid})" in second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+    finally:
+        _, err = first.communicate(timeout=240)
+    assert first.returncode == 0, err
+    solo = tmp_path / "solo"
+    train_run("CartPole", "trpo", 0, 150000, solo)
+    for name in ("episodes.csv", "config.json"):
+        a, b = (out / name).read_bytes(), (solo / name).read_bytes()
+        assert a == b or name == "config.json" and json.loads(a) == json.loads(b)
+
+
+def test_two_sweeps_on_one_folder(tmp_path) -> None:
+    out = tmp_path / "sweep"
+    args = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
+            "30000", "--workers", "1", "--no-progress"]  # fmt: skip
+    first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        _wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first sweep's lock")
+        second = subprocess.run([*CLI, *args, "--out", str(out)], capture_output=True,
+                                text=True)  # fmt: skip
+        assert second.returncode == 2 and "Traceback" not in second.stderr
+        assert f"sweep folder is in use by another asrl process (pid {first.pid})" in second.stderr
+    finally:
+        _, err = first.communicate(timeout=240)
+    assert first.returncode == 0, err
+    solo = tmp_path / "solo"
+    run_sweep([RunSpec("MountainCar", "trpo", 0, 30000)], solo, workers=1, progress=False)
+    run = Path("MountainCar/trpo/seed0")
+    assert (out / run / "episodes.csv").read_bytes() == (solo / run / "episodes.csv").read_bytes()
+
+
+def test_local_sweep_workers_die_with_their_driver(tmp_path) -> None:
+    out = tmp_path / "sweep"
+    driver = subprocess.Popen(
+        [*CLI, "sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
+         "5000000", "--workers", "1", "--no-progress", "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    run_dir = out / "MountainCar/trpo/seed0"
+    try:
+        worker = _wait_for(lambda: (p := _lock_holder(run_dir)) and p != driver.pid and p,
+                           90, "a worker holding the run folder")  # fmt: skip
+        assert _alive(worker)
+    finally:
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+    _wait_for(lambda: not _alive(worker), 10, "the worker to exit after its driver's SIGKILL")
+    # its lock went with it: a rerun can take the folder
+    FolderLock(run_dir).acquire().release()
+
+
+# --------------------------------------------------------------------------- Ray
+def _listening(pids: list[int]) -> list[tuple[int, str, str]]:
+    out = []
+    for pid in pids:
+        try:
+            proc = psutil.Process(pid)
+            for c in proc.net_connections(kind="inet"):
+                if c.status == psutil.CONN_LISTEN:
+                    out.append((pid, proc.name(), c.laddr.ip))
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+    return out
+
+
+def _is_loopback(ip: str) -> bool:
+    addr = ipaddress.ip_address(ip.split("%")[0])
+    mapped = getattr(addr, "ipv4_mapped", None)
+    return bool(addr.is_loopback or (mapped is not None and mapped.is_loopback))
+
+
+def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -> None:
+    tmp = Path(tempfile.gettempdir())
+    before = set(tmp.glob("asrl-ray-*"))
+    driver = subprocess.Popen(
+        [*CLI, "sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
+         "5000000", "--workers", "1", "--backend", "ray", "--no-progress",
+         "--out", str(tmp_path / "sweep")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+
+        def ray_up() -> list[psutil.Process] | None:
+            kids = psutil.Process(driver.pid).children(recursive=True)
+            names = " ".join(" ".join(k.cmdline()) for k in kids if _alive(k.pid))
+            return kids if "raylet" in names and "ray::" in names else None
+
+        kids = _wait_for(ray_up, 120, "Ray's raylet and a worker")
+        time.sleep(2.0)  # let every server open its ports
+        kids = psutil.Process(driver.pid).children(recursive=True)
+        pids = [driver.pid, *(k.pid for k in kids)]
+        socks = _listening(pids)
+        assert len(socks) >= 4, socks  # driver, GCS, raylet, worker at least
+        exposed = [s for s in socks if not _is_loopback(s[2])]
+        assert not exposed, f"listening beyond loopback: {exposed}"
+        ours = set(tmp.glob("asrl-ray-*")) - before
+        assert len(ours) == 1
+    finally:
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+    _wait_for(lambda: not any(_alive(p) for p in pids[1:]), 20,
+              "every process the Ray sweep started to exit")  # fmt: skip
+    _wait_for(lambda: not any(p.exists() for p in ours), 10, "Ray's scratch folder to go")
+
+
+# --------------------------------------------------------------------------- resume
+def _unfinished_run(tmp_path: Path, **kw) -> Path:  # noqa: ANN003
+    out = tmp_path / "run"
+    train_run("CartPole", "trpo", 0, 2048, out, **kw)
+    (out / "done.json").unlink()
+    return out
+
+
+def test_resume_without_a_checkpoint_keeps_the_results(tmp_path) -> None:
+    out = _unfinished_run(tmp_path)
+    (out / "checkpoint.pt").unlink()
+    with open(out / "episodes.csv", "a") as f:
+        f.write("999999,999,1.0,1\n")
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"}
+    with pytest.raises(RunExistsError, match=r"holds results \(episodes.csv, updates.csv\) but "
+                                             "no checkpoint.*--force"):  # fmt: skip
+        train_run("CartPole", "trpo", 0, 2048, out, resume=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".lock"} == before
+    train_run("CartPole", "trpo", 0, 2048, out, resume=True, force=True)  # --force: afresh
+    assert "999999" not in (out / "episodes.csv").read_text()
+
+
+def test_resume_refuses_a_checkpoint_of_other_settings(tmp_path) -> None:
+    out = _unfinished_run(tmp_path, overrides={"max_kl": 0.01})
+    cfg = json.loads((out / "config.json").read_text())
+    cfg["overrides"] = {"max_kl": 0.02}  # edited by hand, to match the new --set
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(RunExistsError, match=r"checkpoint.pt was saved with config field max_kl "
+                                             r"0.01, but this run asks for 0.02"):  # fmt: skip
+        train_run("CartPole", "trpo", 0, 2048, out, resume=True, overrides={"max_kl": 0.02})
+    cfg["overrides"], cfg["seed"] = {"max_kl": 0.01}, 3
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(RunExistsError, match="saved with seed 0, but this run asks for 3"):
+        train_run("CartPole", "trpo", 3, 2048, out, resume=True, overrides={"max_kl": 0.01})

@@ -202,8 +202,8 @@ def test_cli_bad_input(case, tmp_path, done_run, capsys) -> None:  # noqa: ANN00
 
 def test_cli_bad_input_in_a_real_process(tmp_path) -> None:
     """The same one line, and no traceback, from the installed entry point."""
-    proc = subprocess.run([sys.executable, "-m", "asrl.cli", *TRAIN, "--set", "hidden=0",
-                           "--out", str(tmp_path / "x")], capture_output=True, text=True)  # fmt: skip
+    argv = [sys.executable, "-m", "asrl.cli", *TRAIN, "--set", "hidden=0", "--out", str(tmp_path)]
+    proc = subprocess.run(argv, capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
         "asrl: error: TRPOConfig.hidden must be one or more positive layer sizes, e.g. (64, 64), "

@@ -17,7 +17,7 @@ TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "4096", "-
 def test_train_writes_the_results_folder(tmp_path, capsys) -> None:
     out = tmp_path / "run"
     assert main([*TRAIN, "--out", str(out)]) == 0
-    files = sorted(p.name for p in out.iterdir())
+    files = sorted(p.name for p in out.iterdir() if p.name != ".lock")  # the writer's lock
     assert files == ["checkpoint.pt", "config.json", "done.json", "episodes.csv", "updates.csv"]
     config = json.loads((out / "config.json").read_text())
     assert config["env"] == "CartPole" and config["method"] == "trpo" and config["seed"] == 0

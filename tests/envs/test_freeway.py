@@ -81,7 +81,7 @@ def test_bad_options() -> None:
         make("Freeway", obs="state")
     with pytest.raises(ValueError, match="sticky must be in"):
         make("Freeway", sticky=1.5)
-    with pytest.raises(ValueError, match="max_episode_steps must be >= 1"):
+    with pytest.raises(ValueError, match="max_episode_steps must be an integer >= 1"):
         make("Freeway", max_episode_steps=0)
     env = make("Freeway", num_envs=1, obs="ram")
     env.reset(seed=0)

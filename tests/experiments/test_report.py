@@ -91,7 +91,7 @@ def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:
 def test_report_errors_name_the_problem(tmp_path, capsys) -> None:
     with pytest.raises(FileNotFoundError, match="no sweep folder"):
         write_report(tmp_path / "nope")
-    with pytest.raises(ValueError, match="holds no runs"):
+    with pytest.raises(ValueError, match="holds no readable runs"):
         write_report(tmp_path)
     with pytest.raises(SystemExit) as e:
         main(["report", str(tmp_path / "nope")])

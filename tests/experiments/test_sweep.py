@@ -229,7 +229,7 @@ def test_sweep_argument_errors(tmp_path) -> None:
         run_sweep(_specs(), tmp_path, backend="slurm")
     with pytest.raises(ValueError, match="same env/method/seed twice"):
         run_sweep(_specs() * 2, tmp_path)
-    with pytest.raises(ValueError, match="workers must be >= 1"):
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
         run_sweep(_specs(), tmp_path, workers=0)
 
 
@@ -260,11 +260,15 @@ def test_a_killed_worker_is_retried_and_the_sweep_finishes(tmp_path) -> None:
 
 def test_a_folder_with_other_settings_is_an_error_not_a_skip(tmp_path) -> None:
     run_sweep(_specs(2048), tmp_path, workers=1, progress=False)
-    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    before = {
+        p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file() and p.name != ".lock"
+    }
     msg = r"holds a run with other settings: steps 2048 \(asked: 4096\)"
     with pytest.raises(ValueError, match=msg):
         run_sweep(_specs(4096), tmp_path, workers=1, progress=False)
-    after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
+    after = {
+        p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file() and p.name != ".lock"
+    }
     assert before == after  # nothing touched
 
 

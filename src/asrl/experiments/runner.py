@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from asrl.algos import METHODS
-from asrl.algos.base import load_checkpoint
+from asrl.algos.base import load_checkpoint, resolve_device
 from asrl.envs import make
 from asrl.experiments.lock import FolderLock
 from asrl.experiments.spec import RunSpec
@@ -159,6 +159,7 @@ def train_run(
     # Set-up first: bad input raises here, before anything is written.
     overrides, env_options = dict(overrides or {}), dict(env_options or {})
     config = build_config(method, preset, overrides, env)
+    resolve_device(config.device)  # an unknown or absent device: an error before any file
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
     cls = METHODS[method].cls
     out = Path(out)

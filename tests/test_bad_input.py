@@ -172,6 +172,8 @@ CLI_CASES = [
     ("eval-zero-episodes", ["eval", "{run}", "--episodes", "0"], lambda r: None, 2,
      "episodes must be >= 1"),
     ("eval-module-env", ["eval", "{run}"], _prep_module_env, 2, "pass --allow-import"),
+    ("eval-gif-exists", ["eval", "{run}", "--episodes", "1", "--gif", "{tmp}/afile"],
+     lambda r: None, 2, "already exists; choose another --gif path or pass --force"),
     ("eval-gif-under-a-file", ["eval", "{run}", "--episodes", "1", "--gif", "{tmp}/afile/x.gif"],
      lambda r: None, 2, "afile"),
 ]  # fmt: skip
@@ -197,6 +199,7 @@ def test_cli_bad_input(case, tmp_path, done_run, capsys) -> None:  # noqa: ANN00
     assert len(lines) == 1 and fragment in lines[0], err
     assert "Traceback" not in err
     assert _snapshot(run) == before  # nothing already written changed
+    assert (tmp_path / "afile").read_text() == "a file, not a folder\n"
     assert not list(tmp_path.rglob("*.tmp"))
 
 

@@ -12,6 +12,7 @@ import sys
 import types
 import typing
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 
@@ -190,6 +191,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from asrl.experiments.evaluate import evaluate, record_gif
 
     deterministic = not args.stochastic
+    if args.gif and Path(args.gif).exists() and not args.force:
+        _fail(f"{args.gif} already exists; choose another --gif path or pass --force to replace it")
     try:
         res = evaluate(args.run_dir, args.episodes, seed=args.seed, deterministic=deterministic,
                        allow_import=args.allow_import)  # fmt: skip
@@ -255,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, default=12345, help="seed of the evaluation envs")
     v.add_argument("--stochastic", action="store_true", help="sample actions (default: argmax)")
     v.add_argument("--gif", default=None, metavar="PATH", help="record one episode here")
+    v.add_argument("--force", action="store_true", help="replace an existing --gif file")
     v.add_argument("--allow-import", action="store_true",
                    help="let the run folder's env id import a module (module:Env)")  # fmt: skip
     v.set_defaults(func=_cmd_eval)

@@ -150,7 +150,7 @@ def _is_loopback(ip: str) -> bool:
 
 def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -> None:
     tmp = Path(tempfile.gettempdir())
-    before = set(tmp.glob("asrl-ray-*"))
+    before = set(tmp.glob("asrl-*"))
     driver = subprocess.Popen(
         [*CLI, "sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
          "5000000", "--workers", "1", "--backend", "ray", "--no-progress",
@@ -172,8 +172,12 @@ def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -
         assert len(socks) >= 4, socks  # driver, GCS, raylet, worker at least
         exposed = [s for s in socks if not _is_loopback(s[2])]
         assert not exposed, f"listening beyond loopback: {exposed}"
-        ours = set(tmp.glob("asrl-ray-*")) - before
-        assert len(ours) == 1
+        ours = set(tmp.glob("asrl-*")) - before
+        assert len(ours) == 1 and next(iter(ours)).name.startswith("asrl-ray-")  # no other
+        # the task trains in a scratch folder inside the instance's own
+        _wait_for(lambda: list(next(iter(ours)).glob("asrl-*/MountainCar")), 60,
+                  "the task's scratch folder")  # fmt: skip
+        assert set(tmp.glob("asrl-*")) - before == ours
     finally:
         driver.send_signal(signal.SIGKILL)
         driver.wait()

@@ -31,6 +31,9 @@ from dataclasses import dataclass
 from typing import Any
 
 MARKER_VAR = "ASRL_RAY_OWNER"
+SCRATCH_VAR = "ASRL_SCRATCH"
+"""Where the instance's tasks make their scratch folders: inside its ``_temp_dir``, so they go
+with it."""
 
 _WATCHDOG = r"""
 import os, shutil, signal, sys, time
@@ -106,7 +109,13 @@ class LocalRay:
 
 def start_local_ray(num_cpus: int, dashboard: bool, init: dict[str, Any]) -> LocalRay:
     """``ray.init`` of a new loopback-only instance with its watchdog (Linux)."""
-    names = (MARKER_VAR, "RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")
+    names = (
+        MARKER_VAR,
+        SCRATCH_VAR,
+        "RAY_AUTH_MODE",
+        "RAY_AUTH_TOKEN",
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER",
+    )
     saved_env = {k: os.environ.get(k) for k in names}
     os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # read when ray is imported ...
     import ray
@@ -125,7 +134,7 @@ def start_local_ray(num_cpus: int, dashboard: bool, init: dict[str, Any]) -> Loc
     )  # fmt: skip
     os.close(r)
     handle = LocalRay(temp_dir, watchdog, w, saved_env, saved_flag)
-    os.environ.update({MARKER_VAR: marker, "RAY_AUTH_MODE": "token",
+    os.environ.update({MARKER_VAR: marker, SCRATCH_VAR: temp_dir, "RAY_AUTH_MODE": "token",
                        "RAY_AUTH_TOKEN": uuid.uuid4().hex + uuid.uuid4().hex})  # fmt: skip
     try:
         kwargs = dict(init, num_cpus=num_cpus, include_dashboard=dashboard, _temp_dir=temp_dir)

@@ -247,7 +247,8 @@ def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes],
     """Runs on a Ray worker: train in a scratch folder, return the run's files."""
     _pin_threads()
     spec = RunSpec.from_dict(spec_dict)
-    scratch = Path(tempfile.mkdtemp(prefix="asrl-"))
+    # on asrl's own instance, inside its temporary folder (removed with it, however it ends)
+    scratch = Path(tempfile.mkdtemp(prefix="asrl-", dir=os.environ.get("ASRL_SCRATCH") or None))
     try:
         run_dir = spec.run_dir(scratch)
         run_dir.mkdir(parents=True)

@@ -24,6 +24,13 @@ import numpy as np
 import torch
 
 from asrl import weights as weight_solvers
+from asrl.advantage_scaling import (
+    ADVANTAGE_NORMS,
+    batch_halves,
+    min_fisher_cosine,
+    scale_columns,
+    snr_weights,
+)
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.trpo import SKIPPED, TRPOConfig, search_step
 from asrl.nets import Actor, categorical_entropy
@@ -45,18 +52,23 @@ class ASRConfig(TRPOConfig):
     strategy: str = "shrinking"
     """Weight strategy: ``selection`` (eq. 9), ``shrinking`` (eq. 10), ``maxgrad`` (eq. 12)."""
     advantage_norm: str = "column"
-    """``column``: standardise each reward's advantages (each L_k is a Baselines TRPO objective);
-    ``joint``: centre each column, divide all by one pooled std (keeps the rewards' relative
-    scales, so M compares their objectives in reward units)."""
+    """How the K advantage columns are scaled (``asrl.advantage_scaling``): ``column`` (each
+    standardised), ``joint`` (one pooled std), ``floor`` (each standardised, but never divided
+    by less than ``advantage_floor`` times the largest column's std) or ``snr`` (``column``, times
+    each column's gradient signal-to-noise ratio from two halves of the batch)."""
+    advantage_floor: float = 0.1
+    """``floor``: the fraction of the largest column's std below which a column is not
+    amplified further."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r}; valid: {', '.join(STRATEGIES)}")
-        if self.advantage_norm not in ("column", "joint"):
-            raise ValueError(
-                f"unknown advantage_norm {self.advantage_norm!r}; valid: column, joint"
-            )
+        if self.advantage_norm not in ADVANTAGE_NORMS:
+            raise ValueError(f"unknown advantage_norm {self.advantage_norm!r}; valid: "
+                             f"{', '.join(ADVANTAGE_NORMS)}")  # fmt: skip
+        if not 0 < self.advantage_floor <= 1:
+            raise ValueError(f"advantage_floor must be in (0, 1], got {self.advantage_floor!r}")
         if self.reward_weights is not None:
             raise ValueError("ASR chooses its weights at every update; reward_weights must be None")
 
@@ -109,7 +121,9 @@ def asr_step(
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
         ent = categorical_entropy(actor.log_probs(obs)).mean()
         g = g + cfg.ent_coef * flat_grad(ent, params)[None]
-    stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
+    # every row has each key (the CSV's header is the first row's): nan until computed
+    stats: dict[str, float] = {"train/entropy": float(entropy.mean()),
+                               "asr/min_fisher_cosine": float("nan")}  # fmt: skip
     grad_norms = g.norm(dim=1)
     stats.update({f"grad_norm/{i}": float(n) for i, n in enumerate(grad_norms)})
     if not torch.isfinite(g).all() or float(grad_norms.max()) == 0.0:
@@ -120,6 +134,7 @@ def asr_step(
     m, a, b = (x.detach().cpu().double().numpy() for x in (z @ g.T, z @ z.T, z @ fz.T))
     if not (np.isfinite(m).all() and np.isfinite(a).all() and np.isfinite(b).all()):
         return {**stats, **SKIPPED}, None
+    stats["asr/min_fisher_cosine"] = min_fisher_cosine(b)
     w = solve_weights(cfg.strategy, m, a, b)
     dfd = float(w @ b @ w)
     if not np.isfinite(dfd) or dfd <= 0:
@@ -129,6 +144,14 @@ def asr_step(
     adv_w = adv @ wt  # the weighted surrogate L'w = mean(ratio * A w)
     step = search_step(actor, params, fullstep, obs, actions, logp_all_old, adv_w, cfg)
     return {**stats, **step}, w
+
+
+def _half_gradients(actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
+                    mask: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The K surrogate gradients on the two halves of the batch that ``mask`` splits."""
+    g1 = per_reward_gradients(actor, obs[mask], actions[mask], adv[mask])[0]
+    g2 = per_reward_gradients(actor, obs[~mask], actions[~mask], adv[~mask])[0]
+    return g1.detach().cpu().double().numpy(), g2.detach().cpu().double().numpy()
 
 
 class ASR(OnPolicyAlgorithm):
@@ -156,21 +179,28 @@ class ASR(OnPolicyAlgorithm):
     def _load_extra_state(self, extra: dict[str, Any]) -> None:
         self.num_degenerate = int(extra.get("num_degenerate", 0))
 
+    def _gradient_snr(self, obs: torch.Tensor, actions: torch.Tensor, adv: np.ndarray,
+                      roll: Rollout) -> np.ndarray:  # fmt: skip
+        t, n = roll.actions.shape
+        mask = torch.as_tensor(batch_halves(t, n), device=self.device)
+        g1, g2 = _half_gradients(self.actor, obs, actions, self._tensor(adv), mask)
+        return snr_weights(g1, g2)
+
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
         adv, ret, values = self._advantages(roll, roll.rewards)
-        if cfg.normalize_advantages:
-            adv = adv - adv.mean(0)
-            adv = (
-                adv / (adv.std(0) + 1e-8)
-                if cfg.advantage_norm == "column"
-                else adv / (np.sqrt(np.mean(adv * adv)) + 1e-8)
-            )
+        names = self.env.reward_names
+        stats: dict[str, Any] = {f"adv_std/{n}": float(s) for n, s in zip(names, adv.std(0),
+                                                                         strict=True)}  # fmt: skip
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
         actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        if cfg.normalize_advantages:
+            adv = scale_columns(adv, cfg.advantage_norm, cfg.advantage_floor)
+            if cfg.advantage_norm == "snr":
+                rho = self._gradient_snr(obs, actions, adv, roll)
+                adv = adv * rho
+                stats.update({f"snr/{n}": float(r) for n, r in zip(names, rho, strict=True)})
         step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg)
-        names = self.env.reward_names
-        stats: dict[str, Any] = {}
         if w is None or step_stats["train/skipped"]:
             self.num_degenerate += 1
         weights = np.full(len(names), np.nan) if w is None else w

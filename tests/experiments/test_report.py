@@ -73,19 +73,45 @@ def test_report_tables_and_claims_on_a_known_sweep(tmp_path) -> None:
     row = next(line for line in text.splitlines() if line.startswith("| asr-maxgrad |"))
     assert f"| {np.mean(finals):.1f} ± " in row
     assert s["trpo"]["steps_to"] == [None] * 5  # never reaches -150
-    claims = {line.split("|")[1].strip()[:3]: line for line in text.splitlines()
-              if line.startswith("| (")}  # fmt: skip
-    assert "**holds**" in claims["(a)"]  # ASR and LSRH far above TRPO
-    assert "**holds**" in claims["(b)"]  # ASR above LSRH, whose noise (sd 12 vs 3) spreads seeds
-    assert "**inconclusive (not run)**" in claims["(c)"]
-    assert "**holds**" in claims["(d)"] and "-0.200" in claims["(d)"]  # 0.05 - 1/4
+    claims = {cells[1].strip()[:3]: cells for line in text.splitlines()
+              if line.startswith("| (") and (cells := line.split("|"))}  # fmt: skip
+    for view in (2, 4):  # the paper's view and the all-seeds view agree here
+        assert claims["(a)"][view].strip() == "**holds**"  # ASR and LSRH far above TRPO
+        assert claims["(b)"][view].strip() == "**holds**"  # ASR above LSRH
+        assert claims["(c)"][view].strip() == "**inconclusive (not run)**"
+        assert claims["(d)"][view].strip() == "**holds**"
+    assert "-0.200" in claims["(d)"][5]  # 0.05 - 1/4, over every ASR run
+    assert "best 2" in claims["(a)"][3] and "AUC" in claims["(a)"][5]
+    assert "sd over seeds" in claims["(b)"][5] and "sd over seeds" not in claims["(b)"][3]
+    assert "(a) holds in both views" in text
 
 
 def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:
     _sweep(tmp_path, asr_level=-190, trpo_level=-100, lsrh_level=-100)
     text = write_report(tmp_path).read_text()
-    claims = [line for line in text.splitlines() if line.startswith("| (")]
-    assert "**does not**" in claims[0] and "**does not**" in claims[1]
+    claims = [line.split("|") for line in text.splitlines() if line.startswith("| (")]
+    for view in (2, 4):
+        assert claims[0][view].strip() == "**does not**" and claims[1][view].strip() == (
+            "**does not**")  # fmt: skip
+    assert "(a) holds in neither view" in text
+
+
+def test_the_paper_view_ranks_seeds_over_the_whole_run(tmp_path) -> None:
+    """Seed 0 is best over the first episodes but worst over the run; the paper ranks by the
+    whole run, so its best 2 are seeds 1 and 2 (and its view differs from the all-seeds one)."""
+    from asrl.experiments.report import load_runs, summarise_env
+
+    early = np.r_[np.full(100, -100.0), np.full(900, -200.0)]
+    late = np.r_[np.full(100, -190.0), np.full(900, -110.0)]
+    _fake_run(tmp_path, "MountainCar", "trpo", 0, early)
+    _fake_run(tmp_path, "MountainCar", "trpo", 1, late)
+    _fake_run(tmp_path, "MountainCar", "trpo", 2, late + 5.0)
+    n, stats = summarise_env(load_runs(tmp_path))
+    s = stats["trpo"]
+    assert n == 1000 and s.whole_mean.argmin() == 0
+    np.testing.assert_allclose(s.best2(), [late.mean() + 5.0, late.mean()])  # seeds 2 and 1
+    # ranking by the first episodes instead would have taken seed 0
+    assert s.auc_episodes[0] < s.auc_episodes[1]
 
 
 def test_report_errors_name_the_problem(tmp_path, capsys) -> None:

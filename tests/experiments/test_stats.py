@@ -82,3 +82,6 @@ def test_best_k_mean_and_standard_error() -> None:
     np.testing.assert_allclose(se, [np.std([2, 1], ddof=1) / np.sqrt(2),
                                     np.std([4, 1], ddof=1) / np.sqrt(2)])  # fmt: skip
     assert standard_error(np.array([[1.0, 2.0]])).tolist() == [0.0, 0.0]
+    # ranked by other scores (the paper: the mean over the whole run), rows 0 and 2
+    mean, _ = best_k_mean(curves, 2, scores=np.array([5.0, -1.0, 3.0]))
+    np.testing.assert_allclose(mean, [0.5, 0.5])

@@ -31,6 +31,7 @@ import numpy as np
 
 from asrl.experiments.spec import ASR_METHODS, CLASSIC_THRESHOLDS, SINGLE_REWARD_METHODS
 from asrl.experiments.stats import (
+    best_k,
     best_k_mean,
     bootstrap_ci,
     iqm,
@@ -160,6 +161,12 @@ class MethodStats:
     steps_to: list[int | None]
     wall_s: np.ndarray
     curves: np.ndarray  # (seeds, N) raw returns over the first N episodes
+    whole_mean: np.ndarray  # per seed, the mean return over the entire run (the paper's ranking)
+
+    def best2(self) -> np.ndarray:
+        """The paper's view: the mean return over the first N episodes of the 2 seeds with the
+        highest mean return over the entire training period."""
+        return self.auc_episodes[best_k(self.whole_mean, 2)]
 
 
 def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
@@ -183,6 +190,7 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
                       else None for r in rs],
             wall_s=np.array([r.wall_s for r in rs]),
             curves=np.stack([r.returns[:n] for r in rs]),
+            whole_mean=np.array([r.returns.mean() for r in rs]),
         )  # fmt: skip
     return n, out
 
@@ -241,9 +249,27 @@ def _verdict(lo: float, hi: float) -> str:
     return "holds" if lo > 0 else "does not" if hi < 0 else "inconclusive"
 
 
-def _best(stats: dict[str, MethodStats], group: tuple[str, ...]) -> MethodStats | None:
+def _best(
+    stats: dict[str, MethodStats], group: tuple[str, ...], view: str = "all"
+) -> MethodStats | None:
     have = [stats[m] for m in group if m in stats]
-    return max(have, key=lambda s: s.auc.mean()) if have else None
+    return max(have, key=lambda s: _metric(s, view).mean()) if have else None
+
+
+def _view_runs(runs: list[Run], view: str) -> list[Run]:
+    """All runs, or (paper) the 2 finished runs per env and method with the highest mean return
+    over the whole run."""
+    if view != "paper":
+        return runs
+    groups: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for r in runs:
+        if r.status == "done" and r.returns.size:
+            groups[(r.env, r.method)].append(r)
+    out = []
+    for rs in groups.values():
+        rs.sort(key=lambda r: r.seed)
+        out += [rs[i] for i in best_k(np.array([r.returns.mean() for r in rs]), 2)]
+    return out
 
 
 def _combine(verdicts: list[str]) -> str:
@@ -256,29 +282,49 @@ def _combine(verdicts: list[str]) -> str:
     return "inconclusive"
 
 
-def claims(per_env: dict[str, dict[str, MethodStats]], runs: list[Run]) -> list[Claim]:
+VIEWS = ("paper", "all")
+"""``paper``: the best 2 of the seeds (ranked by mean return over the whole run), compared on
+the mean return over the first N episodes; ``all``: every seed, compared on the AUC over steps."""
+
+
+def _metric(s: MethodStats, view: str) -> np.ndarray:
+    return s.best2() if view == "paper" else s.auc
+
+
+def claims(
+    per_env: dict[str, dict[str, MethodStats]], runs: list[Run], view: str = "all"
+) -> list[Claim]:
+    """The paper's claims under one view (``VIEWS``)."""
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; valid: {', '.join(VIEWS)}")
+    what = "mean return, first N episodes, best 2" if view == "paper" else "AUC"
     out = []
     # (a) ASR and LSRH learn faster than the single-reward methods on classic control
     rows, verdicts = [], []
     for env in CLASSIC:
         st = per_env.get(env, {})
-        single, asr = _best(st, SINGLE_REWARD_METHODS), _best(st, ASR_METHODS)
+        single = _best(st, SINGLE_REWARD_METHODS, view)
+        asr = _best(st, ASR_METHODS, view)
         for cand in (asr, st.get("lsrh")):
             if cand is None or single is None:
                 continue
-            d = _diff_ci(cand.auc, single.auc)
+            d = _diff_ci(_metric(cand, view), _metric(single, view))
             verdicts.append(_verdict(d[1], d[2]))
-            rows.append(f"{env}: AUC {cand.method} − {single.method} = {_ci(*d)}")
+            rows.append(f"{env}: {what} {cand.method} − {single.method} = {_ci(*d)}")
     out.append(Claim("(a) ASR and LSRH learn faster than the single-reward methods on classic "
                      "control", _combine(verdicts), "; ".join(rows) or "no such runs"))  # fmt: skip
     # (b) ASR learns faster and more stably than LSRH
     rows, verdicts = [], []
     for env in (*CLASSIC, *GAMES):
         st = per_env.get(env, {})
-        asr, lsrh = _best(st, ASR_METHODS), st.get("lsrh")
+        asr, lsrh = _best(st, ASR_METHODS, view), st.get("lsrh")
         if asr is None or lsrh is None:
             continue
-        d = _diff_ci(asr.auc, lsrh.auc)
+        d = _diff_ci(_metric(asr, view), _metric(lsrh, view))
+        if view == "paper":  # two seeds tell nothing of the spread: "faster" only
+            verdicts.append(_verdict(d[1], d[2]))
+            rows.append(f"{env}: {what} {asr.method} − lsrh = {_ci(*d)}")
+            continue
         sd = bootstrap_ci([asr.auc, lsrh.auc], lambda x, y: _sd(x) - _sd(y))
         faster, stabler = _verdict(d[1], d[2]), _verdict(-sd[2], -sd[1])
         verdicts.append(_combine([faster, stabler]))
@@ -290,19 +336,19 @@ def claims(per_env: dict[str, dict[str, MethodStats]], runs: list[Run]) -> list[
     rows, verdicts = [], []
     for env in GAMES:
         st = per_env.get(env, {})
-        asr = _best(st, ASR_METHODS)
+        asr = _best(st, ASR_METHODS, view)
         others = [s for m, s in st.items() if m not in ASR_METHODS]
         if asr is None or not others:
             continue
-        rival = max(others, key=lambda s: s.auc.mean())
-        d = _diff_ci(asr.auc, rival.auc)
+        rival = max(others, key=lambda s: _metric(s, view).mean())
+        d = _diff_ci(_metric(asr, view), _metric(rival, view))
         verdicts.append(_verdict(d[1], d[2]))
-        rows.append(f"{env}: AUC {asr.method} − {rival.method} (best other) = {_ci(*d)}")
+        rows.append(f"{env}: {what} {asr.method} − {rival.method} (best other) = {_ci(*d)}")
     out.append(Claim("(c) ASR is best on Catcher and Freeway", _combine(verdicts),
                      "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
     # (d) ASR gives the original reward a below-average weight early in training
     early, ks = [], []
-    for r in runs:
+    for r in _view_runs(runs, view):
         if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
             w = _share(r)
             n = max(1, int(EARLY_FRACTION * w.size))
@@ -322,6 +368,18 @@ def claims(per_env: dict[str, dict[str, MethodStats]], runs: list[Run]) -> list[
     out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
                      "training", v, ev))  # fmt: skip
     return out
+
+
+def _support(paper: str, all_seeds: str) -> str:
+    if "not run" in paper and "not run" in all_seeds:
+        return "not run"
+    views = [name for name, v in (("the paper's view", paper), ("the all-seeds view", all_seeds))
+             if v == "holds"]  # fmt: skip
+    if len(views) == 2:
+        return "holds in both views"
+    if views:
+        return f"holds in {views[0]} only"
+    return "holds in neither view"
 
 
 def _share(r: Run) -> np.ndarray:
@@ -347,11 +405,11 @@ def plot_curves(env: str, stats: dict[str, MethodStats], path: Path) -> None:
         sm = np.stack([running_mean(c, SMOOTH) for c in s.curves])
         x = np.arange(1, sm.shape[1] + 1)
         k = min(2, sm.shape[0])
-        for ax, (mean, se) in zip(axes, (best_k_mean(sm, k), (sm.mean(0), standard_error(sm))),
-                                  strict=True):  # fmt: skip
+        views = (best_k_mean(sm, k, s.whole_mean), (sm.mean(0), standard_error(sm)))
+        for ax, (mean, se) in zip(axes, views, strict=True):
             (line,) = ax.plot(x, mean, label=m, lw=1.2)
             ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.2)
-    axes[0].set_title(f"{env}: mean of the 2 best seeds (as the paper), ± s.e.")
+    axes[0].set_title(f"{env}: 2 best seeds by whole-run mean (as the paper), ± s.e.")
     axes[1].set_title(f"{env}: all seeds, mean ± s.e.")
     for ax in axes:
         ax.set_xlabel("episode")
@@ -435,15 +493,27 @@ def write_report(root: str | Path) -> Path:
         wfig = root / f"weights_{env}.png"
         if plot_weights(env, env_runs, wfig):
             lines += [f"ASR's weight of the original reward: ![weights]({wfig.name})", ""]
-    lines += ["## The paper's claims", "", "| claim | verdict | evidence (95% bootstrap CI) |",
-              "|---|---|---|"]  # fmt: skip
-    for c in claims(per_env, runs):
-        lines.append(f"| {c.name} | **{c.verdict}** | {c.evidence} |")
+    lines += ["## The paper's claims", "",
+              "Each claim under two views. *Paper's view*: as the paper's figures, the 2 best "
+              "of the seeds ranked by mean return over the entire run, compared on the mean "
+              "return over the first N episodes (with 2 seeds a side the interval is only the "
+              "range the two allow). *All seeds*: every seed, compared on the area under the "
+              "learning curve over the step budget.", "",
+              "| claim | paper's view | evidence (95% bootstrap CI) | all seeds "
+              "| evidence (95% bootstrap CI) |", "|---|---|---|---|---|"]  # fmt: skip
+    both = {view: claims(per_env, runs, view) for view in VIEWS}
+    for cp, ca in zip(both["paper"], both["all"], strict=True):
+        lines.append(f"| {ca.name} | **{cp.verdict}** | {cp.evidence} | **{ca.verdict}** "
+                     f"| {ca.evidence} |")  # fmt: skip
+    lines += ["", "Which view supports which claim: " + "; ".join(
+        f"{ca.name.split(')')[0]}) {_support(cp.verdict, ca.verdict)}"
+        for cp, ca in zip(both["paper"], both["all"], strict=True)) + "."]  # fmt: skip
     lines += ["", "A verdict *holds* when the interval lies above 0 (below, for a spread or for "
               "the weight against 1/K), *does not* when it lies entirely on the other side, and "
-              "is *inconclusive* otherwise. \"ASR\" is the best of the three ASR strategies by "
-              "mean AUC in that env (choosing the best inflates its edge a little), the "
-              "single-reward rival the best of those run (TRPO, PPO, A2C, ACER).", ""]  # fmt: skip
+              "is *inconclusive* otherwise. \"ASR\" is the best of the three ASR strategies in "
+              "that env by the view's measure (choosing the best inflates its edge a little), "
+              "the single-reward rival the best of those run (TRPO, PPO, A2C, ACER).",
+              ""]  # fmt: skip
     failed = [r for r in runs if r.status == "failed"]
     if failed:
         lines += ["## Failed runs", ""]

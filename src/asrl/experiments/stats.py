@@ -77,10 +77,17 @@ def steps_to_threshold(
     return int(np.asarray(steps)[window - 1 + hit[0]]) if hit.size else None
 
 
-def best_k_mean(curves: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's plot: mean and standard error over the ``k`` runs (rows) with the highest mean
-    over the curve."""
-    order = np.argsort(-curves.mean(axis=1), kind="stable")[:k]
+def best_k(scores: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` highest scores (ties: the earlier row)."""
+    return np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")[:k]
+
+
+def best_k_mean(
+    curves: np.ndarray, k: int, scores: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's plot: mean and standard error over the ``k`` runs (rows) with the highest
+    ``scores`` (default: the mean over the curve itself)."""
+    order = best_k(curves.mean(axis=1) if scores is None else scores, k)
     best = curves[order]
     return best.mean(axis=0), standard_error(best)
 

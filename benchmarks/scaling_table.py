@@ -53,9 +53,10 @@ def main() -> None:
         rows = _rows(base_file)
         first = next(iter(rows.values()))[0]
         lam = "/".join(sorted({str(r["lam"]) for rs in rows.values() for r in rs}))
+        scale = next(r["scale"] for r in rows.get("lsrh", [first]))
         out += [f"## {env} ({base} base; {first['steps'] // 1000}k steps, lambda {lam}, "
-                f"potential scale {next(r['scale'] for r in rows.get('lsrh', [first]))}, "
-                f"threshold {first['threshold']:g})", "", "| method | " + " | ".join(SCALINGS) + " |",
+                f"potential scale {scale}, threshold {first['threshold']:g})", "",
+                "| method | " + " | ".join(SCALINGS) + " |",
                 "|---|" + "---|" * len(SCALINGS)]  # fmt: skip
         for m in ("trpo", "lsrh"):
             if m in rows:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -305,3 +306,40 @@ def test_eval_of_a_normalised_run_uses_its_frozen_statistics(tmp_path) -> None:
     other = make("MountainCar", num_envs=4, seed=0)
     m4 = TRPO.load(out / "checkpoint.pt", env=other, restore_env=False)
     assert m4.predict(np.zeros((4, 2), np.float32)).shape == (4,)
+
+
+class _ByteObsEnv(gym.Env):
+    """A Gymnasium env whose observations are uint8 bytes (as ALE's RAM), not an image."""
+
+    def __init__(self) -> None:
+        self.observation_space = gym.spaces.Box(0, 255, (4,), np.uint8)
+        self.action_space = gym.spaces.Discrete(2)
+        self._rng = np.random.default_rng(0)
+        self._t = 0
+
+    def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN201
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._t = 0
+        return self._rng.integers(0, 256, 4, dtype=np.uint8), {}
+
+    def step(self, action):  # noqa: ANN001, ANN201
+        self._t += 1
+        obs = self._rng.integers(0, 256, 4, dtype=np.uint8)
+        return obs, float(action), self._t >= 10, False, {}
+
+
+def test_acer_replays_normalised_byte_observations_as_floats() -> None:
+    """Byte observations that are not images get normalised; ACER's buffer must then keep the
+    floats, not cast them back to bytes."""
+    from asrl.algos import ACER
+
+    if "AsrlTestBytes-v0" not in gym.registry:
+        gym.register("AsrlTestBytes-v0", entry_point=_ByteObsEnv, disable_env_checker=True)
+    env = make("AsrlTestBytes-v0", num_envs=2, seed=0)
+    cfg = ACERConfig(num_envs=2, n_steps=5, normalize_obs=True, replay_start=10_000)
+    model = ACER(env, cfg, seed=0).learn(20)
+    assert model.obs_norm is not None
+    stored = model.buffer.data["obs"]
+    assert stored.dtype == np.float32 and np.abs(stored).max() <= 10.0
+    assert not np.all(stored == np.round(stored))  # normalised values, not cast back to bytes

@@ -220,7 +220,9 @@ class ACER(OnPolicyAlgorithm):
             x = self._tensor(roll.obs.reshape(t * n, -1))
             mu = torch.softmax(self.actor(x), -1).cpu().numpy().reshape(t, n, -1)
         space_dtype = getattr(self.env.single_observation_space, "dtype", None)
-        obs_dtype = np.uint8 if space_dtype == np.uint8 else roll.obs.dtype  # pixels: 4x smaller
+        # pixels and RAM: 4x smaller as bytes (unless normalised, then they are floats)
+        raw_bytes = space_dtype == np.uint8 and self.obs_norm is None
+        obs_dtype = np.uint8 if raw_bytes else roll.obs.dtype
         tr = Trajectories(
             obs=np.concatenate([roll.obs, roll.last_obs[None]]).astype(obs_dtype, copy=False),
             actions=roll.actions, rewards=roll.rewards[..., 0], terminated=roll.terminated,

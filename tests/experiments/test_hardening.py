@@ -90,7 +90,7 @@ def test_two_writers_on_one_run_folder(tmp_path) -> None:
 def test_two_sweeps_on_one_folder(tmp_path) -> None:
     out = tmp_path / "sweep"
     args = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
-            "30000", "--workers", "1", "--no-progress"]  # fmt: skip
+            "100000", "--workers", "1", "--no-progress"]  # fmt: skip
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
@@ -103,7 +103,7 @@ def test_two_sweeps_on_one_folder(tmp_path) -> None:
         _, err = first.communicate(timeout=240)
     assert first.returncode == 0, err
     solo = tmp_path / "solo"
-    run_sweep([RunSpec("MountainCar", "trpo", 0, 30000)], solo, workers=1, progress=False)
+    run_sweep([RunSpec("MountainCar", "trpo", 0, 100000)], solo, workers=1, progress=False)
     run = Path("MountainCar/trpo/seed0")
     assert (out / run / "episodes.csv").read_bytes() == (solo / run / "episodes.csv").read_bytes()
 

@@ -220,3 +220,16 @@ def test_resume_refuses_a_checkpoint_of_other_settings(tmp_path) -> None:
     (out / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(RunExistsError, match="saved with seed 0, but this run asks for 3"):
         train_run("CartPole", "trpo", 3, 2048, out, resume=True, overrides={"max_kl": 0.01})
+
+
+def test_a_checkpoint_from_before_new_config_fields_still_resumes(tmp_path) -> None:
+    """Fields added later (the normalisation ones, say) take their defaults, as load() does."""
+    import torch
+
+    out = _unfinished_run(tmp_path)
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    for key in ("normalize_obs", "normalize_reward", "norm_eps", "vf_eps", "line_search_shrink"):
+        del ckpt["config"][key]
+    torch.save(ckpt, out / "checkpoint.pt")
+    summary = train_run("CartPole", "trpo", 0, 2048, out, resume=True)
+    assert summary["steps"] == 2048 and summary["resumed_from_step"] == 2048

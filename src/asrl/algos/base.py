@@ -462,7 +462,7 @@ class OnPolicyAlgorithm:
             raise ValueError(
                 f"{path}: checkpoint is of method {payload['method']!r}, not {cls.method!r}"
             )
-        config = _config_from_dict(cls.config_cls, payload["config"])
+        config = config_from_dict(cls.config_cls, payload["config"])
         if device is not None:
             config = dataclasses.replace(config, device=device)
         env = env if env is not None else _saved_env(path, payload, config)
@@ -584,7 +584,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return payload
 
 
-def _config_from_dict(cls: type, d: dict[str, Any]) -> Any:
+def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
+    """A config from a checkpoint's dict: lists back to tuples, fields added since it was
+    written at their defaults, unknown fields an error."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(d) - set(fields)
     if unknown:

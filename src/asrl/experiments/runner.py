@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from asrl.algos import METHODS
-from asrl.algos.base import load_checkpoint, resolve_device
+from asrl.algos.base import config_from_dict, load_checkpoint, resolve_device
 from asrl.envs import make
 from asrl.experiments.lock import FolderLock
 from asrl.experiments.spec import RunSpec
@@ -291,8 +291,12 @@ def _checkpoint_mismatch(path: Path, config: Any, seed: int, env: Any) -> str | 
     """None if the checkpoint was saved by the run now asked for, else its first difference
     (the config's fields but the device, which a resume may change; the seed; the env options)."""
     payload = load_checkpoint(path)
+    try:  # fields added since the checkpoint was written take their defaults, as load() does
+        saved_config = config_from_dict(type(config), dict(payload.get("config") or {}))
+    except (TypeError, ValueError) as e:
+        return f"{path}: its config does not fit this method ({e}); use another folder"
     asked = json.loads(json.dumps(dataclasses.asdict(config), default=str))
-    saved = json.loads(json.dumps(payload.get("config", {}), default=str))
+    saved = json.loads(json.dumps(dataclasses.asdict(saved_config), default=str))
     pairs = [(f"config field {k}", saved.get(k), v) for k, v in asked.items() if k != "device"]
     pairs.append(("seed", payload.get("seed"), seed))
     opts = getattr(env, "options", None)

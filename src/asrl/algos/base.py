@@ -183,7 +183,7 @@ class OnPolicyAlgorithm:
             roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
                            self.obs_norm)  # fmt: skip
             self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
-            self._normalize_rollout(roll)
+            self._scale_rewards(roll)
             self.num_timesteps += roll.num_steps
             self.logger.episodes(roll.episodes)
             stats = self._update(roll)
@@ -205,9 +205,9 @@ class OnPolicyAlgorithm:
             bar.close()
         return self
 
-    def _normalize_rollout(self, roll: Rollout) -> None:
-        """After a rollout: its rewards are scaled (its observations were normalised, and the
-        statistics updated, step by step in ``collect``)."""
+    def _scale_rewards(self, roll: Rollout) -> None:
+        """After a rollout, its rewards scaled in place (its observations were normalised, and
+        their statistics updated, step by step in ``collect``)."""
         if self.reward_scaler is not None:
             roll.rewards = self.reward_scaler(roll.rewards, roll.terminated | roll.truncated)
 

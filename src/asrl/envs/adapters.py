@@ -25,7 +25,13 @@ from gymnasium import spaces
 from gymnasium.vector.utils import concatenate, create_empty_array, iterate
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.envs.shaping import Potential, PotentialFn, potentials_from_mapping, shaped_rewards
+from asrl.envs.shaping import (
+    Potential,
+    PotentialFn,
+    check_time_limit,
+    potentials_from_mapping,
+    shaped_rewards,
+)
 
 EXTERNAL_OPTIONS = ("scale", "potentials", "max_episode_steps", "env_kwargs")
 MO_OPTIONS = ("max_episode_steps", "env_kwargs")
@@ -212,17 +218,12 @@ class ExternalVecEnv(MultiRewardVecEnv):
             raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
         if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
             raise ValueError(f"{name}: env_kwargs must be a mapping, got {env_kwargs!r}")
-        if max_episode_steps is not None and (
-            not isinstance(max_episode_steps, int | np.integer) or max_episode_steps < 1
-        ):
-            raise ValueError(
-                f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}"
-            )
+        max_episode_steps = check_time_limit(name, max_episode_steps)
         if potentials is not None and not isinstance(potentials, Mapping):
             raise ValueError(f"{name}: potentials must be a mapping name -> fn, got {potentials!r}")
         make_kwargs: dict[str, Any] = dict(env_kwargs or {})
         if max_episode_steps is not None:
-            make_kwargs["max_episode_steps"] = int(max_episode_steps)
+            make_kwargs["max_episode_steps"] = max_episode_steps
 
         first = _gym_make(name, make_kwargs)
         try:

@@ -457,9 +457,7 @@ class ClassicVecEnv(MultiRewardVecEnv):
         )  # fmt: skip
         self.max_episode_steps = int(
             spec.max_episode_steps if max_episode_steps is None else max_episode_steps
-        )
-        if self.max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps!r}")
+        )  # checked above (check_time_limit)
         n, p = self.num_envs, len(spec.potential_names)
         self._scales = np.asarray(scales if self._user_pots is None else [1.0] * p, np.float64)
         self.state = np.zeros((n, spec.state_dim))

@@ -1,7 +1,7 @@
-"""asrl.fast_mlp: numpy forward/backward against torch autograd, NumpyAdam against
-torch.optim.Adam, NumpyRMSprop against torch.optim.RMSprop, clip_global_norm against
-clip_grad_norm_, NumpyCriticTrainer against a torch minibatch loop, NumpyJointOptimizer against
-a torch optimiser over two networks."""
+"""asrl.fast.mlp and the choice of path (asrl.fast.kernels): numpy forward/backward against
+torch autograd, NumpyAdam against torch.optim.Adam, NumpyRMSprop against torch.optim.RMSprop,
+clip_global_norm against clip_grad_norm_, NumpyCriticTrainer against a torch minibatch loop,
+NumpyJointOptimizer against a torch optimiser over two networks."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pytest
 import torch
 from torch import nn
 
-from asrl.fast_mlp import (
+from asrl.fast import kernels, numpy_layers, plain_mlp
+from asrl.fast.mlp import (
     NumpyAdam,
     NumpyCriticTrainer,
     NumpyJointOptimizer,
@@ -22,11 +23,11 @@ from asrl.fast_mlp import (
     clip_global_norm,
     mlp_backward,
     mlp_forward,
-    tanh_mlp_layers,
 )
 from asrl.nets import Critic, NetSpec
 
 F64 = torch.float64
+CPU = torch.device("cpu")
 
 
 def random_tanh_mlp(sizes: list[int], seed: int, dtype=F64) -> nn.Sequential:
@@ -96,13 +97,32 @@ def test_mlp_backward_arbitrary_output_gradient() -> None:
         np.testing.assert_allclose(db, lin.bias.grad.numpy(), rtol=1e-11, atol=1e-13)
 
 
-def test_tanh_mlp_layers() -> None:
+def test_one_function_decides_where_the_accelerator_applies() -> None:
     net = random_tanh_mlp([3, 4, 2], seed=0)
-    layers = tanh_mlp_layers(net)
-    assert layers is not None and layers == [net[0], net[2]]
-    assert tanh_mlp_layers(nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))) is None
-    assert tanh_mlp_layers(nn.Linear(2, 2)) is None
-    assert tanh_mlp_layers(nn.Sequential(nn.Tanh())) is None
+    assert plain_mlp(net) == ((net[0], net[2]), "tanh")
+    assert numpy_layers(net, CPU) == [net[0], net[2]]
+    # off by the config switch, or off the CPU: no numpy kernels
+    assert numpy_layers(net, CPU, enabled=False) is None
+    assert kernels(net, CPU, enabled=False) is None
+    on_gpu = kernels(net, torch.device("cuda"))
+    assert on_gpu is not None and not on_gpu.numpy  # the closed-form products still apply
+    # ReLU: the closed-form products (torch) apply, the numpy kernels (tanh only) do not
+    relu = nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))
+    k = kernels(relu, CPU)
+    assert k is not None and k.activation == "relu" and not k.numpy
+    assert numpy_layers(relu, CPU) is None
+    # not a plain MLP: a bare layer, an activation alone, mixed activations, a CNN, a trailing
+    # activation
+    for other in (nn.Linear(2, 2), nn.Sequential(nn.Tanh()),
+                  nn.Sequential(nn.Linear(2, 2), nn.Tanh(), nn.Linear(2, 2), nn.ReLU(),
+                                nn.Linear(2, 1)),
+                  nn.Sequential(nn.Conv2d(1, 2, 3), nn.ReLU(), nn.Linear(2, 2)),
+                  nn.Sequential(nn.Linear(2, 2), nn.Tanh(), nn.Linear(2, 2),
+                                nn.Tanh())):  # fmt: skip
+        assert plain_mlp(other) is None and kernels(other, CPU) is None
+    # the networks asrl builds: through their ``net``
+    critic = Critic(NetSpec(3, 2, 2, hidden=(8, 8)), torch.Generator().manual_seed(0))
+    assert numpy_layers(critic, CPU) == [critic.net[0], critic.net[2], critic.net[4]]
 
 
 # --------------------------------------------------------------------------- Adam
@@ -232,7 +252,7 @@ def test_critic_trainer_fit_equals_torch_adam_loop(n: int, batch: int, epochs: i
     loss0 = full_loss(critic, obs, ret)
     ref = copy.deepcopy(critic)
     before = [p.detach().clone() for p in critic.parameters()]
-    layers = tanh_mlp_layers(critic.net)
+    layers = numpy_layers(critic, CPU)
     assert layers is not None
     trainer = NumpyCriticTrainer(layers, lr=1e-3)
     perms = FixedPerms(1)
@@ -260,7 +280,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
     # run A: 2 epochs, checkpoint, 2 more epochs
     critic_a = make_critic(0)
-    trainer_a = NumpyCriticTrainer(tanh_mlp_layers(critic_a.net), lr)
+    trainer_a = NumpyCriticTrainer(numpy_layers(critic_a, CPU), lr)
     trainer_a.fit(obs, ret, epochs=2, batch=8, permutation=FixedPerms(10))
     buf = io.BytesIO()
     torch.save({"critic": critic_a.state_dict(), "vf_optim": trainer_a.state_dict()}, buf)
@@ -269,7 +289,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
     # run B: a differently initialised critic whose trainer was built before the load
     critic_b = make_critic(99)
-    trainer_b = NumpyCriticTrainer(tanh_mlp_layers(critic_b.net), lr)
+    trainer_b = NumpyCriticTrainer(numpy_layers(critic_b, CPU), lr)
     buf.seek(0)
     ckpt = torch.load(buf)
     critic_b.load_state_dict(ckpt["critic"])
@@ -287,7 +307,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
     # without the Adam state the continuation differs (the state matters)
     critic_c = make_critic(99)
     critic_c.load_state_dict(ckpt["critic"])
-    trainer_c = NumpyCriticTrainer(tanh_mlp_layers(critic_c.net), lr)
+    trainer_c = NumpyCriticTrainer(numpy_layers(critic_c, CPU), lr)
     trainer_c.fit(obs, ret, epochs=2, batch=8, permutation=FixedPerms(11))
     assert any(
         not torch.equal(pa, pc)
@@ -297,7 +317,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
 def test_critic_trainer_pull_and_push() -> None:
     critic = make_critic(0)
-    layers = tanh_mlp_layers(critic.net)
+    layers = numpy_layers(critic, CPU)
     trainer = NumpyCriticTrainer(layers, 1e-3)
     first = critic.net[0].weight
     # the numpy copy is a copy, not a view of the torch storage
@@ -382,7 +402,7 @@ def test_clip_global_norm_equals_torch(scale: float) -> None:
 def test_joint_optimizer_equals_torch_over_two_networks() -> None:
     nets = [random_tanh_mlp([3, 6, 2], seed=7), random_tanh_mlp([3, 5, 1], seed=8)]
     ref = copy.deepcopy(nets)
-    twins = [NumpyTwin(tanh_mlp_layers(n)) for n in nets]
+    twins = [NumpyTwin(numpy_layers(n, CPU)) for n in nets]
     opt = NumpyJointOptimizer(twins, lambda ps: NumpyAdam(ps, 1e-2, eps=1e-5))
     # the twins' weights are now views of one flat vector, with the values kept
     assert all(np.shares_memory(w, opt.flat) for tw in twins for w in tw.weights)
@@ -408,3 +428,18 @@ def test_joint_optimizer_equals_torch_over_two_networks() -> None:
     for n, r in zip(nets, ref, strict=True):
         for a, b in zip(n.parameters(), r.parameters(), strict=True):
             np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=1e-12)
+
+
+def test_the_config_switch_turns_every_accelerated_path_off() -> None:
+    from asrl.algos import METHODS
+
+    for method in ("trpo", "asr-selection", "ppo", "a2c"):
+        spec = METHODS[method]
+        on = spec.cls("CartPole", spec.config("paper", {}), seed=0)
+        off = spec.cls("CartPole", spec.config("paper", {"fast": False}), seed=0)
+        optim_on = on.vf_optim if on.vf_optim is not None else on.optim
+        optim_off = off.vf_optim if off.vf_optim is not None else off.optim
+        assert type(optim_on).__module__ == "asrl.fast.mlp", method
+        assert isinstance(optim_off, torch.optim.Optimizer), method
+        assert on._numpy_layers(on.actor) is not None
+        assert off._numpy_layers(off.actor) is None and off._kernels(off.actor) is None

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from asrl.fast import numpy_layers
+from asrl.fast.mlp import NumpyMLP
 from asrl.nets import (
     Actor,
     Critic,
     NetSpec,
-    NumpyMLP,
     categorical_entropy,
     categorical_kl,
     gumbel_sample,
@@ -84,6 +85,11 @@ def test_gumbel_sample_extreme_uniforms_and_dominant_logit() -> None:
 
 
 # --------------------------------------------------------------------------- NumpyMLP snapshot
+def _snapshot(actor: Actor) -> NumpyMLP | None:
+    layers = numpy_layers(actor, torch.device("cpu"))
+    return None if layers is None else NumpyMLP.of(layers)
+
+
 @pytest.mark.parametrize("hidden", [(), (16,), (16, 8), (32, 32, 7)])
 def test_numpy_snapshot_matches_torch_logits(hidden: tuple[int, ...]) -> None:
     spec = NetSpec(obs_dim=5, num_actions=4, num_heads=2, hidden=hidden)
@@ -95,7 +101,7 @@ def test_numpy_snapshot_matches_torch_logits(hidden: tuple[int, ...]) -> None:
             prm.copy_(0.5 * torch.randn(prm.shape, generator=g))
     obs = np.random.default_rng(2).normal(size=(64, 5)).astype(np.float32)
     obs_copy = obs.copy()
-    snap = actor.numpy_snapshot()
+    snap = _snapshot(actor)
     assert isinstance(snap, NumpyMLP)
     out = snap(obs)
     with torch.no_grad():
@@ -116,7 +122,7 @@ def test_numpy_snapshot_matches_torch_logits(hidden: tuple[int, ...]) -> None:
 def test_numpy_snapshot_is_a_copy() -> None:
     actor = Actor(NetSpec(3, 2, 1, hidden=(4,)), torch.Generator().manual_seed(0))
     obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
-    snap = actor.numpy_snapshot()
+    snap = _snapshot(actor)
     assert snap is not None
     before = snap(obs).copy()
     with torch.no_grad():
@@ -130,7 +136,7 @@ def test_numpy_snapshot_is_a_copy() -> None:
 def test_relu_actor_has_no_numpy_snapshot() -> None:
     spec = NetSpec(obs_dim=3, num_actions=2, num_heads=1, hidden=(8,), activation="relu")
     actor = Actor(spec, torch.Generator().manual_seed(0))
-    assert actor.numpy_snapshot() is None
+    assert _snapshot(actor) is None
     assert isinstance(actor.net[1], torch.nn.ReLU)
 
 
@@ -251,7 +257,7 @@ def test_nature_cnn_shapes_layout_and_scaling() -> None:
     convs = [m for m in actor.net if isinstance(m, torch.nn.Conv2d)]
     assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [
         (32, (8, 8), (4, 4)), (64, (4, 4), (2, 2)), (64, (3, 3), (1, 1))]  # fmt: skip
-    assert actor.numpy_snapshot() is None
+    assert _snapshot(actor) is None
     x = torch.randint(0, 256, (5, 4, 64, 64)).float()
     assert actor(x.reshape(5, -1)).shape == (5, 3)
     critic = Critic(first, torch.Generator().manual_seed(0))

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from asrl.algos.ppo import clipped_surrogate_loss, clipped_value_loss
-from asrl.pg_grads import (
+from asrl.fast.pg_grads import (
     a2c_policy_grad,
     entropy_and_grad,
     log_softmax,

@@ -10,13 +10,13 @@ import pytest
 import torch
 from torch import nn
 
+from asrl.fast.linearization import mlp_categorical_fvp
 from asrl.nets import Actor, NetSpec
 from asrl.trust_region import (
     backtracking_line_search,
     categorical_fvp,
     conjugate_gradient,
     flat_grad,
-    mlp_categorical_fvp,
     policy_fvp,
 )
 

@@ -156,16 +156,6 @@ class Actor(_Net):
         """log pi(.|s), (B, A)."""
         return torch.log_softmax(self(obs), dim=-1)
 
-    def numpy_snapshot(self) -> NumpyMLP | None:
-        """A numpy copy of the current weights, for fast action sampling during a rollout."""
-        if self.spec.activation != "tanh" or self.spec.trunk != "mlp":
-            return None
-        linears = [m for m in self.net if isinstance(m, nn.Linear)]
-        return NumpyMLP(
-            [m.weight.detach().cpu().numpy().T.copy() for m in linears],
-            [m.bias.detach().cpu().numpy().copy() for m in linears],
-        )
-
 
 class Critic(_Net):
     """Multi-head value function: V(s) in R^K, one head per reward column."""
@@ -177,24 +167,6 @@ class Critic(_Net):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Values (B, K)."""
         return self.net(self._inputs(obs))
-
-
-class NumpyMLP:
-    """Forward pass of a tanh MLP in numpy: ~3x cheaper than torch for a batch of 16 rows."""
-
-    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray]) -> None:
-        self.weights = weights
-        self.biases = biases
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        h = x
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = h @ w
-            h += b
-            if i < last:
-                np.tanh(h, out=h)
-        return h
 
 
 def gumbel_sample(logits: np.ndarray, uniform: np.ndarray) -> np.ndarray:

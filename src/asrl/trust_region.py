@@ -1,8 +1,10 @@
-"""Trust-region machinery: batched conjugate gradient, Fisher-vector products, line search.
+"""Trust-region machinery shared by TRPO, LSRH, ASR and the ensembles: batched conjugate
+gradient, Fisher-vector products, the backtracking line search, the surrogate and the whole
+fixed-KL policy step.
 
-All three are free functions so that they can be tested against closed forms
-(``tests/test_trust_region.py``): CG against a direct solve, the FVP against the explicit Fisher
-matrix of a tiny network, the line search on hand-made objectives.
+Free functions, so that they can be tested against closed forms (``tests/test_trust_region.py``):
+CG against a direct solve, the FVP against the explicit Fisher matrix of a tiny network, the line
+search on hand-made objectives.
 """
 
 from __future__ import annotations
@@ -10,11 +12,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
+import numpy as np
 import torch
 from torch import nn
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from asrl.nets import categorical_kl
+from asrl.fast.linearization import mlp_categorical_fvp
+from asrl.nets import Actor, categorical_entropy, categorical_kl
 
 
 def conjugate_gradient(
@@ -95,117 +101,13 @@ def categorical_fvp(
     return fvp
 
 
-class MLPLinearization:
-    """A tanh/ReLU MLP policy linearised at its current weights on a batch of observations.
-
-    ``jvp(V)`` gives J v_k (the logits' directional derivatives) for the K rows of V and
-    ``vjp(U)`` gives J' u_k, both written out layer by layer as (K, B, .) matmuls, so that K
-    vectors cost about what one does. ``of(policy, obs)`` returns None for any other network.
-    """
-
-    def __init__(self, layers: list[nn.Linear], tanh: bool, obs: torch.Tensor) -> None:
-        self.layers = layers
-        with torch.no_grad():
-            self.hs = [obs.reshape(obs.shape[0], -1)]
-            self.derivs = []
-            for lin in layers[:-1]:
-                z = torch.addmm(lin.bias, self.hs[-1], lin.weight.t())
-                h = torch.tanh(z) if tanh else torch.relu(z)
-                self.derivs.append(1.0 - h * h if tanh else (z > 0).to(z.dtype))
-                self.hs.append(h)
-            logits = torch.addmm(layers[-1].bias, self.hs[-1], layers[-1].weight.t())
-            self.probs = torch.softmax(logits, -1)
-        self.sizes = [t for lin in layers for t in (lin.weight.numel(), lin.bias.numel())]
-
-    @classmethod
-    def of(cls, policy: nn.Module, obs: torch.Tensor) -> MLPLinearization | None:
-        net = getattr(policy, "net", policy)
-        if not isinstance(net, nn.Sequential):
-            return None
-        layers = [m for m in net if isinstance(m, nn.Linear)]
-        kinds = {type(m) for m in net if not isinstance(m, nn.Linear)}
-        params = list(policy.parameters())
-        if (
-            not layers
-            or kinds not in ({nn.Tanh}, {nn.ReLU}, set())
-            or len(net) != 2 * len(layers) - 1
-            or params != [p for lin in layers for p in (lin.weight, lin.bias)]
-            or not all(p.requires_grad for p in params)  # frozen: the generic path handles it
-        ):
-            return None
-        return cls(layers, nn.Tanh in kinds, obs)
-
-    @torch.no_grad()
-    def jvp(self, v: torch.Tensor) -> torch.Tensor:
-        """J v for each row of ``v`` (K, P): (K, B, A)."""
-        k = v.shape[0]
-        parts = torch.split(v, self.sizes, dim=1)
-        dws = [parts[2 * i].reshape(k, *lin.weight.shape) for i, lin in enumerate(self.layers)]
-        dbs = [parts[2 * i + 1][:, None, :] for i in range(len(self.layers))]
-        dz = torch.matmul(self.hs[0], dws[0].transpose(1, 2)) + dbs[0]
-        for i in range(1, len(self.layers)):
-            dh = self.derivs[i - 1] * dz
-            dz = torch.matmul(dh, self.layers[i].weight.t()) + torch.matmul(
-                self.hs[i], dws[i].transpose(1, 2)
-            ) + dbs[i]  # fmt: skip
-        return dz
-
-    @torch.no_grad()
-    def vjp(self, u: torch.Tensor) -> torch.Tensor:
-        """J' u for each row of ``u`` (K, B, A), summed over the batch: (K, P)."""
-        k = u.shape[0]
-        grads: list[torch.Tensor] = []
-        for i in range(len(self.layers) - 1, -1, -1):
-            grads.append(u.sum(1))
-            grads.append(torch.matmul(u.transpose(1, 2), self.hs[i]).reshape(k, -1))
-            if i > 0:
-                u = torch.matmul(u, self.layers[i].weight) * self.derivs[i - 1]
-        return torch.cat(grads[::-1], dim=1)
-
-
-def mlp_categorical_fvp(
-    policy: nn.Module, obs: torch.Tensor, damping: float
-) -> Callable[[torch.Tensor], torch.Tensor] | None:
-    """The same products as ``categorical_fvp`` in closed form, for a tanh/ReLU MLP policy.
-
-    F V = (1/B) J' (diag p - p p') J V. One call costs about as much as a single autograd FVP
-    whatever K is, which keeps an ASR update close to a TRPO update
-    (benchmarks/asr_overhead.py). Returns None for any other architecture.
-    """
-    lin = MLPLinearization.of(policy, obs)
-    if lin is None:
-        return None
-    n = obs.shape[0]
-
-    def fvp(v: torch.Tensor) -> torch.Tensor:
-        u = lin.probs * lin.jvp(v)
-        u = (u - lin.probs * u.sum(-1, keepdim=True)) / n  # (diag p - p p') J v, batch mean
-        return lin.vjp(u) + damping * v
-
-    return fvp
-
-
-def mlp_surrogate_gradients(
-    policy: nn.Module, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
-) -> torch.Tensor | None:
-    """G (K, P): the gradients of mean(pi/pi_old * A_k) at theta_old for a tanh/ReLU MLP.
-
-    d/d logits of mean_b A_bk log pi(a_b|s_b) is A_bk (onehot(a_b) - p_b) / B, back-propagated
-    for all K columns at once. None for any other architecture.
-    """
-    lin = MLPLinearization.of(policy, obs)
-    if lin is None:
-        return None
-    onehot = torch.zeros_like(lin.probs).scatter_(1, actions[:, None], 1.0)
-    u = (onehot - lin.probs)[None] * (adv.T[:, :, None] / obs.shape[0])  # (K, B, A)
-    return lin.vjp(u)
-
-
 def policy_fvp(
-    policy: nn.Module, obs: torch.Tensor, damping: float
+    policy: nn.Module, obs: torch.Tensor, damping: float, closed_form: bool = True
 ) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The closed-form MLP products where they apply, else the generic double-backward ones."""
-    return mlp_categorical_fvp(policy, obs, damping) or categorical_fvp(policy, obs, damping)
+    """The closed-form MLP products (``asrl.fast.linearization``) where they apply and
+    ``closed_form`` allows, else the generic double-backward ones."""
+    fast = mlp_categorical_fvp(policy, obs, damping) if closed_form else None
+    return fast or categorical_fvp(policy, obs, damping)
 
 
 @dataclass(frozen=True)
@@ -242,3 +144,125 @@ def backtracking_line_search(
             return LineSearchResult(True, frac, gain, kl, i)
         frac *= shrink
     return LineSearchResult(False, 0.0, gain, kl, max_backtracks)
+
+
+class TrustRegionSettings(Protocol):
+    """The config fields a trust-region step reads (``asrl.algos.trpo_config.TRPOConfig``)."""
+
+    @property
+    def max_kl(self) -> float: ...
+
+    @property
+    def cg_iters(self) -> int: ...
+
+    @property
+    def cg_damping(self) -> float: ...
+
+    @property
+    def fvp_subsample(self) -> int: ...
+
+    @property
+    def ent_coef(self) -> float: ...
+
+    @property
+    def line_search_backtracks(self) -> int: ...
+
+    @property
+    def line_search_kl_factor(self) -> float: ...
+
+    @property
+    def line_search_shrink(self) -> float: ...
+
+    @property
+    def fast(self) -> bool: ...
+
+
+# --------------------------------------------------------------------------- the policy step
+
+SKIPPED = {"train/kl": 0.0, "train/gain": 0.0, "train/step_frac": 0.0, "train/backtracks": 0.0,
+           "train/skipped": 1.0}  # fmt: skip
+"""The statistics of a step that left the policy unchanged (same keys as an accepted one)."""
+
+
+def surrogate(
+    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, logp_old: torch.Tensor,
+    adv: torch.Tensor, ent_coef: float,
+) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """mean(pi/pi_old * A) + ent_coef * entropy, and the log-probabilities (B, A)."""
+    logp = actor.log_probs(obs)
+    ratio = torch.exp(logp.gather(1, actions[:, None])[:, 0] - logp_old)
+    gain = (ratio * adv).mean()
+    if ent_coef:
+        gain = gain + ent_coef * categorical_entropy(logp).mean()
+    return gain, logp
+
+
+def trust_region_step(
+    actor: Actor,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    adv: torch.Tensor,
+    cfg: TrustRegionSettings,
+) -> dict[str, float]:
+    """One TRPO policy step in place; returns its statistics (the policy is left unchanged if the
+    gradient is zero, non-finite, or no step passes the line search)."""
+    params = [p for p in actor.parameters() if p.requires_grad]
+    with torch.no_grad():
+        logp_all_old = actor.log_probs(obs)
+    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
+    gain0, logp = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
+    g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(gain0, params)])
+    stats = {"train/grad_norm": float(g.norm()),
+             "train/entropy": float(categorical_entropy(logp.detach()).mean())}  # fmt: skip
+    if not torch.isfinite(g).all() or float(g.abs().max()) == 0.0:
+        return {**stats, **SKIPPED}
+    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping, cfg.fast)
+    s = conjugate_gradient(fvp, g[None], cfg.cg_iters)
+    shs = float((s * fvp(s)).sum())
+    if not np.isfinite(shs) or shs <= 0:
+        return {**stats, **SKIPPED}
+    fullstep = (s[0] * np.sqrt(2 * cfg.max_kl / shs)).detach()
+    return {**stats, **search_step(actor, params, fullstep, obs, actions, logp_all_old, adv, cfg)}
+
+
+def search_step(
+    actor: Actor,
+    params: list[torch.nn.Parameter],
+    fullstep: torch.Tensor,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    logp_all_old: torch.Tensor,
+    adv: torch.Tensor,
+    cfg: TrustRegionSettings,
+) -> dict[str, float]:
+    """Backtrack along ``fullstep`` on the surrogate of ``adv`` under the KL bound, in place;
+    the policy is restored when no step is accepted. Shared by TRPO and ASR."""
+    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
+    theta_old = parameters_to_vector(params).detach()
+    with torch.no_grad():
+        base = float(surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)[0])
+
+    def evaluate(frac: float) -> tuple[float, float]:
+        with torch.no_grad():
+            vector_to_parameters(theta_old + frac * fullstep, params)
+            gain, logp_new = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
+            kl = categorical_kl(logp_all_old, logp_new).mean()
+        return float(gain) - base, float(kl)
+
+    ls = backtracking_line_search(
+        evaluate,
+        cfg.max_kl,
+        cfg.line_search_kl_factor,
+        cfg.line_search_backtracks,
+        cfg.line_search_shrink,
+    )
+    if not ls.accepted:
+        with torch.no_grad():
+            vector_to_parameters(theta_old, params)
+    return {
+        "train/kl": ls.kl if ls.accepted else 0.0,
+        "train/gain": ls.gain if ls.accepted else 0.0,
+        "train/step_frac": ls.step_frac,
+        "train/backtracks": float(ls.backtracks),
+        "train/skipped": 0.0 if ls.accepted else 1.0,
+    }

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import asrl.algos.asr as asr_module
-import asrl.algos.trpo as trpo_module
+import asrl.trust_region as trust_region_module
 from asrl import ASR, ASRConfig
 from asrl.algos.asr import per_reward_gradients, solve_weights
 from asrl.envs import make
@@ -116,7 +116,7 @@ def test_failed_line_search_leaves_the_policy_unchanged(monkeypatch) -> None:
         evaluate(1.0)  # moves the policy, as a real search does
         return LineSearchResult(False, 0.0, -1.0, 1.0, 10)
 
-    monkeypatch.setattr(trpo_module, "backtracking_line_search", never)
+    monkeypatch.setattr(trust_region_module, "backtracking_line_search", never)
     before = _params(model)
     roll = _rollout(4)
     roll.rewards[..., :] = np.random.default_rng(1).normal(size=roll.rewards.shape)

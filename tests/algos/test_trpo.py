@@ -11,6 +11,7 @@ import torch
 from asrl import LSRH, TRPO, TRPOConfig
 from asrl.algos.base import load_checkpoint
 from asrl.envs import make
+from asrl.fast import numpy_layers
 from asrl.rollout import Rollout
 
 
@@ -148,7 +149,7 @@ def test_cuda_without_gpu_is_a_clear_error(monkeypatch) -> None:
 def test_torch_path_matches_numpy_sampling_distributionally() -> None:
     """The non-numpy (torch) sampler is used off the CPU fast path; it must also learn."""
     model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu"), seed=0)
-    assert model.actor.numpy_snapshot() is None
+    assert numpy_layers(model.actor, model.device) is None
     model.learn(20_480)
     returns = _episode_returns(model)
     assert returns[-20:].mean() > returns[:20].mean()

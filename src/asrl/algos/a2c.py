@@ -23,9 +23,9 @@ import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
-from asrl.fast_mlp import NumpyJointOptimizer, NumpyRMSprop
+from asrl.fast.mlp import NumpyJointOptimizer, NumpyRMSprop
+from asrl.fast.pg_grads import a2c_policy_grad
 from asrl.nets import categorical_entropy
-from asrl.pg_grads import a2c_policy_grad
 from asrl.rollout import Rollout
 
 
@@ -37,10 +37,6 @@ class A2CConfig(AlgoConfig):
 
     n_steps: int = 5
     """Steps per env per update (Baselines ``nsteps``)."""
-    num_envs: int = 16
-    """Envs stepped together (Baselines: 16 workers)."""
-    gamma: float = 0.99
-    """Discount (Baselines ``gamma``)."""
     lr: float = 7e-4
     """RMSProp learning rate at the start (Baselines ``lr``)."""
     lr_decay: bool = True
@@ -55,24 +51,9 @@ class A2CConfig(AlgoConfig):
     """Entropy bonus (Baselines ``ent_coef``)."""
     max_grad_norm: float = 0.5
     """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
-    bootstrap_truncated: bool = True
-    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden layers of actor and critic."""
-    activation: str = "tanh"
-    """Hidden activation."""
-    device: str = "cpu"
-    """``cpu``, ``cuda`` or ``auto``."""
 
-    @property
-    def batch_size(self) -> int:
-        """Derived: n_steps per env times num_envs (the shared learn loop reads it)."""
-        return self.n_steps * self.num_envs
-
-    @property
-    def lam(self) -> float:
-        """GAE lambda 1: the n-step return."""
-        return 1.0
+    def steps_per_env(self, num_envs: int) -> int:
+        return self.n_steps
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -94,8 +75,6 @@ class A2C(OnPolicyAlgorithm):
     method: ClassVar[str] = "a2c"
     config: A2CConfig
 
-    steps_per_env_fixed: ClassVar[bool] = True
-
     def _num_heads(self) -> int:
         return 1
 
@@ -109,7 +88,7 @@ class A2C(OnPolicyAlgorithm):
         self.vf_optim = None
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
-        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), lam=1.0)
         lr = self._decayed_lr(roll)
         if isinstance(self.optim, NumpyJointOptimizer):
             st = self._step_numpy(roll, adv[:, 0], ret[:, 0], lr)

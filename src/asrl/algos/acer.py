@@ -51,10 +51,6 @@ class ACERConfig(AlgoConfig):
 
     n_steps: int = 20
     """Steps per env per segment (Baselines ``nsteps``)."""
-    num_envs: int = 16
-    """Envs stepped together."""
-    gamma: float = 0.99
-    """Discount (Baselines ``gamma``)."""
     lr: float = 7e-4
     """RMSprop learning rate at the start (Baselines ``lr``)."""
     lr_decay: bool = True
@@ -83,19 +79,9 @@ class ACERConfig(AlgoConfig):
     """Entropy bonus (Baselines ``ent_coef``)."""
     max_grad_norm: float = 10.0
     """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
-    bootstrap_truncated: bool = True
-    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden layers of actor and Q network."""
-    activation: str = "tanh"
-    """Hidden activation."""
-    device: str = "cpu"
-    """``cpu``, ``cuda`` or ``auto``."""
 
-    @property
-    def batch_size(self) -> int:
-        """Derived: n_steps per env times num_envs."""
-        return self.n_steps * self.num_envs
+    def steps_per_env(self, num_envs: int) -> int:
+        return self.n_steps
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -107,10 +93,10 @@ class ACERConfig(AlgoConfig):
             raise ValueError("ACERConfig.replay_ratio and replay_start must be >= 0")
         if not 0 <= self.polyak < 1:
             raise ValueError(f"ACERConfig.polyak must be in [0, 1), got {self.polyak!r}")
-        if self.buffer_size < self.batch_size:
+        if self.buffer_size < self.n_steps * self.num_envs:
             raise ValueError(
                 f"ACERConfig.buffer_size {self.buffer_size} holds less than one segment of "
-                f"n_steps x num_envs = {self.batch_size} transitions"
+                f"n_steps x num_envs = {self.n_steps * self.num_envs} transitions"
             )
 
 
@@ -185,7 +171,6 @@ class ACER(OnPolicyAlgorithm):
     config_cls: ClassVar[type] = ACERConfig
     method: ClassVar[str] = "acer"
     config: ACERConfig
-    steps_per_env_fixed: ClassVar[bool] = True
 
     def _num_heads(self) -> int:
         # Q(s, a) for every action (the base class checked that the space is discrete)

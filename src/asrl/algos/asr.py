@@ -32,15 +32,11 @@ from asrl.advantage_scaling import (
     snr_weights,
 )
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
-from asrl.algos.trpo import SKIPPED, TRPOConfig, search_step
+from asrl.algos.trpo_config import TRPOConfig
+from asrl.fast.linearization import mlp_surrogate_gradients
 from asrl.nets import Actor, categorical_entropy
 from asrl.rollout import Rollout
-from asrl.trust_region import (
-    conjugate_gradient,
-    flat_grad,
-    mlp_surrogate_gradients,
-    policy_fvp,
-)
+from asrl.trust_region import SKIPPED, conjugate_gradient, flat_grad, policy_fvp, search_step
 
 STRATEGIES = ("selection", "shrinking", "maxgrad")
 
@@ -83,14 +79,15 @@ def solve_weights(strategy: str, m: np.ndarray, a: np.ndarray, b: np.ndarray) ->
 
 
 def per_reward_gradients(
-    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
+    closed_form: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # fmt: skip
     """G (K, P): the gradients of the K surrogates at theta_old, in one batched backward pass.
 
-    Closed form for MLP policies (``mlp_surrogate_gradients``), else autograd with
-    ``is_grads_batched``. Also returns log pi_old(.|s) (B, A) and the entropy per state.
+    Closed form for MLP policies (``mlp_surrogate_gradients``) if ``closed_form``, else autograd
+    with ``is_grads_batched``. Also returns log pi_old(.|s) (B, A) and the entropy per state.
     """
-    fast = mlp_surrogate_gradients(actor, obs, actions, adv)
+    fast = mlp_surrogate_gradients(actor, obs, actions, adv) if closed_form else None
     if fast is not None:
         with torch.no_grad():
             logp_old = actor.log_probs(obs)
@@ -117,7 +114,7 @@ def asr_step(
 ) -> tuple[dict[str, float], np.ndarray | None]:
     """One ASR policy step in place. Returns the statistics and the weights (None if degenerate)."""
     params = [p for p in actor.parameters() if p.requires_grad]
-    g, logp_all_old, entropy = per_reward_gradients(actor, obs, actions, adv)
+    g, logp_all_old, entropy = per_reward_gradients(actor, obs, actions, adv, cfg.fast)
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
         ent = categorical_entropy(actor.log_probs(obs)).mean()
         g = g + cfg.ent_coef * flat_grad(ent, params)[None]
@@ -128,7 +125,7 @@ def asr_step(
     stats.update({f"grad_norm/{i}": float(n) for i, n in enumerate(grad_norms)})
     if not torch.isfinite(g).all() or float(grad_norms.max()) == 0.0:
         return {**stats, **SKIPPED}, None
-    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
+    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping, cfg.fast)
     z = conjugate_gradient(fvp, g, cfg.cg_iters)
     fz = fvp(z)
     m, a, b = (x.detach().cpu().double().numpy() for x in (z @ g.T, z @ z.T, z @ fz.T))
@@ -146,11 +143,13 @@ def asr_step(
     return {**stats, **step}, w
 
 
-def _half_gradients(actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
-                    mask: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def _half_gradients(
+    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, mask: torch.Tensor,
+    closed_form: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The K surrogate gradients on the two halves of the batch that ``mask`` splits."""
-    g1 = per_reward_gradients(actor, obs[mask], actions[mask], adv[mask])[0]
-    g2 = per_reward_gradients(actor, obs[~mask], actions[~mask], adv[~mask])[0]
+    g1 = per_reward_gradients(actor, obs[mask], actions[mask], adv[mask], closed_form)[0]
+    g2 = per_reward_gradients(actor, obs[~mask], actions[~mask], adv[~mask], closed_form)[0]
     return g1.detach().cpu().double().numpy(), g2.detach().cpu().double().numpy()
 
 
@@ -183,12 +182,14 @@ class ASR(OnPolicyAlgorithm):
                       roll: Rollout) -> np.ndarray:  # fmt: skip
         t, n = roll.actions.shape
         mask = torch.as_tensor(batch_halves(t, n), device=self.device)
-        g1, g2 = _half_gradients(self.actor, obs, actions, self._tensor(adv), mask)
+        g1, g2 = _half_gradients(
+            self.actor, obs, actions, self._tensor(adv), mask, self.config.fast
+        )
         return snr_weights(g1, g2)
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
-        adv, ret, values = self._advantages(roll, roll.rewards)
+        adv, ret, values = self._advantages(roll, roll.rewards, cfg.lam)
         names = self.env.reward_names
         stats: dict[str, Any] = {f"adv_std/{n}": float(s) for n, s in zip(names, adv.std(0),
                                                                          strict=True)}  # fmt: skip

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from asrl.envs.core import MultiRewardVecEnv
-from asrl.fast_mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin, tanh_mlp_layers
+from asrl.fast import Kernels, kernels, numpy_layers
+from asrl.fast.mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyMLP, NumpyTwin
 from asrl.logger import Logger
 from asrl.nets import Actor, Critic, NetSpec, gumbel_noise, gumbel_sample, trunk_for
 from asrl.normalize import ObsNormalizer, ReturnScaler
@@ -50,8 +51,6 @@ class OnPolicyAlgorithm:
 
     config_cls: ClassVar[Any]
     method: ClassVar[str] = "base"
-    steps_per_env_fixed: ClassVar[bool] = False
-    """True when the config fixes the steps per env (A2C's n_steps) rather than the batch."""
     config: Any
     actor: Actor
     critic: Critic
@@ -80,10 +79,7 @@ class OnPolicyAlgorithm:
                 f"the env shapes its rewards with gamma={env.gamma} but the learner uses "
                 f"gamma={self.config.gamma}; make the env with gamma={self.config.gamma}"
             )
-        if not self.steps_per_env_fixed and self.config.batch_size % env.num_envs:
-            raise ValueError(
-                f"batch_size {self.config.batch_size} is not a multiple of num_envs {env.num_envs}"
-            )
+        self.config.steps_per_env(env.num_envs)  # a batch that does not split: an error now
         if not hasattr(env.single_action_space, "n"):
             raise ValueError(f"{type(self).__name__} needs a discrete action space")
         self.seed = int(seed)
@@ -142,11 +138,8 @@ class OnPolicyAlgorithm:
 
     @property
     def n_steps(self) -> int:
-        """Steps per env per update: the config's ``n_steps`` where it fixes them (A2C, ACER),
-        else derived as batch_size / num_envs."""
-        if self.steps_per_env_fixed:
-            return int(self.config.n_steps)
-        return self.config.batch_size // self.env.num_envs
+        """Steps per env per update (``config.steps_per_env``)."""
+        return int(self.config.steps_per_env(self.env.num_envs))
 
     def _progress_left(self, roll: Rollout) -> float:
         """1 - (steps before ``roll``) / the learn call's target, at least 0: Baselines'
@@ -225,7 +218,8 @@ class OnPolicyAlgorithm:
         once (the same uniforms, in the same order, as one draw per step), and the sampler
         must be called exactly that many times with a batch of every env.
         """
-        snap = self.actor.numpy_snapshot() if self.device.type == "cpu" else None
+        layers = self._numpy_layers(self.actor)
+        snap = NumpyMLP.of(layers) if layers is not None else None
         rng = self.action_rng
         num_actions = self.net_spec.num_actions
 
@@ -307,21 +301,28 @@ class OnPolicyAlgorithm:
         return values, next_state_values(values, last, final, done)
 
     def _advantages(
-        self, roll: Rollout, rewards: np.ndarray
+        self, roll: Rollout, rewards: np.ndarray, lam: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """GAE of ``rewards`` (T, N, H) with the critic; returns (adv, returns, values), (B, H)."""
+        """GAE(lambda) of ``rewards`` (T, N, H) with the critic (lambda 1: the n-step return);
+        returns (adv, returns, values), (B, H) each."""
         values, next_values = self._values(roll)
         trunc = roll.truncated
         term = roll.terminated if self.config.bootstrap_truncated else roll.terminated | trunc
-        adv, ret = gae(
-            rewards, values, next_values, term, trunc, self.config.gamma, self.config.lam
-        )
+        adv, ret = gae(rewards, values, next_values, term, trunc, self.config.gamma, lam)
         h = rewards.shape[-1]
         return adv.reshape(-1, h), ret.reshape(-1, h), values.reshape(-1, h)
 
+    def _kernels(self, net: torch.nn.Module) -> Kernels | None:
+        """What ``asrl.fast`` does for ``net`` in this run (None: torch autograd only)."""
+        return kernels(net, self.device, self.config.fast)
+
+    def _numpy_layers(self, net: torch.nn.Module) -> list[torch.nn.Linear] | None:
+        """``net``'s Linear layers when the numpy kernels apply to it in this run, else None."""
+        return numpy_layers(net, self.device, self.config.fast)
+
     def _make_vf_optim(self) -> Any:
-        """The critic's optimiser: numpy Adam for a tanh MLP on the CPU (fast_mlp), else torch."""
-        layers = tanh_mlp_layers(self.critic.net) if self.device.type == "cpu" else None
+        """The critic's optimiser: numpy Adam (``asrl.fast``) where it applies, else torch."""
+        layers = self._numpy_layers(self.critic)
         if layers is not None:
             return NumpyCriticTrainer(layers, self.config.vf_stepsize, self.config.vf_eps)
         return torch.optim.Adam(self.critic.parameters(), lr=self.config.vf_stepsize,
@@ -362,13 +363,12 @@ class OnPolicyAlgorithm:
         self, numpy_optim: Callable[[list[np.ndarray]], Any],
         torch_optim: Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer],
     ) -> Any:  # fmt: skip
-        """One optimiser over actor and critic: numpy (``fast_mlp``) for tanh MLPs on the CPU,
+        """One optimiser over actor and critic: numpy (``asrl.fast``) where it applies to both,
         else torch."""
-        if self.device.type == "cpu":
-            layers = [tanh_mlp_layers(net.net) for net in (self.actor, self.critic)]
-            if all(lay is not None for lay in layers):
-                twins = [NumpyTwin(lay) for lay in layers if lay is not None]
-                return NumpyJointOptimizer(twins, numpy_optim)
+        layers = [self._numpy_layers(net) for net in (self.actor, self.critic)]
+        if all(lay is not None for lay in layers):
+            twins = [NumpyTwin(lay) for lay in layers if lay is not None]
+            return NumpyJointOptimizer(twins, numpy_optim)
         return torch_optim(self._joint_params())
 
     def _optim_format(self) -> str:

@@ -1,4 +1,5 @@
-"""The base of every method's config: the normalisation fields and the named presets."""
+"""The base of every method's config: the fields every method shares, the named presets, and
+how many env steps a rollout has."""
 
 from __future__ import annotations
 
@@ -15,19 +16,48 @@ C = TypeVar("C", bound="AlgoConfig")
 
 @dataclass(frozen=True)
 class AlgoConfig(NormalizationConfig):
-    """Fields shared by all methods (``NormalizationConfig``) and ``preset``.
+    """Fields shared by all methods (these and ``NormalizationConfig``'s) and ``preset``.
 
     A subclass lists its env-independent presets in ``presets`` (field values; ``paper`` is the
-    defaults) and names its table in ``asrl.algos.zoo`` in ``zoo`` (None: no zoo preset).
+    defaults), names its table in ``asrl.algos.zoo`` in ``zoo`` (None: no zoo preset), and says
+    in ``steps_per_env`` how long one rollout is.
     """
 
     presets: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}}
     zoo: ClassVar[str | None] = None
 
+    num_envs: int = 16
+    """Envs stepped together when the env is given by name (Baselines: one per MPI worker)."""
+    gamma: float = 0.99
+    """Discount (Baselines ``gamma``)."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layers of actor and critic (Baselines ``mlp``: 2 x 64)."""
+    activation: str = "tanh"
+    """Hidden activation (Baselines: tanh)."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``auto``."""
+    fast: bool = True
+    """Use ``asrl.fast`` (numpy kernels and closed-form products) where the networks allow it;
+    False: torch autograd throughout (the reference path; the same results up to rounding)."""
+
+    def steps_per_env(self, num_envs: int) -> int:
+        """Env steps per env in one rollout (one update's data) with ``num_envs`` envs."""
+        raise NotImplementedError
+
     def __post_init__(self) -> None:
         """Checks every config shares: finite numbers, a network that can be built."""
         super().__post_init__()
         name = type(self).__name__
+        if (
+            isinstance(self.num_envs, bool)
+            or not isinstance(self.num_envs, int)
+            or self.num_envs <= 0
+        ):
+            raise ValueError(f"{name}.num_envs must be a positive integer, got {self.num_envs!r}")
+        if not 0 <= self.gamma <= 1:
+            raise ValueError(f"{name}.gamma must be in [0, 1], got {self.gamma!r}")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):

@@ -25,9 +25,10 @@ import torch
 from torch import nn
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
-from asrl.algos.trpo import TRPOConfig, trust_region_step
+from asrl.algos.trpo_config import TRPOConfig
 from asrl.nets import Actor, gumbel_sample
 from asrl.rollout import Rollout
+from asrl.trust_region import trust_region_step
 
 VOTES = ("linear", "majority", "rank")
 
@@ -129,7 +130,7 @@ class Ensemble(OnPolicyAlgorithm):
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
-        adv, ret, values = self._advantages(roll, roll.rewards)
+        adv, ret, values = self._advantages(roll, roll.rewards, cfg.lam)
         if cfg.normalize_advantages:
             adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))

@@ -22,9 +22,9 @@ import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
-from asrl.fast_mlp import NumpyAdam, NumpyJointOptimizer
+from asrl.fast.mlp import NumpyAdam, NumpyJointOptimizer
+from asrl.fast.pg_grads import log_softmax, ppo_policy_grad, ppo_value_grad
 from asrl.nets import categorical_entropy
-from asrl.pg_grads import log_softmax, ppo_policy_grad, ppo_value_grad
 from asrl.rollout import Rollout
 
 
@@ -36,10 +36,6 @@ class PPOConfig(AlgoConfig):
 
     batch_size: int = 2048
     """Env steps per update over all envs (Baselines ``nsteps`` with one env)."""
-    num_envs: int = 16
-    """Envs stepped together when the env is given by name."""
-    gamma: float = 0.99
-    """Discount (Baselines ``gamma``)."""
     lam: float = 0.95
     """GAE lambda (Baselines ``lam``)."""
     lr: float = 3e-4
@@ -65,14 +61,13 @@ class PPOConfig(AlgoConfig):
     """Global gradient-norm clip (Baselines ``max_grad_norm``)."""
     clip_value: bool = True
     """Clip the value update around the old values (Baselines ppo2: always)."""
-    bootstrap_truncated: bool = True
-    """Bootstrap from V(final obs) at a time limit (Baselines treats it as a termination)."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden layers of actor and critic."""
-    activation: str = "tanh"
-    """Hidden activation."""
-    device: str = "cpu"
-    """``cpu``, ``cuda`` or ``auto``."""
+
+    def steps_per_env(self, num_envs: int) -> int:
+        if self.batch_size % num_envs:
+            raise ValueError(
+                f"batch_size {self.batch_size} is not a multiple of num_envs {num_envs}"
+            )
+        return self.batch_size // num_envs
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -135,7 +130,9 @@ class PPO(OnPolicyAlgorithm):
         self.vf_optim = None
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
-        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64))
+        adv, ret, values = self._advantages(
+            roll, roll.rewards[..., :1].astype(np.float64), self.config.lam
+        )
         lr = self._decayed_lr(roll)
         clip = self.config.clip * (self._progress_left(roll) if self.config.clip_decay else 1.0)
         if isinstance(self.optim, NumpyJointOptimizer):

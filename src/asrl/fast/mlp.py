@@ -1,4 +1,4 @@
-"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd.
+"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd (``asrl.fast``).
 
 The critic's minibatch steps dominate a TRPO update on classic control (48 Adam steps per 1024
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
@@ -29,6 +29,24 @@ def mlp_forward(
         h = np.tanh(h @ w + b)
         hs.append(h)
     return h @ weights[-1] + biases[-1], hs
+
+
+class NumpyMLP:
+    """A frozen numpy copy of a tanh MLP's weights, for the rollout's action sampling: ~3x
+    cheaper than torch for a batch of 16 rows."""
+
+    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray]) -> None:
+        self.weights = weights
+        self.biases = biases
+
+    @classmethod
+    def of(cls, layers: list[nn.Linear]) -> NumpyMLP:
+        """A snapshot of the current weights of ``layers``."""
+        return cls([m.weight.detach().cpu().numpy().T.copy() for m in layers],
+                   [m.bias.detach().cpu().numpy().copy() for m in layers])  # fmt: skip
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return mlp_forward(self.weights, self.biases, x)[0]
 
 
 def mlp_backward(
@@ -118,17 +136,6 @@ class NumpyAdam:
                 for a in dst:
                     a[...] = flat[off : off + a.size].reshape(a.shape)
                     off += a.size
-
-
-def tanh_mlp_layers(net: nn.Module) -> list[nn.Linear] | None:
-    """The Linear layers of a Sequential of Linear/Tanh, or None for any other architecture."""
-    if not isinstance(net, nn.Sequential):
-        return None
-    linears = [m for m in net if isinstance(m, nn.Linear)]
-    others = [m for m in net if not isinstance(m, nn.Linear | nn.Tanh)]
-    if others or not linears:
-        return None
-    return linears
 
 
 class NumpyTwin:

@@ -1,0 +1,86 @@
+"""TRPO's hyperparameters (``TRPOConfig``), shared by TRPO, LSRH, ASR and the ensembles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from asrl.algos.config import AlgoConfig
+
+TRPO_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    # A larger trust region and GAE lambda < 1: measured on CartPole in benchmarks/ (README).
+    "tuned": {"max_kl": 0.01, "lam": 0.95, "vf_stepsize": 1e-3, "vf_iters": 5},
+    # The paper's settings with GAE lambda 0.98: shaping changes learning only through the
+    # critic and GAE's bias, and the MountainCar sweep in benchmarks/learning.py (README) found
+    # lambda 0.98 best for ASR (maxgrad, selection) among {0.95, 0.98, 1.0}.
+    "shaping": {"lam": 0.98},
+}
+
+
+@dataclass(frozen=True)
+class TRPOConfig(AlgoConfig):
+    """TRPO hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``.
+
+    Presets: ``paper`` (Baselines' defaults), ``tuned`` (faster on classic control), ``shaping``
+    (paper with lambda 0.98, for multi-reward comparisons) and ``zoo`` (rl-baselines3-zoo's tuned
+    sb3-contrib entry for the env; ``asrl.algos.zoo``).
+    """
+
+    presets: ClassVar[dict[str, dict[str, Any]]] = TRPO_PRESETS
+    zoo: ClassVar[str | None] = "trpo"
+
+    batch_size: int = 1024
+    """Env steps per update, over all envs (Baselines ``timesteps_per_batch``)."""
+    lam: float = 1.0
+    """GAE lambda (Baselines ``lam``)."""
+    max_kl: float = 0.001
+    """Trust-region radius delta (Baselines ``max_kl``)."""
+    cg_iters: int = 10
+    """Conjugate-gradient iterations (Baselines ``cg_iters``)."""
+    cg_damping: float = 0.01
+    """Damping added to the Fisher (Baselines ``cg_damping``)."""
+    fvp_subsample: int = 5
+    """Fisher-vector products on every n-th sample (Baselines ``fvpargs = arr[::5]``)."""
+    line_search_backtracks: int = 10
+    """Halvings of the step before giving up (Baselines: 10)."""
+    line_search_kl_factor: float = 1.5
+    """Accept a step whose KL is at most this times max_kl (Baselines: 1.5)."""
+    line_search_shrink: float = 0.5
+    """Factor of each backtrack (Baselines: halving; sb3-contrib: 0.8)."""
+    ent_coef: float = 0.0
+    """Entropy bonus in the surrogate (Baselines ``entcoeff``)."""
+    vf_stepsize: float = 3e-4
+    """Critic Adam learning rate (Baselines ``vf_stepsize``)."""
+    vf_eps: float = 1e-8
+    """Critic Adam epsilon (Baselines' MpiAdam: 1e-8; SB3's policies: 1e-5)."""
+    vf_iters: int = 3
+    """Critic epochs per update (Baselines ``vf_iters``)."""
+    vf_batch: int = 64
+    """Critic minibatch (Baselines: 64)."""
+    normalize_advantages: bool = True
+    """Standardise advantages over the batch (Baselines: yes)."""
+    reward_weights: tuple[float, ...] | None = None
+    """Fixed scalarisation of the K reward columns; None = the original reward only."""
+
+    def steps_per_env(self, num_envs: int) -> int:
+        if self.batch_size % num_envs:
+            raise ValueError(
+                f"batch_size {self.batch_size} is not a multiple of num_envs {num_envs}"
+            )
+        return self.batch_size // num_envs
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        positive = ("batch_size", "num_envs", "max_kl", "cg_iters", "vf_stepsize", "vf_batch",
+                    "fvp_subsample", "line_search_backtracks")  # fmt: skip
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"TRPOConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.gamma <= 1 or not 0 <= self.lam <= 1:
+            raise ValueError(f"gamma and lam must be in [0, 1], got {self.gamma}, {self.lam}")
+        if self.vf_iters < 0 or self.cg_damping < 0:
+            raise ValueError("vf_iters and cg_damping must be >= 0")
+        if not 0 < self.line_search_shrink < 1 or not self.vf_eps > 0:
+            raise ValueError(f"line_search_shrink must be in (0, 1) and vf_eps > 0, got "
+                             f"{self.line_search_shrink}, {self.vf_eps}")  # fmt: skip

@@ -1,0 +1,119 @@
+"""Closed-form Jacobian products of a tanh or ReLU MLP policy, in torch (``asrl.fast``).
+
+The Fisher-vector products of TRPO's conjugate gradient and ASR's K surrogate gradients, written
+out layer by layer instead of autograd's double backward: one call costs about what one
+autograd product does, whatever the number K of vectors. ``asrl.trust_region.policy_fvp`` and
+``asrl.algos.asr`` use them when the config's ``fast`` is on; ``tests/test_trust_region.py``
+checks them against autograd and an explicit Fisher matrix.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from asrl.fast import plain_mlp
+
+
+class MLPLinearization:
+    """A tanh/ReLU MLP policy linearised at its current weights on a batch of observations.
+
+    ``jvp(V)`` gives J v_k (the logits' directional derivatives) for the K rows of V and
+    ``vjp(U)`` gives J' u_k, both written out layer by layer as (K, B, .) matmuls, so that K
+    vectors cost about what one does. ``of(policy, obs)`` returns None for any other network.
+    """
+
+    def __init__(self, layers: list[nn.Linear], tanh: bool, obs: torch.Tensor) -> None:
+        self.layers = layers
+        with torch.no_grad():
+            self.hs = [obs.reshape(obs.shape[0], -1)]
+            self.derivs = []
+            for lin in layers[:-1]:
+                z = torch.addmm(lin.bias, self.hs[-1], lin.weight.t())
+                h = torch.tanh(z) if tanh else torch.relu(z)
+                self.derivs.append(1.0 - h * h if tanh else (z > 0).to(z.dtype))
+                self.hs.append(h)
+            logits = torch.addmm(layers[-1].bias, self.hs[-1], layers[-1].weight.t())
+            self.probs = torch.softmax(logits, -1)
+        self.sizes = [t for lin in layers for t in (lin.weight.numel(), lin.bias.numel())]
+
+    @classmethod
+    def of(cls, policy: nn.Module, obs: torch.Tensor) -> MLPLinearization | None:
+        found = plain_mlp(getattr(policy, "net", policy))
+        if found is None:
+            return None
+        layers, activation = found
+        params = list(policy.parameters())
+        if (
+            params != [p for lin in layers for p in (lin.weight, lin.bias)]
+            or not all(p.requires_grad for p in params)  # frozen: the generic path handles it
+        ):
+            return None
+        return cls(list(layers), activation == "tanh", obs)
+
+    @torch.no_grad()
+    def jvp(self, v: torch.Tensor) -> torch.Tensor:
+        """J v for each row of ``v`` (K, P): (K, B, A)."""
+        k = v.shape[0]
+        parts = torch.split(v, self.sizes, dim=1)
+        dws = [parts[2 * i].reshape(k, *lin.weight.shape) for i, lin in enumerate(self.layers)]
+        dbs = [parts[2 * i + 1][:, None, :] for i in range(len(self.layers))]
+        dz = torch.matmul(self.hs[0], dws[0].transpose(1, 2)) + dbs[0]
+        for i in range(1, len(self.layers)):
+            dh = self.derivs[i - 1] * dz
+            dz = torch.matmul(dh, self.layers[i].weight.t()) + torch.matmul(
+                self.hs[i], dws[i].transpose(1, 2)
+            ) + dbs[i]  # fmt: skip
+        return dz
+
+    @torch.no_grad()
+    def vjp(self, u: torch.Tensor) -> torch.Tensor:
+        """J' u for each row of ``u`` (K, B, A), summed over the batch: (K, P)."""
+        k = u.shape[0]
+        grads: list[torch.Tensor] = []
+        for i in range(len(self.layers) - 1, -1, -1):
+            grads.append(u.sum(1))
+            grads.append(torch.matmul(u.transpose(1, 2), self.hs[i]).reshape(k, -1))
+            if i > 0:
+                u = torch.matmul(u, self.layers[i].weight) * self.derivs[i - 1]
+        return torch.cat(grads[::-1], dim=1)
+
+
+def mlp_categorical_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """The same products as ``categorical_fvp`` in closed form, for a tanh/ReLU MLP policy.
+
+    F V = (1/B) J' (diag p - p p') J V. One call costs about as much as a single autograd FVP
+    whatever K is, which keeps an ASR update close to a TRPO update
+    (benchmarks/asr_overhead.py). Returns None for any other architecture.
+    """
+    lin = MLPLinearization.of(policy, obs)
+    if lin is None:
+        return None
+    n = obs.shape[0]
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        u = lin.probs * lin.jvp(v)
+        u = (u - lin.probs * u.sum(-1, keepdim=True)) / n  # (diag p - p p') J v, batch mean
+        return lin.vjp(u) + damping * v
+
+    return fvp
+
+
+def mlp_surrogate_gradients(
+    policy: nn.Module, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+) -> torch.Tensor | None:
+    """G (K, P): the gradients of mean(pi/pi_old * A_k) at theta_old for a tanh/ReLU MLP.
+
+    d/d logits of mean_b A_bk log pi(a_b|s_b) is A_bk (onehot(a_b) - p_b) / B, back-propagated
+    for all K columns at once. None for any other architecture.
+    """
+    lin = MLPLinearization.of(policy, obs)
+    if lin is None:
+        return None
+    onehot = torch.zeros_like(lin.probs).scatter_(1, actions[:, None], 1.0)
+    u = (onehot - lin.probs)[None] * (adv.T[:, :, None] / obs.shape[0])  # (K, B, A)
+    return lin.vjp(u)

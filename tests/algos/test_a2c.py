@@ -68,12 +68,13 @@ def test_a2c_resumes_exactly(tmp_path) -> None:
 
 
 def test_numpy_update_equals_torch_update() -> None:
-    # the fast path (numpy: fast_mlp + pg_grads) against the autograd path, 20 updates
+    # the fast path (asrl.fast) against the autograd path, 20 updates
     cfg = A2CConfig(num_envs=4)
     fast = A2C("CartPole", cfg, seed=5)
     ref = A2C("CartPole", cfg, seed=5)
     assert type(fast.optim).__name__ == "NumpyJointOptimizer"
     ref.optim = torch.optim.RMSprop(ref._joint_params(), lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+    ref.numpy_update = False
     fast.learn(400)
     ref.learn(400)
     start = A2C("CartPole", cfg, seed=5)._joint_params()

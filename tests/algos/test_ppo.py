@@ -79,12 +79,13 @@ def test_ppo_config_errors() -> None:
 
 
 def test_numpy_update_equals_torch_update() -> None:
-    # the fast path (numpy: fast_mlp + pg_grads) against the autograd path on the same rollout
+    # the fast path (asrl.fast) against the autograd path on the same rollout
     cfg = PPOConfig(batch_size=512, num_envs=8)
     fast = PPO("CartPole", cfg, seed=4)
     ref = PPO("CartPole", cfg, seed=4)
     assert type(fast.optim).__name__ == "NumpyJointOptimizer"
     ref.optim = torch.optim.Adam(ref._joint_params(), lr=cfg.lr, eps=cfg.adam_eps)
+    ref.numpy_update = False
     fast.learn(512)
     ref.learn(512)
     assert fast.logger.episode_rows == ref.logger.episode_rows

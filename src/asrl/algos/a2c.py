@@ -6,8 +6,9 @@ which is the same sum, plus bootstrapping from V(final obs) at time limits); one
 (lr 7e-4 decaying linearly to 0 over the ``learn`` call, alpha 0.99, eps 1e-5) on
 mean(-log pi(a|s) A) + 0.5 mean((V - R)^2) - 0.01 entropy, gradient norm clipped to 0.5.
 
-For tanh MLPs on the CPU the step runs in numpy (``fast_mlp``, ``pg_grads``): the same loss,
-clipping and RMSprop as the torch path, without autograd's per-call cost.
+The torch step below is the reference. For tanh MLPs on the CPU the same step runs in numpy
+(``asrl.fast.a2c``): the same loss, clipping and RMSprop, without autograd's per-call cost
+(``config.fast=False`` turns it off).
 
 Deviations: separate actor and critic networks; torch's RMSProp puts eps outside the square root
 and starts its square average at 0 (TensorFlow's inside and at 1; SB3 offers a TF-like variant).
@@ -23,8 +24,8 @@ import torch
 
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
+from asrl.fast.a2c import a2c_step
 from asrl.fast.mlp import NumpyJointOptimizer, NumpyRMSprop
-from asrl.fast.pg_grads import a2c_policy_grad
 from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
 
@@ -85,50 +86,36 @@ class A2C(OnPolicyAlgorithm):
             lambda ps: NumpyRMSprop(ps, cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
             lambda ps: torch.optim.RMSprop(ps, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
         )
+        self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
+        """The step runs in numpy (``asrl.fast.a2c``); decided once, when the nets are built."""
         self.vf_optim = None
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
+        cfg = self.config
+        # -- advantages: n-step returns (GAE with lambda 1) of the original reward --------------
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), lam=1.0)
+        adv, ret, values = adv[:, 0], ret[:, 0], values[:, 0]
         lr = self._decayed_lr(roll)
-        if isinstance(self.optim, NumpyJointOptimizer):
-            st = self._step_numpy(roll, adv[:, 0], ret[:, 0], lr)
+        if self.numpy_update:  # asrl.fast: the same step in numpy (tanh MLPs on the CPU)
+            n = roll.num_steps
+            st = a2c_step(self.optim, roll.obs.reshape(n, -1).astype(np.float32, copy=False),
+                          roll.actions.reshape(-1), adv, ret, lr, ent_coef=cfg.ent_coef,
+                          vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm)  # fmt: skip
         else:
-            st = self._step_torch(roll, adv[:, 0], ret[:, 0], lr)
+            st = self._step(roll, adv, ret, lr)
         st["train/lr"] = lr
-        st["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
+        st["train/explained_variance"] = explained_variance(values, ret)
         st["weight/original"] = 1.0
         return st
 
-    def _step_numpy(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float
-    ) -> dict[str, Any]:
-        cfg = self.config
-        opt = self.optim
-        actor, critic = opt.twins
-        n = roll.num_steps
-        x = roll.obs.reshape(n, -1).astype(np.float32, copy=False)
-        logits, ha = actor.forward(x)
-        st, dlogits = a2c_policy_grad(logits, roll.actions.reshape(-1), adv.astype(np.float32),
-                                      cfg.ent_coef)  # fmt: skip
-        v, hc = critic.forward(x)
-        err = v[:, 0] - ret.astype(np.float32)
-        dv = (cfg.vf_coef * 2.0 / n) * err
-        opt.optim.lr = lr
-        grads = [actor.backward(ha, x, dlogits), critic.backward(hc, x, dv[:, None])]
-        grad_norm = opt.step(grads, cfg.max_grad_norm)
-        opt.push()
-        return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
-                "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip
-
-    def _step_torch(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float
-    ) -> dict[str, Any]:
+    def _step(self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float) -> dict[str, Any]:
         cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
         actions = self._tensor(roll.actions.reshape(-1), torch.int64)
         for group in self.optim.param_groups:
             group["lr"] = lr
+        # -- policy loss -mean(log pi(a|s) A), value loss mean((V - R)^2), entropy bonus --------
         logp_all = self.actor.log_probs(obs)
         logp = logp_all.gather(1, actions[:, None])[:, 0]
         pg = -(logp * self._tensor(adv)).mean()
@@ -136,6 +123,7 @@ class A2C(OnPolicyAlgorithm):
         vf = ((v - self._tensor(ret)) ** 2).mean()
         ent = categorical_entropy(logp_all).mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
+        # -- one RMSprop step, the global gradient norm clipped -----------------------------------
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)

@@ -5,8 +5,9 @@ Per update: GAE(gamma 0.99, lambda 0.95) advantages of column 0; ``epochs`` pass
 the entropy bonus, one Adam step (eps 1e-5) after clipping the global gradient norm to 0.5.
 Advantages are standardised per minibatch, as ``ppo2`` does.
 
-For tanh MLPs on the CPU the minibatch steps run in numpy (``fast_mlp``, ``pg_grads``): the
-same losses, gradients, clipping and Adam as the torch path, without autograd's per-call cost.
+The torch update below is the reference. For tanh MLPs on the CPU the same minibatch steps run
+in numpy (``asrl.fast.ppo``): the same losses, gradients, clipping and Adam, without autograd's
+per-call cost (``config.fast=False`` turns it off).
 
 Deviation: separate actor and critic networks (2 x 64 tanh each, as SB3's PPO); Baselines'
 ``ppo2`` shares the MLP trunk between them for classic control.
@@ -23,7 +24,7 @@ import torch
 from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
 from asrl.fast.mlp import NumpyAdam, NumpyJointOptimizer
-from asrl.fast.pg_grads import log_softmax, ppo_policy_grad, ppo_value_grad
+from asrl.fast.ppo import ppo_epochs
 from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
 
@@ -127,66 +128,43 @@ class PPO(OnPolicyAlgorithm):
             lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
             lambda ps: torch.optim.Adam(ps, lr=cfg.lr, eps=cfg.adam_eps),
         )
+        self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
+        """The update runs in numpy (``asrl.fast.ppo``); decided once, when the nets are built."""
         self.vf_optim = None
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
-        adv, ret, values = self._advantages(
-            roll, roll.rewards[..., :1].astype(np.float64), self.config.lam
-        )
+        cfg = self.config
+        # -- advantages: GAE(lambda) of the original reward with the critic ---------------------
+        adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), cfg.lam)
+        adv, ret, values = adv[:, 0], ret[:, 0], values[:, 0]
+        # -- this update's learning rate and clip range (linear decay if asked) -----------------
         lr = self._decayed_lr(roll)
-        clip = self.config.clip * (self._progress_left(roll) if self.config.clip_decay else 1.0)
-        if isinstance(self.optim, NumpyJointOptimizer):
+        clip = cfg.clip * (self._progress_left(roll) if cfg.clip_decay else 1.0)
+        if self.numpy_update:  # asrl.fast: the same update in numpy (tanh MLPs on the CPU)
             self.optim.optim.lr = lr
-            means = self._epochs_numpy(roll, adv[:, 0], ret[:, 0], values[:, 0], clip)
+            means = ppo_epochs(
+                self.optim, roll.obs.reshape(roll.num_steps, -1).astype(np.float32, copy=False),
+                roll.actions.reshape(-1), adv, ret, values, clip,
+                clip if cfg.clip_value else None, epochs=cfg.epochs,
+                minibatches=cfg.minibatches, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+                max_grad_norm=cfg.max_grad_norm, permutation=self.shuffle_rng.permutation,
+            )  # fmt: skip
         else:
             for group in self.optim.param_groups:
                 group["lr"] = lr
-            means = self._epochs_torch(roll, adv[:, 0], ret[:, 0], values[:, 0], clip)
+            means = self._epochs(roll, adv, ret, values, clip)
         return {
             "train/lr": lr, "train/clip_range": clip,
             "train/policy_loss": means[0], "train/value_loss": means[1],
             "train/entropy": means[2], "train/kl": means[3], "train/clip_fraction": means[4],
-            "train/explained_variance": explained_variance(values[:, 0], ret[:, 0]),
+            "train/explained_variance": explained_variance(values, ret),
             "weight/original": 1.0,
         }  # fmt: skip
 
-    def _epochs_numpy(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, old_v: np.ndarray, clip: float
-    ) -> np.ndarray:
-        cfg = self.config
-        opt = self.optim
-        actor, critic = opt.twins
-        n = roll.num_steps
-        obs = roll.obs.reshape(n, -1).astype(np.float32, copy=False)
-        actions = roll.actions.reshape(-1)
-        adv, ret, old_v = (x.astype(np.float32) for x in (adv, ret, old_v))
-        logp_old = log_softmax(actor.forward(obs)[0])[np.arange(n), actions]
-        mb = n // cfg.minibatches
-        vclip = clip if cfg.clip_value else None
-        sums = np.zeros(5)
-        for _ in range(cfg.epochs):
-            perm = self.shuffle_rng.permutation(n)
-            for start in range(0, n, mb):
-                idx = perm[start : start + mb]
-                x = obs[idx]
-                a = adv[idx]
-                a = a - a.mean()
-                a /= np.sqrt(np.dot(a, a) / (a.size - 1)) + 1e-8  # torch's std: unbiased
-                logits, ha = actor.forward(x)
-                st, dlogits = ppo_policy_grad(logits, actions[idx], logp_old[idx], a, clip,
-                                              cfg.ent_coef)  # fmt: skip
-                v, hc = critic.forward(x)
-                vf, dv = ppo_value_grad(v[:, 0], old_v[idx], ret[idx], vclip)
-                grads = [actor.backward(ha, x, dlogits),
-                         critic.backward(hc, x, (cfg.vf_coef * dv)[:, None])]  # fmt: skip
-                opt.step(grads, cfg.max_grad_norm)
-                sums += [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
-        opt.push()
-        return sums / (cfg.epochs * cfg.minibatches)
-
-    def _epochs_torch(
+    def _epochs(
         self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, values: np.ndarray, clip: float
     ) -> np.ndarray:
+        """``epochs`` passes of shuffled minibatches; the mean of each statistic."""
         cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
@@ -201,16 +179,20 @@ class PPO(OnPolicyAlgorithm):
             perm = torch.as_tensor(self.shuffle_rng.permutation(n), device=self.device)
             for start in range(0, n, mb):
                 idx = perm[start : start + mb]
+                # -- advantages standardised per minibatch (Baselines ppo2) ---------------------
                 a = adv_t[idx]
                 a = (a - a.mean()) / (a.std() + 1e-8)
+                # -- policy loss: the clipped surrogate ----------------------------------------
                 logp_all = self.actor.log_probs(obs[idx])
                 logp = logp_all.gather(1, actions[idx, None])[:, 0]
                 pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, clip)
+                # -- value loss: clipped around the old values, or plain squared error ----------
                 v = self.critic(obs[idx])[:, 0]
                 if cfg.clip_value:
                     vf = clipped_value_loss(v, old_v[idx], ret_t[idx], clip)
                 else:
                     vf = 0.5 * ((v - ret_t[idx]) ** 2).mean()
+                # -- one Adam step on the total loss, its global gradient norm clipped ---------
                 ent = categorical_entropy(logp_all).mean()
                 loss = pg - cfg.ent_coef * ent + cfg.vf_coef * vf
                 self.optim.zero_grad(set_to_none=True)

@@ -293,7 +293,7 @@ def test_a_full_disk_at_the_final_save_keeps_the_last_checkpoint(tmp_path, monke
                                                                  capsys) -> None:  # fmt: skip
     import errno
 
-    import asrl.algos.base as base
+    import asrl.algos.checkpoint as checkpoint_module
 
     real_save, calls = torch.save, []
 
@@ -304,7 +304,7 @@ def test_a_full_disk_at_the_final_save_keeps_the_last_checkpoint(tmp_path, monke
         f.write(b"partial")
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(base.torch, "save", save_until_full)
+    monkeypatch.setattr(checkpoint_module.torch, "save", save_until_full)
     out = tmp_path / "run"
     code = main([*TRAIN, "--checkpoint-every", "1e9", "--out", str(out)])
     err = capsys.readouterr().err

@@ -437,8 +437,8 @@ def test_the_config_switch_turns_every_accelerated_path_off() -> None:
         spec = METHODS[method]
         on = spec.cls("CartPole", spec.config("paper", {}), seed=0)
         off = spec.cls("CartPole", spec.config("paper", {"fast": False}), seed=0)
-        optim_on = on.vf_optim if on.vf_optim is not None else on.optim
-        optim_off = off.vf_optim if off.vf_optim is not None else off.optim
+        (optim_on,) = on._optimizers().values()
+        (optim_off,) = off._optimizers().values()
         assert type(optim_on).__module__ == "asrl.fast.mlp", method
         assert isinstance(optim_off, torch.optim.Optimizer), method
         assert on._numpy_layers(on.actor) is not None

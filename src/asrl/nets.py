@@ -157,6 +157,18 @@ class Actor(_Net):
         return torch.log_softmax(self(obs), dim=-1)
 
 
+class QNet(_Net):
+    """Action values Q(s, .) in R^A, one output per action (ACER's critic)."""
+
+    def __init__(self, spec: NetSpec, gen: torch.Generator) -> None:
+        super().__init__()
+        self._build(spec, spec.num_actions, 1.0, gen)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values (B, A)."""
+        return self.net(self._inputs(obs))
+
+
 class Critic(_Net):
     """Multi-head value function: V(s) in R^K, one head per reward column."""
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from asrl import LSRH, TRPO, TRPOConfig
-from asrl.algos.base import load_checkpoint
+from asrl.algos import load_checkpoint
 from asrl.envs import make
 from asrl.fast import numpy_layers
 from asrl.rollout import Rollout

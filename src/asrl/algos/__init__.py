@@ -8,8 +8,10 @@ from typing import Any
 from asrl.algos.a2c import A2C, A2CConfig
 from asrl.algos.acer import ACER, ACERConfig
 from asrl.algos.asr import ASR, ASRConfig
-from asrl.algos.base import OnPolicyAlgorithm, load_checkpoint
+from asrl.algos.base import Algorithm
+from asrl.algos.checkpoint import read as load_checkpoint
 from asrl.algos.ensemble import Ensemble, EnsembleConfig
+from asrl.algos.on_policy import OnPolicyAlgorithm
 from asrl.algos.ppo import PPO, PPOConfig
 from asrl.algos.trpo import LSRH, TRPO, TRPOConfig
 
@@ -18,7 +20,7 @@ from asrl.algos.trpo import LSRH, TRPO, TRPOConfig
 class MethodSpec:
     """A CLI method: the class that runs it and the config fields it fixes."""
 
-    cls: type[OnPolicyAlgorithm]
+    cls: type[Algorithm]
     fixed: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -48,7 +50,7 @@ METHODS: dict[str, MethodSpec] = {
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
 }
 
-__all__ = ["A2C", "A2CConfig", "ACER", "ACERConfig", "ASR", "ASRConfig", "Ensemble",
+__all__ = ["A2C", "A2CConfig", "ACER", "ACERConfig", "ASR", "ASRConfig", "Algorithm", "Ensemble",
            "EnsembleConfig", "LSRH",
            "METHODS", "MethodSpec",
            "OnPolicyAlgorithm", "PPO", "PPOConfig", "TRPO", "TRPOConfig",

@@ -22,8 +22,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
+from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
 from asrl.fast.a2c import a2c_step
 from asrl.fast.mlp import NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import categorical_entropy
@@ -88,7 +88,9 @@ class A2C(OnPolicyAlgorithm):
         )
         self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
         """The step runs in numpy (``asrl.fast.a2c``); decided once, when the nets are built."""
-        self.vf_optim = None
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"optim": self.optim}
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

@@ -34,9 +34,9 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.base import OnPolicyAlgorithm
+from asrl.algos.base import Algorithm
 from asrl.algos.config import AlgoConfig
-from asrl.nets import Actor
+from asrl.nets import Actor, QNet
 from asrl.replay import Trajectories, TrajectoryBuffer
 from asrl.rollout import Rollout
 
@@ -159,7 +159,7 @@ def categorical_entropy_probs(probs: torch.Tensor) -> torch.Tensor:
 
 
 # --------------------------------------------------------------------------- the method
-class ACER(OnPolicyAlgorithm):
+class ACER(Algorithm):
     """ACER on the original reward (column 0).
 
     Example:
@@ -173,23 +173,27 @@ class ACER(OnPolicyAlgorithm):
     config: ACERConfig
 
     def _num_heads(self) -> int:
-        # Q(s, a) for every action (the base class checked that the space is discrete)
-        return int(getattr(self.env.single_action_space, "n"))  # noqa: B009
+        return 1  # the original reward only
 
     def _build(self) -> None:
         cfg = self.config
-        self.actor, self.critic = self._make_nets()  # the critic's heads are Q(s, a), one per a
+        self.actor = Actor(self.net_spec, self._init_gen).to(self.device)
+        self.q_net = QNet(self.net_spec, self._init_gen).to(self.device)
         self.avg_actor: Actor = copy.deepcopy(self.actor).requires_grad_(False)
         self.optim = torch.optim.RMSprop(self._joint_params(), lr=cfg.lr, alpha=cfg.alpha,
                                          eps=cfg.eps)  # fmt: skip
-        self.vf_optim = None
         slots = cfg.buffer_size // (cfg.n_steps * self.env.num_envs)
         self.buffer = TrajectoryBuffer(max(slots, 1), cfg.n_steps, self.env.num_envs)
 
-    def _state_dicts(self) -> dict[str, Any]:
-        out = super()._state_dicts()
-        out["avg_actor"] = self.avg_actor.state_dict()
-        return out
+    def _joint_params(self) -> list[torch.nn.Parameter]:
+        return [*self.actor.parameters(), *self.q_net.parameters()]
+
+    def _modules(self) -> dict[str, torch.nn.Module]:
+        # "critic": the key of Q's weights since the first checkpoints
+        return {"actor": self.actor, "critic": self.q_net, "avg_actor": self.avg_actor}
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"optim": self.optim}
 
     def _extra_state(self) -> dict[str, Any]:
         return {"buffer": self.buffer.state_dict()}
@@ -243,7 +247,7 @@ class ACER(OnPolicyAlgorithm):
         x_t = self._tensor(x)
         actions = self._tensor(tr.actions.reshape(-1), torch.int64)
         probs = torch.softmax(self.actor(x_t[:b]), -1)  # pi(.|s_t), with gradient
-        q_all = self.critic(x_t)
+        q_all = self.q_net(x_t)
         q = q_all[:b]
         with torch.no_grad():
             pi_rest = torch.softmax(self.actor(x_t[b:]), -1)

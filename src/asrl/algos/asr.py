@@ -31,7 +31,7 @@ from asrl.advantage_scaling import (
     scale_columns,
     snr_weights,
 )
-from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
 from asrl.algos.trpo_config import TRPOConfig
 from asrl.fast.linearization import mlp_surrogate_gradients
 from asrl.nets import Actor, categorical_entropy
@@ -171,6 +171,9 @@ class ASR(OnPolicyAlgorithm):
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
         self.num_degenerate = 0
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"vf_optim": self.vf_optim}
 
     def _extra_state(self) -> dict[str, Any]:
         return {"num_degenerate": self.num_degenerate}

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl.algos.base import OnPolicyAlgorithm, explained_variance
+from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
 from asrl.algos.trpo_config import TRPOConfig
 from asrl.nets import Actor, gumbel_sample
 from asrl.rollout import Rollout
@@ -95,12 +95,13 @@ class Ensemble(OnPolicyAlgorithm):
         ]
         self.actors = nn.ModuleList(self.members)  # one state dict for all of them
         _, self.critic = self._make_nets()
-        self.actor = self.members[0]  # for the shared helpers
         self.vf_optim = self._make_vf_optim()
 
-    def _state_dicts(self) -> dict[str, Any]:
-        return {"actors": self.actors.state_dict(), "critic": self.critic.state_dict(),
-                "vf_optim": self.vf_optim.state_dict()}  # fmt: skip
+    def _modules(self) -> dict[str, torch.nn.Module]:
+        return {"actors": self.actors, "critic": self.critic}
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"vf_optim": self.vf_optim}
 
     def _mu(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():

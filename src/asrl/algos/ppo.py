@@ -21,8 +21,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.base import OnPolicyAlgorithm, explained_variance
 from asrl.algos.config import AlgoConfig
+from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
 from asrl.fast.mlp import NumpyAdam, NumpyJointOptimizer
 from asrl.fast.ppo import ppo_epochs
 from asrl.nets import categorical_entropy
@@ -130,7 +130,9 @@ class PPO(OnPolicyAlgorithm):
         )
         self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
         """The update runs in numpy (``asrl.fast.ppo``); decided once, when the nets are built."""
-        self.vf_optim = None
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"optim": self.optim}
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

@@ -25,7 +25,9 @@ import numpy as np
 import torch
 
 from asrl.algos import METHODS
-from asrl.algos.base import config_from_dict, load_checkpoint, resolve_device
+from asrl.algos.base import resolve_device
+from asrl.algos.checkpoint import config_from_dict
+from asrl.algos.checkpoint import read as load_checkpoint
 from asrl.envs import make
 from asrl.experiments.lock import FolderLock
 from asrl.experiments.spec import RunSpec

@@ -1,0 +1,127 @@
+"""``OnPolicyAlgorithm``: the methods that learn from each rollout alone with a state-value
+critic V(s) (one head per reward column): TRPO, LSRH, ASR, the ensembles, PPO and A2C.
+
+What they share sits here: the critic's values of a rollout (bootstrapping from V(final obs) at
+time limits), GAE advantages, and the critic's optimisers and fitting (numpy ``asrl.fast`` where
+it applies, else torch). The loop, acting and persistence are ``Algorithm``'s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from asrl.algos.base import Algorithm
+from asrl.fast.mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin
+from asrl.nets import Actor, Critic
+from asrl.rollout import Rollout, gae, next_state_values
+
+
+class OnPolicyAlgorithm(Algorithm):
+    """An ``Algorithm`` with an actor, a V critic and GAE; ``_make_nets`` builds both."""
+
+    actor: Actor
+    critic: Critic
+    vf_optim: Any
+    """The critic's optimiser, for the methods that fit it on its own (the TRPO family)."""
+
+    def _make_nets(self) -> tuple[Actor, Critic]:
+        actor = Actor(self.net_spec, self._init_gen).to(self.device)
+        critic = Critic(self.net_spec, self._init_gen).to(self.device)
+        return actor, critic
+
+    def _modules(self) -> dict[str, torch.nn.Module]:
+        return {"actor": self.actor, "critic": self.critic}
+
+    # -- values and advantages ----------------------------------------------------------------
+    def _values(self, roll: Rollout) -> tuple[np.ndarray, np.ndarray]:
+        """Critic values of the rollout's states and of the true next states, (T, N, H) each."""
+        t, n = roll.actions.shape
+        keys = list(roll.final_obs)
+        batch = [roll.obs.reshape(t * n, -1), roll.last_obs.reshape(n, -1)]
+        if keys:
+            batch.append(np.stack([roll.final_obs[k] for k in keys]).reshape(len(keys), -1))
+        with torch.no_grad():
+            v = self.critic(self._tensor(np.concatenate(batch))).cpu().numpy().astype(np.float64)
+        values = v[: t * n].reshape(t, n, -1)
+        last = v[t * n : t * n + n]
+        final = np.zeros_like(values)
+        for j, (ti, ni) in enumerate(keys):
+            final[ti, ni] = v[t * n + n + j]
+        done = roll.terminated | roll.truncated
+        return values, next_state_values(values, last, final, done)
+
+    def _advantages(
+        self, roll: Rollout, rewards: np.ndarray, lam: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """GAE(lambda) of ``rewards`` (T, N, H) with the critic (lambda 1: the n-step return);
+        returns (adv, returns, values), (B, H) each."""
+        values, next_values = self._values(roll)
+        trunc = roll.truncated
+        term = roll.terminated if self.config.bootstrap_truncated else roll.terminated | trunc
+        adv, ret = gae(rewards, values, next_values, term, trunc, self.config.gamma, lam)
+        h = rewards.shape[-1]
+        return adv.reshape(-1, h), ret.reshape(-1, h), values.reshape(-1, h)
+
+    # -- the critic's own optimiser (the TRPO family) -----------------------------------------
+    def _make_vf_optim(self) -> Any:
+        """The critic's optimiser: numpy Adam (``asrl.fast``) where it applies, else torch."""
+        layers = self._numpy_layers(self.critic)
+        if layers is not None:
+            return NumpyCriticTrainer(layers, self.config.vf_stepsize, self.config.vf_eps)
+        return torch.optim.Adam(self.critic.parameters(), lr=self.config.vf_stepsize,
+                                eps=self.config.vf_eps)  # fmt: skip
+
+    def _fit_critic(self, obs: np.ndarray, returns: np.ndarray) -> float:
+        """Adam (``self.vf_optim``, from ``_make_vf_optim``) on the squared error of every
+        head, ``vf_iters`` epochs of ``vf_batch``.
+
+        Whole minibatches only, as Baselines' ``iterbatches(include_final_partial_batch=False)``.
+        """
+        cfg, optim = self.config, self.vf_optim
+        obs = obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False)
+        returns = returns.astype(np.float32, copy=False)
+        if isinstance(optim, NumpyCriticTrainer):
+            return optim.fit(obs, returns, cfg.vf_iters, cfg.vf_batch,
+                             self.shuffle_rng.permutation)  # fmt: skip
+        x, y = self._tensor(obs), self._tensor(returns)
+        n = x.shape[0]
+        mb = min(cfg.vf_batch, n)
+        total, count = 0.0, 0
+        for _ in range(cfg.vf_iters):
+            perm = torch.as_tensor(self.shuffle_rng.permutation(n), device=self.device)
+            for start in range(0, n - mb + 1, mb):
+                idx = perm[start : start + mb]
+                loss = (self.critic(x[idx]) - y[idx]).pow(2).mean()
+                optim.zero_grad(set_to_none=True)
+                loss.backward()
+                optim.step()
+                total += float(loss.detach())
+                count += 1
+        return total / max(count, 1)
+
+    # -- one optimiser over actor and critic (PPO, A2C) ----------------------------------------
+    def _joint_params(self) -> list[torch.nn.Parameter]:
+        """Actor and critic parameters, for methods with one optimiser over both (PPO, A2C)."""
+        return [*self.actor.parameters(), *self.critic.parameters()]
+
+    def _make_joint_optim(
+        self, numpy_optim: Callable[[list[np.ndarray]], Any],
+        torch_optim: Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer],
+    ) -> Any:  # fmt: skip
+        """One optimiser over actor and critic: numpy (``asrl.fast``) where it applies to both,
+        else torch."""
+        layers = [self._numpy_layers(net) for net in (self.actor, self.critic)]
+        if all(lay is not None for lay in layers):
+            twins = [NumpyTwin(lay) for lay in layers if lay is not None]
+            return NumpyJointOptimizer(twins, numpy_optim)
+        return torch_optim(self._joint_params())
+
+
+def explained_variance(pred: np.ndarray, target: np.ndarray) -> float:
+    """1 - Var[target - pred] / Var[target] (nan when the target is constant)."""
+    var = float(np.var(target))
+    return float("nan") if var == 0 else 1.0 - float(np.var(target - pred)) / var

@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from asrl.algos.config import AlgoConfig
-from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
+from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.fast.a2c import a2c_step
-from asrl.fast.mlp import NumpyJointOptimizer, NumpyRMSprop
+from asrl.fast.mlp import NumpyRMSprop
 from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
 
@@ -63,7 +63,7 @@ class A2CConfig(AlgoConfig):
                 raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
-class A2C(OnPolicyAlgorithm):
+class A2C(JointActorCritic):
     """A2C on the original reward (column 0).
 
     Example:
@@ -76,21 +76,10 @@ class A2C(OnPolicyAlgorithm):
     method: ClassVar[str] = "a2c"
     config: A2CConfig
 
-    def _num_heads(self) -> int:
-        return 1
-
-    def _build(self) -> None:
-        self.actor, self.critic = self._make_nets()
-        cfg = self.config
-        self.optim = self._make_joint_optim(
-            lambda ps: NumpyRMSprop(ps, cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
-            lambda ps: torch.optim.RMSprop(ps, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps),
-        )
-        self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
-        """The step runs in numpy (``asrl.fast.a2c``); decided once, when the nets are built."""
-
-    def _optimizers(self) -> dict[str, Any]:
-        return {"optim": self.optim}
+    def _optim_factories(self) -> Any:
+        lr, alpha, eps = self.config.lr, self.config.alpha, self.config.eps
+        return (lambda ps: NumpyRMSprop(ps, lr, alpha=alpha, eps=eps),
+                lambda ps: torch.optim.RMSprop(ps, lr=lr, alpha=alpha, eps=eps))  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

@@ -103,22 +103,43 @@ class OnPolicyAlgorithm(Algorithm):
                 count += 1
         return total / max(count, 1)
 
-    # -- one optimiser over actor and critic (PPO, A2C) ----------------------------------------
-    def _joint_params(self) -> list[torch.nn.Parameter]:
-        """Actor and critic parameters, for methods with one optimiser over both (PPO, A2C)."""
-        return [*self.actor.parameters(), *self.critic.parameters()]
 
-    def _make_joint_optim(
-        self, numpy_optim: Callable[[list[np.ndarray]], Any],
-        torch_optim: Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer],
-    ) -> Any:  # fmt: skip
-        """One optimiser over actor and critic: numpy (``asrl.fast``) where it applies to both,
-        else torch."""
+class JointActorCritic(OnPolicyAlgorithm):
+    """Actor and critic trained together by one optimiser, on the original reward (PPO, A2C).
+
+    A subclass gives its optimiser twice in ``_optim_factories``: for ``asrl.fast``'s flat numpy
+    weights and for torch's parameters; which one runs is decided once, in ``_build``.
+    """
+
+    optim: Any
+    numpy_update: bool
+    """The update runs in numpy (``asrl.fast``): actor and critic are tanh MLPs on the CPU."""
+
+    def _num_heads(self) -> int:
+        return 1
+
+    def _optim_factories(
+        self,
+    ) -> tuple[Callable[[list[np.ndarray]], Any],
+               Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer]]:  # fmt: skip
+        raise NotImplementedError
+
+    def _build(self) -> None:
+        self.actor, self.critic = self._make_nets()
+        numpy_optim, torch_optim = self._optim_factories()
         layers = [self._numpy_layers(net) for net in (self.actor, self.critic)]
-        if all(lay is not None for lay in layers):
+        self.numpy_update = all(lay is not None for lay in layers)
+        if self.numpy_update:
             twins = [NumpyTwin(lay) for lay in layers if lay is not None]
-            return NumpyJointOptimizer(twins, numpy_optim)
-        return torch_optim(self._joint_params())
+            self.optim = NumpyJointOptimizer(twins, numpy_optim)
+        else:
+            self.optim = torch_optim(self._joint_params())
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"optim": self.optim}
+
+    def _joint_params(self) -> list[torch.nn.Parameter]:
+        return [*self.actor.parameters(), *self.critic.parameters()]
 
 
 def explained_variance(pred: np.ndarray, target: np.ndarray) -> float:

@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from asrl.algos.config import AlgoConfig
-from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
-from asrl.fast.mlp import NumpyAdam, NumpyJointOptimizer
+from asrl.algos.on_policy import JointActorCritic, explained_variance
+from asrl.fast.mlp import NumpyAdam
 from asrl.fast.ppo import ppo_epochs
 from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
@@ -105,7 +105,7 @@ def clipped_value_loss(
     return 0.5 * torch.max((values - returns) ** 2, (clipped - returns) ** 2).mean()
 
 
-class PPO(OnPolicyAlgorithm):
+class PPO(JointActorCritic):
     """PPO on the original reward (column 0).
 
     Example:
@@ -118,21 +118,10 @@ class PPO(OnPolicyAlgorithm):
     method: ClassVar[str] = "ppo"
     config: PPOConfig
 
-    def _num_heads(self) -> int:
-        return 1
-
-    def _build(self) -> None:
-        self.actor, self.critic = self._make_nets()
+    def _optim_factories(self) -> Any:
         cfg = self.config
-        self.optim = self._make_joint_optim(
-            lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
-            lambda ps: torch.optim.Adam(ps, lr=cfg.lr, eps=cfg.adam_eps),
-        )
-        self.numpy_update = isinstance(self.optim, NumpyJointOptimizer)
-        """The update runs in numpy (``asrl.fast.ppo``); decided once, when the nets are built."""
-
-    def _optimizers(self) -> dict[str, Any]:
-        return {"optim": self.optim}
+        return (lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
+                lambda ps: torch.optim.Adam(ps, lr=cfg.lr, eps=cfg.adam_eps))  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

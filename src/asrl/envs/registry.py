@@ -20,6 +20,11 @@ def env_names() -> tuple[str, ...]:
     return (*CLASSIC_SPECS, *GAMES)
 
 
+def classic_names() -> tuple[str, ...]:
+    """The built-in classic-control env names (those with the paper's thresholds)."""
+    return tuple(CLASSIC_SPECS)
+
+
 def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
     """(name, reward names, description) for every built-in env."""
     out = []

@@ -1,0 +1,242 @@
+"""Per-env statistics of a sweep and the verdicts on the paper's claims, under both views."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from asrl.envs.registry import GAMES, classic_names
+from asrl.experiments.report.load import Run
+from asrl.experiments.spec import ASR_METHODS, CLASSIC_THRESHOLDS, SINGLE_REWARD_METHODS
+from asrl.experiments.stats import (
+    best_k,
+    bootstrap_ci,
+    last_n_on_grid,
+    steps_to_threshold,
+)
+
+MAX_EPISODES = 1000
+CLASSIC = classic_names()
+EARLY_FRACTION = 0.1
+
+
+@dataclass
+class MethodStats:
+    method: str
+    seeds: list[int]
+    final: np.ndarray  # per seed
+    auc_episodes: np.ndarray  # per seed, over the first N episodes
+    auc: np.ndarray  # per seed, over the budget in steps
+    steps_to: list[int | None]
+    wall_s: np.ndarray
+    curves: np.ndarray  # (seeds, N) raw returns over the first N episodes
+    whole_mean: np.ndarray  # per seed, the mean return over the entire run (the paper's ranking)
+
+    def best2(self) -> np.ndarray:
+        """The paper's view: the mean return over the first N episodes of the 2 seeds with the
+        highest mean return over the entire training period."""
+        return self.auc_episodes[best_k(self.whole_mean, 2)]
+
+
+def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
+    done = [r for r in runs if r.status == "done" and r.returns.size]
+    if not done:
+        return 0, {}
+    n = min(MAX_EPISODES, min(r.returns.size for r in done))
+    threshold = CLASSIC_THRESHOLDS.get(done[0].env)
+    by_method: dict[str, list[Run]] = defaultdict(list)
+    for r in done:
+        by_method[r.method].append(r)
+    out = {}
+    for method, rs in sorted(by_method.items()):
+        rs.sort(key=lambda r: r.seed)
+        out[method] = MethodStats(
+            method, [r.seed for r in rs],
+            final=np.array([r.returns[-20:].mean() for r in rs]),
+            auc_episodes=np.array([r.returns[:n].mean() for r in rs]),
+            auc=np.array([_auc_steps(r) for r in rs]),
+            steps_to=[steps_to_threshold(r.steps, r.returns, threshold) if threshold is not None
+                      else None for r in rs],
+            wall_s=np.array([r.wall_s for r in rs]),
+            curves=np.stack([r.returns[:n] for r in rs]),
+            whole_mean=np.array([r.returns.mean() for r in rs]),
+        )  # fmt: skip
+    return n, out
+
+
+def _auc_steps(r: Run) -> float:
+    budget = int(r.budget) if r.budget else int(r.steps[-1])
+    grid = np.linspace(budget / 100, budget, 100)
+    return float(np.nanmean(last_n_on_grid(r.steps, r.returns, grid)))
+
+
+def fmt(x: float | None, digits: int = 1) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def ci(point: float, lo: float, hi: float) -> str:
+    return f"{fmt(point)} [{fmt(lo)}, {fmt(hi)}]"
+
+
+@dataclass
+class Claim:
+    name: str
+    verdict: str
+    evidence: str
+
+
+def _diff_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    return bootstrap_ci([a, b], lambda x, y: x.mean() - y.mean())
+
+
+def _verdict(lo: float, hi: float) -> str:
+    if math.isnan(lo):
+        return "inconclusive"
+    return "holds" if lo > 0 else "does not" if hi < 0 else "inconclusive"
+
+
+def _best(
+    stats: dict[str, MethodStats], group: tuple[str, ...], view: str = "all"
+) -> MethodStats | None:
+    have = [stats[m] for m in group if m in stats]
+    return max(have, key=lambda s: _metric(s, view).mean()) if have else None
+
+
+def _view_runs(runs: list[Run], view: str) -> list[Run]:
+    """All runs, or (paper) the 2 finished runs per env and method with the highest mean return
+    over the whole run."""
+    if view != "paper":
+        return runs
+    groups: dict[tuple[str, str], list[Run]] = defaultdict(list)
+    for r in runs:
+        if r.status == "done" and r.returns.size:
+            groups[(r.env, r.method)].append(r)
+    out = []
+    for rs in groups.values():
+        rs.sort(key=lambda r: r.seed)
+        out += [rs[i] for i in best_k(np.array([r.returns.mean() for r in rs]), 2)]
+    return out
+
+
+def _combine(verdicts: list[str]) -> str:
+    if not verdicts:
+        return "inconclusive (not run)"
+    if all(v == "holds" for v in verdicts):
+        return "holds"
+    if any(v == "does not" for v in verdicts):
+        return "does not"
+    return "inconclusive"
+
+
+VIEWS = ("paper", "all")
+"""``paper``: the best 2 of the seeds (ranked by mean return over the whole run), compared on
+the mean return over the first N episodes; ``all``: every seed, compared on the AUC over steps."""
+
+
+def _metric(s: MethodStats, view: str) -> np.ndarray:
+    return s.best2() if view == "paper" else s.auc
+
+
+def claims(
+    per_env: dict[str, dict[str, MethodStats]], runs: list[Run], view: str = "all"
+) -> list[Claim]:
+    """The paper's claims under one view (``VIEWS``)."""
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; valid: {', '.join(VIEWS)}")
+    what = "mean return, first N episodes, best 2" if view == "paper" else "AUC"
+    out = []
+    # (a) ASR and LSRH learn faster than the single-reward methods on classic control
+    rows, verdicts = [], []
+    for env in CLASSIC:
+        st = per_env.get(env, {})
+        single = _best(st, SINGLE_REWARD_METHODS, view)
+        asr = _best(st, ASR_METHODS, view)
+        for cand in (asr, st.get("lsrh")):
+            if cand is None or single is None:
+                continue
+            d = _diff_ci(_metric(cand, view), _metric(single, view))
+            verdicts.append(_verdict(d[1], d[2]))
+            rows.append(f"{env}: {what} {cand.method} − {single.method} = {ci(*d)}")
+    out.append(Claim("(a) ASR and LSRH learn faster than the single-reward methods on classic "
+                     "control", _combine(verdicts), "; ".join(rows) or "no such runs"))  # fmt: skip
+    # (b) ASR learns faster and more stably than LSRH
+    rows, verdicts = [], []
+    for env in (*CLASSIC, *GAMES):
+        st = per_env.get(env, {})
+        asr, lsrh = _best(st, ASR_METHODS, view), st.get("lsrh")
+        if asr is None or lsrh is None:
+            continue
+        d = _diff_ci(_metric(asr, view), _metric(lsrh, view))
+        if view == "paper":  # two seeds tell nothing of the spread: "faster" only
+            verdicts.append(_verdict(d[1], d[2]))
+            rows.append(f"{env}: {what} {asr.method} − lsrh = {ci(*d)}")
+            continue
+        sd = bootstrap_ci([asr.auc, lsrh.auc], lambda x, y: _sd(x) - _sd(y))
+        faster, stabler = _verdict(d[1], d[2]), _verdict(-sd[2], -sd[1])
+        verdicts.append(_combine([faster, stabler]))
+        rows.append(f"{env}: AUC {asr.method} − lsrh = {ci(*d)}; sd over seeds of AUC, "
+                    f"{asr.method} − lsrh = {ci(*sd)}")  # fmt: skip
+    out.append(Claim("(b) ASR learns faster and more stably than LSRH", _combine(verdicts),
+                     "; ".join(rows) or "no such runs"))  # fmt: skip
+    # (c) ASR is best on Catcher and Freeway
+    rows, verdicts = [], []
+    for env in GAMES:
+        st = per_env.get(env, {})
+        asr = _best(st, ASR_METHODS, view)
+        others = [s for m, s in st.items() if m not in ASR_METHODS]
+        if asr is None or not others:
+            continue
+        rival = max(others, key=lambda s: _metric(s, view).mean())
+        d = _diff_ci(_metric(asr, view), _metric(rival, view))
+        verdicts.append(_verdict(d[1], d[2]))
+        rows.append(f"{env}: {what} {asr.method} − {rival.method} (best other) = {ci(*d)}")
+    out.append(Claim("(c) ASR is best on Catcher and Freeway", _combine(verdicts),
+                     "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
+    # (d) ASR gives the original reward a below-average weight early in training
+    early, ks = [], []
+    for r in _view_runs(runs, view):
+        if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
+            w = share(r)
+            n = max(1, int(EARLY_FRACTION * w.size))
+            early.append(float(np.nanmean(w[:n])))
+            ks.append(len(r.weights))
+    if early:
+        # each run's early share against its own average 1/K (envs differ in K)
+        excess = np.array(early) - 1.0 / np.array(ks)
+        m = bootstrap_ci([excess], np.mean)
+        v = _verdict(-m[2], -m[1])
+        avg = ", ".join(f"1/{k} = {1 / k:.3f}" for k in sorted(set(ks)))
+        ev = (f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "
+              f"updates minus the average share ({avg}), {len(early)} ASR runs: "
+              f"{m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}]")  # fmt: skip
+    else:
+        v, ev = "inconclusive (not run)", "no ASR runs"
+    out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
+                     "training", v, ev))  # fmt: skip
+    return out
+
+
+def support(paper: str, all_seeds: str) -> str:
+    if "not run" in paper and "not run" in all_seeds:
+        return "not run"
+    views = [name for name, v in (("the paper's view", paper), ("the all-seeds view", all_seeds))
+             if v == "holds"]  # fmt: skip
+    if len(views) == 2:
+        return "holds in both views"
+    if views:
+        return f"holds in {views[0]} only"
+    return "holds in neither view"
+
+
+def share(r: Run) -> np.ndarray:
+    """w_original / sum(w) per update (nan where every weight is 0)."""
+    total = np.sum(np.stack(list(r.weights.values())), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(np.where(total > 0, r.weights["original"] / total, np.nan))
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(x.std(ddof=1)) if x.size > 1 else 0.0

@@ -1,0 +1,144 @@
+"""``report.md``: the tables, the claims under both views, the figures and the definitions."""
+
+from __future__ import annotations
+
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asrl.envs.registry import env_names
+from asrl.experiments.report.claims import (
+    VIEWS,
+    MethodStats,
+    ci,
+    claims,
+    fmt,
+    summarise_env,
+    support,
+)
+from asrl.experiments.report.figures import plot_curves, plot_weights
+from asrl.experiments.report.load import load_runs, load_runs_checked
+from asrl.experiments.spec import CLASSIC_THRESHOLDS
+from asrl.experiments.stats import bootstrap_ci, iqm, standard_error
+
+DEFINITIONS = """\
+- curve: original return per episode over the first N episodes, N = min(1000, fewest episodes of
+  any finished run of that env), smoothed by a running mean over 20 episodes for the plots;
+- final return: the mean of a run's last 20 episodes; AUC (episodes): the mean return over the
+  first N episodes, as the paper's figures; AUC (steps): the mean, over 100 evenly spaced points
+  of the run's budget, of the last-20 mean return at that step (higher = learns faster; the
+  claims use it); steps to threshold: the first step at which the last-20 mean reaches the env's
+  threshold;
+- ASR's weights are compared as shares w_original / sum(w) (reward shrinking's weights have unit
+  2-norm, not unit sum), against the average share 1/K;
+- intervals: 95% percentile bootstrap over seeds, stratified by method (2000 replicates)."""
+"""The definitions the report states at its end."""
+
+
+def _mean_se(x: np.ndarray) -> str:
+    return f"{fmt(float(x.mean()))} ± {fmt(float(standard_error(x)))}"
+
+
+def env_table(stats: dict[str, MethodStats], threshold: float | None) -> list[str]:
+    head = ("| method | seeds | final return (mean ± se) | IQM final [95% CI] "
+            "| AUC steps (mean ± se) | AUC episodes (mean ± se) "
+            f"| steps to {fmt(threshold)} (median; reached) | wall s / run |")  # fmt: skip
+    lines = [head, "|" + "---|" * 8]
+    for m, s in stats.items():
+        q = bootstrap_ci([s.final], iqm)
+        hits = [h for h in s.steps_to if h is not None]
+        reached = f"{len(hits)}/{len(s.steps_to)}"
+        med = f"{int(np.median(hits)) // 1000}k" if hits else "never"
+        lines.append(
+            f"| {m} | {len(s.seeds)} | {_mean_se(s.final)} | {ci(*q)} | {_mean_se(s.auc)} "
+            f"| {_mean_se(s.auc_episodes)} "
+            f"| {med} ({reached}) | {fmt(float(np.nanmean(s.wall_s)))} |"
+        )
+    return lines
+
+
+def write_report(root: str | Path) -> Path:
+    """Write ``<root>/report.md`` and its figures; returns the report's path."""
+    root = Path(root)
+    runs, damaged = load_runs_checked(root)
+    for path, why in damaged:
+        sys.stderr.write(f"asrl: warning: skipped a damaged run: {path}: {why}\n")
+    envs = sorted({r.env for r in runs}, key=lambda e: (*env_names(), e).index(e))
+    lines = [f"# Report: {root.name}", ""]
+    counts: dict[str, int] = defaultdict(int)
+    for r in runs:
+        counts[r.status] += 1
+    lines += [
+        f"{len(runs)} runs: {counts['done']} finished, {counts['unfinished']} unfinished, "
+        f"{counts['failed']} failed. Only finished runs enter the tables and figures.",
+        "",
+    ]
+    if damaged:
+        lines += [
+            f"{len(damaged)} damaged run(s) skipped: "
+            + "; ".join(f"`{p.relative_to(root)}` ({why})" for p, why in damaged),
+            "",
+        ]
+    per_env = {}
+    for env in envs:
+        env_runs = [r for r in runs if r.env == env]
+        n, stats = summarise_env(env_runs)
+        per_env[env] = stats
+        lines += [f"## {env}", ""]
+        if not stats:
+            lines += ["No finished runs.", ""]
+            continue
+        threshold = CLASSIC_THRESHOLDS.get(env)
+        lines += env_table(stats, threshold) + [""]
+        fig = root / f"curves_{env}.png"
+        plot_curves(env, stats, fig)
+        lines += [f"Learning curves over the first {n} episodes: ![curves]({fig.name})", ""]
+        wfig = root / f"weights_{env}.png"
+        if plot_weights(env, env_runs, wfig):
+            lines += [f"ASR's weight of the original reward: ![weights]({wfig.name})", ""]
+    lines += ["## The paper's claims", "",
+              "Each claim under two views. *Paper's view*: as the paper's figures, the 2 best "
+              "of the seeds ranked by mean return over the entire run, compared on the mean "
+              "return over the first N episodes (with 2 seeds a side the interval is only the "
+              "range the two allow). *All seeds*: every seed, compared on the area under the "
+              "learning curve over the step budget.", "",
+              "| claim | paper's view | evidence (95% bootstrap CI) | all seeds "
+              "| evidence (95% bootstrap CI) |", "|---|---|---|---|---|"]  # fmt: skip
+    both = {view: claims(per_env, runs, view) for view in VIEWS}
+    for cp, ca in zip(both["paper"], both["all"], strict=True):
+        lines.append(f"| {ca.name} | **{cp.verdict}** | {cp.evidence} | **{ca.verdict}** "
+                     f"| {ca.evidence} |")  # fmt: skip
+    lines += ["", "Which view supports which claim: " + "; ".join(
+        f"{ca.name.split(')')[0]}) {support(cp.verdict, ca.verdict)}"
+        for cp, ca in zip(both["paper"], both["all"], strict=True)) + "."]  # fmt: skip
+    lines += ["", "A verdict *holds* when the interval lies above 0 (below, for a spread or for "
+              "the weight against 1/K), *does not* when it lies entirely on the other side, and "
+              "is *inconclusive* otherwise. \"ASR\" is the best of the three ASR strategies in "
+              "that env by the view's measure (choosing the best inflates its edge a little), "
+              "the single-reward rival the best of those run (TRPO, PPO, A2C, ACER).",
+              ""]  # fmt: skip
+    failed = [r for r in runs if r.status == "failed"]
+    if failed:
+        lines += ["## Failed runs", ""]
+        lines += [f"- {r.env}/{r.method}/seed{r.seed}: {r.error}" for r in failed]
+        lines.append("")
+    lines += ["## Definitions", "", DEFINITIONS, ""]
+    path = root / "report.md"
+    tmp = path.with_name("report.md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    return path
+
+
+def summary_json(root: str | Path) -> dict[str, Any]:
+    """The report's numbers as a dict (for tests and scripts)."""
+    runs = load_runs(root)
+    out: dict[str, Any] = {}
+    for env in sorted({r.env for r in runs}):
+        _, stats = summarise_env([r for r in runs if r.env == env])
+        out[env] = {m: {"final": s.final.tolist(), "auc": s.auc.tolist(),
+                        "steps_to": s.steps_to} for m, s in stats.items()}  # fmt: skip
+    return out

@@ -25,12 +25,12 @@ from gymnasium import spaces
 from gymnasium.vector.utils import concatenate, create_empty_array, iterate
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.reward_sources import ShapedScalarReward, VectorReward
 from asrl.envs.shaping import (
     Potential,
     PotentialFn,
     check_time_limit,
     potentials_from_mapping,
-    shaped_rewards,
 )
 
 EXTERNAL_OPTIONS = ("scale", "potentials", "max_episode_steps", "env_kwargs")
@@ -96,10 +96,20 @@ def _lookup(name: str) -> gym.error.Error | None:
     return None
 
 
+class UnknownEnvError(ValueError):
+    """An id Gymnasium does not know (``asrl.envs.make`` adds the built-in names)."""
+
+    def __init__(self, name: str, reason: str, builtin: tuple[str, ...] = ()) -> None:
+        self.name, self.reason = name, reason
+        where = f"it is not a built-in name ({', '.join(builtin)}) and " if builtin else ""
+        super().__init__(
+            f"unknown env {name!r}: {where}Gymnasium does not know it ({reason}). Any Gymnasium "
+            "or MO-Gymnasium id is accepted (MO-Gymnasium ids need pip install 'asrl[mo]')."
+        )
+
+
 def _resolve_id(name: str) -> None:
     """Check that ``name`` is a known id, importing MO-Gymnasium when it may register it."""
-    from asrl.envs.registry import env_names
-
     if not isinstance(name, str):
         raise ValueError(f"env name must be a string, got {name!r}")
     is_mo = name.split(":")[-1].startswith("mo-")
@@ -109,11 +119,7 @@ def _resolve_id(name: str) -> None:
     if err is not None and not is_mo and _import_mo(required=False):
         err = _lookup(name)
     if err is not None:
-        raise ValueError(
-            f"unknown env {name!r}: it is not a built-in name ({', '.join(env_names())}) and "
-            f"Gymnasium does not know it ({err}). Any Gymnasium or MO-Gymnasium id is accepted "
-            "(MO-Gymnasium ids need pip install 'asrl[mo]')."
-        )
+        raise UnknownEnvError(name, str(err))
 
 
 def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int) -> None:
@@ -179,10 +185,11 @@ def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any]) 
 class ExternalVecEnv(MultiRewardVecEnv):
     """``num_envs`` Gymnasium envs stepped in a Python loop, with a reward vector.
 
-    Scalar-reward envs: columns ``("original", *potentials)``, column k being
+    The columns come from one of two sources (``reward_sources``): for scalar-reward envs
+    ``ShapedScalarReward``, ``("original", *potentials)``, column k being
     R + gamma * Phi_k(s') - Phi_k(s) with Phi(s') = 0 at termination and the real final
-    observation's Phi at truncation. Vector-reward (MO) envs: the env's K objectives as the
-    columns; ``info["episode"]["r"]`` is then the return of column 0.
+    observation's Phi at truncation; for vector-reward (MO) envs ``VectorReward``, the env's K
+    objectives as the columns (``info["episode"]["r"]`` is then the return of column 0).
 
     ``reset(seed=s)`` resets env ``i`` with seed ``s + i``; ``make(seed=...)`` is the seed of the
     first reset. Autoresets are unseeded (each env's own RNG continues). Step infos of the envs
@@ -229,23 +236,22 @@ class ExternalVecEnv(MultiRewardVecEnv):
         try:
             _check_spaces(name, first)
             k_vec = _vector_reward_dim(first, name, make_kwargs)
-            self.is_multi_objective = k_vec is not None
+            self.source: ShapedScalarReward | VectorReward
             if k_vec is not None:
                 self._check_mo_options(potentials, scale)
-                names = _reward_names(first, k_vec)
-                self._pots: tuple[Potential, ...] = ()
+                self.source = VectorReward(_reward_names(first, k_vec))
                 # Gymnasium's env checker wants scalar rewards.
                 make_kwargs["disable_env_checker"] = True
                 first.close()
                 first = gym.make(name, **make_kwargs)
             else:
-                self._pots = self._make_potentials(potentials, scale)
-                if self._pots and first.observation_space.shape is None:
+                pots = self._make_potentials(potentials, scale)
+                if pots and first.observation_space.shape is None:
                     raise ValueError(
                         f"{name}: potentials need array observations, but the observation "
                         f"space is {first.observation_space}"
                     )
-                names = ("original", *(p.name for p in self._pots))
+                self.source = ShapedScalarReward(pots, float(gamma))
             self.envs: list[gym.Env] = [first]
             for _ in range(int(num_envs) - 1):
                 self.envs.append(gym.make(name, **make_kwargs))
@@ -254,12 +260,15 @@ class ExternalVecEnv(MultiRewardVecEnv):
             for env in getattr(self, "envs", [])[1:]:
                 env.close()
             raise
-        super().__init__(num_envs, names, first.observation_space, first.action_space, gamma, seed)
+        super().__init__(num_envs, self.source.names, first.observation_space, first.action_space,
+                         gamma, seed)  # fmt: skip
         self._first_reset = True
-        self._needs_reset = True
-        self._phi = np.zeros((self.num_envs, len(self._pots)))
-        self._ep_ret = np.zeros(self.num_envs)
-        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+        self._init_episodes()
+
+    @property
+    def is_multi_objective(self) -> bool:
+        """The columns are the env's own vector reward (no potentials)."""
+        return isinstance(self.source, VectorReward)
 
     def _check_mo_options(self, potentials: Any, scale: Any) -> None:
         if potentials is not None:
@@ -297,12 +306,6 @@ class ExternalVecEnv(MultiRewardVecEnv):
         out: Any = create_empty_array(self.single_observation_space, self.num_envs)
         return concatenate(self.single_observation_space, items, out)
 
-    def _eval_pots(self, obs: Any) -> np.ndarray:
-        """Phi of a batch of observations: ``(len(obs), P)``."""
-        if not self._pots:
-            return np.zeros((len(obs), 0))
-        return np.stack([p(obs) for p in self._pots], axis=1)
-
     def _split_actions(self, actions: Any) -> list[Any]:
         space = self.single_action_space
         n = self.num_envs
@@ -331,7 +334,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
 
     def _reward_row(self, reward: Any, i: int) -> np.ndarray:
         r = np.asarray(reward, dtype=np.float64)
-        want = (self.num_rewards,) if self.is_multi_objective else ()
+        want = (self.num_rewards,) if self.is_multi_objective else ()  # a scalar, or K
         if r.shape != want:
             raise ValueError(
                 f"{self.name}: env {i} returned a reward of shape {r.shape}, expected {want}"
@@ -353,18 +356,15 @@ class ExternalVecEnv(MultiRewardVecEnv):
             items.append(o)
             _add_info(infos, env_info, i, n)
         obs = self._batch_obs(items)
-        self._phi = self._eval_pots(obs)
-        self._ep_ret = np.zeros(n)
-        self._ep_len = np.zeros(n, dtype=np.int64)
-        self._needs_reset = False
+        self.source.start(obs)
+        self._start_episodes()
         return obs, infos
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self._needs_reset:
-            raise RuntimeError(f"{self.name}: call reset() before step()")
+        self._check_reset()
         acts = self._split_actions(actions)
         n = self.num_envs
-        raw = np.empty((n, self.num_rewards if self.is_multi_objective else 1))
+        raw = np.empty((n, self.source.width))
         term = np.zeros(n, dtype=bool)
         trunc = np.zeros(n, dtype=bool)
         final_items, obs_items = [], []
@@ -393,14 +393,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
         done = term | trunc
         final_obs = self._batch_obs(final_items)
         obs = self._batch_obs(obs_items)
-        if self.is_multi_objective:
-            rewards = raw.astype(np.float32)
-        else:
-            phi_next = self._eval_pots(final_obs)
-            rewards = shaped_rewards(raw[:, 0], self._phi, phi_next, term, self.gamma)
-            if done.any() and self._pots:
-                phi_next[done] = self._eval_pots(obs[done])
-            self._phi = phi_next
+        rewards = self.source.rewards(raw, final_obs, obs, term, done)
         self._ep_ret, self._ep_len = ep_ret, ep_len
         infos["final_obs"], infos["_final_obs"] = final_obs, done
         if done.any():

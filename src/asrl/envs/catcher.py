@@ -38,8 +38,8 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.envs.shaping import check_time_limit
+from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
+from asrl.envs.shaping import check_scale, check_time_limit
 
 njit = numba.njit(cache=True, nogil=True)
 
@@ -171,7 +171,7 @@ def _observe_pixels(st: np.ndarray, frames: np.ndarray) -> None:
         _draw(st, i, frames[i])
 
 
-class CatcherVecEnv(MultiRewardVecEnv):
+class CatcherVecEnv(SavableState, MultiRewardVecEnv):
     """Batched Catcher with rewards (original, original + distance shaping).
 
     Args:
@@ -195,9 +195,7 @@ class CatcherVecEnv(MultiRewardVecEnv):
             )
         if obs == "state" and frame_stack != 1:
             raise ValueError("Catcher: frame_stack applies to obs='pixels' only")
-        scale = 1.0 if scale is None else float(scale)
-        if not np.isfinite(scale):
-            raise ValueError(f"Catcher: scale must be finite, got {scale!r}")
+        scale = check_scale("Catcher", scale)
         max_episode_steps = check_time_limit("Catcher", max_episode_steps)
         steps = 10_000 if max_episode_steps is None else max_episode_steps
         self.name = "Catcher"
@@ -219,10 +217,8 @@ class CatcherVecEnv(MultiRewardVecEnv):
         self.state = np.zeros((n, 5))  # player x, player v, fruit x, fruit y, lives
         self.elapsed = np.zeros(n, dtype=np.int64)
         self._phi = np.zeros(n)
-        self._ep_ret = np.zeros(n)
-        self._ep_len = np.zeros(n, dtype=np.int64)
         self._frames = np.zeros((n, frame_stack, HEIGHT, WIDTH), dtype=np.uint8)
-        self._needs_reset = True
+        self._init_episodes()
 
     # -- observations ----------------------------------------------------------------------
     def _frame_obs(self) -> np.ndarray:
@@ -248,9 +244,7 @@ class CatcherVecEnv(MultiRewardVecEnv):
             _reset_row(self.state, i, u[i, 0], u[i, 1], FRUIT_XS, FRUIT_YS)
             self._phi[i] = _phi(self.state, i, self.scale)
         self.elapsed[:] = 0
-        self._ep_ret[:] = 0.0
-        self._ep_len[:] = 0
-        self._needs_reset = False
+        self._start_episodes()
         if self.pixels:
             frame = np.empty((self.num_envs, HEIGHT, WIDTH), dtype=np.uint8)
             _observe_pixels(self.state, frame)
@@ -260,8 +254,7 @@ class CatcherVecEnv(MultiRewardVecEnv):
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:  # fmt: skip
-        if self._needs_reset:
-            raise RuntimeError(f"{self.name}: call reset() before step()")
+        self._check_reset()
         a = self._check_actions(actions)
         n = self.num_envs
         assert self._rng is not None
@@ -317,21 +310,6 @@ class CatcherVecEnv(MultiRewardVecEnv):
     def lives(self) -> np.ndarray:
         return self.state[:, 4].astype(np.int64)
 
-    def get_state(self) -> dict[str, Any]:
-        return {"state": self.state.copy(), "elapsed": self.elapsed.copy(),
-                "phi": self._phi.copy(), "ep_ret": self._ep_ret.copy(),
-                "ep_len": self._ep_len.copy(), "frames": self._frames.copy(),
-                "rng": None if self._rng is None else self._rng.bit_generator.state}  # fmt: skip
-
-    def set_state(self, st: dict[str, Any]) -> None:
-        for key, cur in (("state", self.state), ("elapsed", self.elapsed), ("phi", self._phi),
-                         ("ep_ret", self._ep_ret), ("ep_len", self._ep_len),
-                         ("frames", self._frames)):  # fmt: skip
-            val = np.asarray(st[key], dtype=cur.dtype)
-            if val.shape != cur.shape:
-                raise ValueError(f"{self.name}: saved {key} has shape {val.shape}, not {cur.shape}")
-            cur[...] = val
-        if st.get("rng") is not None:
-            self._rng = np.random.default_rng()
-            self._rng.bit_generator.state = st["rng"]
-        self._needs_reset = False
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        return {"state": self.state, "elapsed": self.elapsed, "phi": self._phi,
+                "ep_ret": self._ep_ret, "ep_len": self._ep_len, "frames": self._frames}  # fmt: skip

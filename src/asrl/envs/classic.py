@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
 from asrl.envs.shaping import (
     Potential,
     PotentialFn,
@@ -396,7 +396,7 @@ CLASSIC_SPECS: dict[str, ClassicSpec] = {
 }  # fmt: skip
 
 
-class ClassicVecEnv(MultiRewardVecEnv):
+class ClassicVecEnv(SavableState, MultiRewardVecEnv):
     """A batched classic-control env with a reward vector (original, then one column per potential).
 
     Args:
@@ -464,10 +464,8 @@ class ClassicVecEnv(MultiRewardVecEnv):
         self.elapsed = np.zeros(n, dtype=np.int64)
         self._phi = np.zeros((n, p))
         self._user_phi = np.zeros((n, len(names)))
-        self._ep_ret = np.zeros(n)
-        self._ep_len = np.zeros(n, dtype=np.int64)
         self._obs_dim = spec.observation_space.shape[0]
-        self._needs_reset = True
+        self._init_episodes()
 
     def reset(
         self, *, seed: int | None = None, options: dict | None = None
@@ -480,9 +478,7 @@ class ClassicVecEnv(MultiRewardVecEnv):
         if self._user_pots is not None:
             self._user_phi = self._eval_user(obs)
         self.elapsed[:] = 0
-        self._ep_ret[:] = 0.0
-        self._ep_len[:] = 0
-        self._needs_reset = False
+        self._start_episodes()
         return obs, {}
 
     def _eval_user(self, obs: np.ndarray) -> np.ndarray:
@@ -492,8 +488,7 @@ class ClassicVecEnv(MultiRewardVecEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self._needs_reset:
-            raise RuntimeError(f"{self.name}: call reset() before step()")
+        self._check_reset()
         a = self._check_actions(actions)
         n, k = self.num_envs, self.num_rewards
         assert self._rng is not None
@@ -536,24 +531,8 @@ class ClassicVecEnv(MultiRewardVecEnv):
         return out
 
     # -- state access, for tests, rendering and checkpoints --------------------------------
-    def get_state(self) -> dict[str, Any]:
-        """Everything needed to continue exactly: physics state, counters, potentials, RNG."""
-        return {
-            "state": self.state.copy(), "elapsed": self.elapsed.copy(), "phi": self._phi.copy(),
-            "user_phi": self._user_phi.copy(), "ep_ret": self._ep_ret.copy(),
-            "ep_len": self._ep_len.copy(),
-            "rng": None if self._rng is None else self._rng.bit_generator.state,
-        }  # fmt: skip
-
-    def set_state(self, st: Mapping[str, Any]) -> None:
-        """Restore what ``get_state`` returned."""
-        for key in ("state", "elapsed", "phi", "user_phi", "ep_ret", "ep_len"):
-            cur = getattr(self, "_" + key if key not in ("state", "elapsed") else key)
-            val = np.asarray(st[key], dtype=cur.dtype)
-            if val.shape != cur.shape:
-                raise ValueError(f"{self.name}: saved {key} has shape {val.shape}, not {cur.shape}")
-            cur[...] = val
-        if st.get("rng") is not None:
-            self._rng = np.random.default_rng()
-            self._rng.bit_generator.state = st["rng"]
-        self._needs_reset = False
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        """Physics state, counters and potentials (``get_state`` adds the RNG)."""
+        return {"state": self.state, "elapsed": self.elapsed, "phi": self._phi,
+                "user_phi": self._user_phi, "ep_ret": self._ep_ret,
+                "ep_len": self._ep_len}  # fmt: skip

@@ -17,6 +17,7 @@ When an episode ends its *original* return and length are reported in
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -66,6 +67,24 @@ class MultiRewardVecEnv(ABC):
         """K, the number of reward columns."""
         return len(self.reward_names)
 
+    # -- the housekeeping every env shares ---------------------------------------------------
+    def _init_episodes(self) -> None:
+        """Per-env original return and length of the running episode; ``step`` refused until
+        the first ``reset``."""
+        self._ep_ret = np.zeros(self.num_envs)
+        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+        self._needs_reset = True
+
+    def _start_episodes(self) -> None:
+        """At ``reset``: every episode starts afresh and stepping is allowed."""
+        self._ep_ret[:] = 0.0
+        self._ep_len[:] = 0
+        self._needs_reset = False
+
+    def _check_reset(self) -> None:
+        if self._needs_reset:
+            raise RuntimeError(f"{self.name}: call reset() before step()")
+
     def _seed_rng(self, seed: int | None) -> np.random.Generator:
         """Seed on ``reset(seed=...)``, else on the first reset from ``make(seed=...)``."""
         if seed is not None:
@@ -107,6 +126,38 @@ class MultiRewardVecEnv(ABC):
             f"{type(self).__name__}({self.name!r}, num_envs={self.num_envs}, "
             f"rewards={self.reward_names})"
         )
+
+
+class SavableState:
+    """For a ``MultiRewardVecEnv`` whose whole state is numpy arrays and its RNG (the built-in
+    numpy envs): ``get_state`` / ``set_state``, which checkpoints use to resume exactly. Envs
+    without them (Freeway's ALE, external Gymnasium envs) resume from a fresh reset."""
+
+    name: str
+    _rng: np.random.Generator | None
+    _needs_reset: bool
+
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        """The live arrays that ``get_state`` copies and ``set_state`` overwrites, by key."""
+        raise NotImplementedError
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: ``_state_arrays`` and the RNG."""
+        out: dict[str, Any] = {k: a.copy() for k, a in self._state_arrays().items()}
+        out["rng"] = None if self._rng is None else self._rng.bit_generator.state
+        return out
+
+    def set_state(self, st: Mapping[str, Any]) -> None:
+        """Restore what ``get_state`` returned (each array's shape checked)."""
+        for key, cur in self._state_arrays().items():
+            val = np.asarray(st[key], dtype=cur.dtype)
+            if val.shape != cur.shape:
+                raise ValueError(f"{self.name}: saved {key} has shape {val.shape}, not {cur.shape}")
+            cur[...] = val
+        if st.get("rng") is not None:
+            self._rng = np.random.default_rng()
+            self._rng.bit_generator.state = st["rng"]
+        self._needs_reset = False
 
 
 def episode_info(

@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.envs.shaping import check_time_limit
+from asrl.envs.shaping import check_scale, check_time_limit
 
 HEIGHT_RAM, HEIGHT_MIN, HEIGHT_MAX = 14, 6.0, 177.0
 ACTIONS = ("noop", "up", "down")
@@ -72,9 +72,7 @@ class FreewayVecEnv(MultiRewardVecEnv):
             raise ValueError(
                 f"Freeway: frame_stack must be a positive integer, got {frame_stack!r}"
             )
-        scale = 1.0 if scale is None else float(scale)
-        if not np.isfinite(scale):
-            raise ValueError(f"Freeway: scale must be finite, got {scale!r}")
+        scale = check_scale("Freeway", scale)
         max_episode_steps = check_time_limit("Freeway", max_episode_steps)
         if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
             raise ValueError(f"Freeway: num_threads must be an integer >= 0 (0: one per core), "
@@ -100,11 +98,9 @@ class FreewayVecEnv(MultiRewardVecEnv):
         self._pool_seed: int | None = None
         n = self.num_envs
         self._phi = np.zeros(n)
-        self._ep_ret = np.zeros(n)
-        self._ep_len = np.zeros(n, dtype=np.int64)
         self.ram = np.zeros((n, 128), dtype=np.uint8)
         self._pixels = np.zeros((n, frame_stack, 84, 84), dtype=np.uint8)
-        self._needs_reset = True
+        self._init_episodes()
 
     def _obs(self, obs: np.ndarray, ram: np.ndarray) -> np.ndarray:
         return (ram.astype(np.float32) / 255.0) if self.ram_obs else obs
@@ -127,15 +123,12 @@ class FreewayVecEnv(MultiRewardVecEnv):
         self._pixels = np.asarray(obs)
         self.ram[:] = info["ram"]
         self._phi = self.scale * chicken_height(self.ram)
-        self._ep_ret[:] = 0.0
-        self._ep_len[:] = 0
-        self._needs_reset = False
+        self._start_episodes()
         return self._obs(obs, self.ram), {}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:  # fmt: skip
-        if self._needs_reset:
-            raise RuntimeError(f"{self.name}: call reset() before step()")
+        self._check_reset()
         a = self._check_actions(actions)
         if ((a < 0) | (a > 2)).any():
             i = int(np.flatnonzero((a < 0) | (a > 2))[0])

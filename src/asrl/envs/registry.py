@@ -72,7 +72,10 @@ def make(
         return FreewayVecEnv(num_envs, seed, gamma, **options)
     from asrl.envs import adapters
 
-    return adapters.make_external(name, num_envs, seed, gamma, **options)
+    try:
+        return adapters.make_external(name, num_envs, seed, gamma, **options)
+    except adapters.UnknownEnvError as e:
+        raise adapters.UnknownEnvError(e.name, e.reason, env_names()) from None
 
 
 def _check_options(name: str, options: dict[str, Any], valid: tuple[str, ...]) -> None:

@@ -56,6 +56,14 @@ def check_time_limit(name: str, value: object) -> int | None:
     return int(value)
 
 
+def check_scale(name: str, value: object) -> float:
+    """A single potential's ``scale``: None (1) or a finite number."""
+    scale = 1.0 if value is None else float(value)  # type: ignore[arg-type]
+    if not np.isfinite(scale):
+        raise ValueError(f"{name}: scale must be finite, got {scale!r}")
+    return scale
+
+
 def potentials_from_mapping(
     potentials: Mapping[str, PotentialFn | Potential], scale: float | Mapping[str, float] = 1.0
 ) -> tuple[Potential, ...]:

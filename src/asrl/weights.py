@@ -164,6 +164,17 @@ def _project_sphere(v: FloatArray) -> FloatArray:
     return out
 
 
+def _symmetric_part(M: ArrayLike, norm: str) -> tuple[FloatArray, FloatArray | None]:
+    """M's scaled symmetric part, and the answer when it is trivial: [1] for K = 1, uniform
+    (unit ``norm``) when the symmetric part is zero; else None."""
+    mat = _as_square(M, "M")
+    k = mat.shape[0]
+    if k == 1:
+        return mat, np.ones(1)
+    sym, scale = _sym_scaled(mat)
+    return sym, (_uniform(k, norm) if scale == 0.0 else None)
+
+
 def _uniform(k: int, norm: str) -> FloatArray:
     """Uniform feasible vector: 1/K each on the simplex, 1/sqrt(K) each on the sphere."""
     return np.full(k, 1.0 / k) if norm == "l1" else np.full(k, 1.0 / np.sqrt(k))
@@ -258,13 +269,10 @@ def reward_selection(M: ArrayLike) -> FloatArray:
     selected. Returns a float64 vector with w >= 0 and sum 1; uniform 1/K when the symmetric part
     of M is zero.
     """
-    mat = _as_square(M, "M")
-    k = mat.shape[0]
-    if k == 1:
-        return np.ones(1)
-    sym, scale = _sym_scaled(mat)
-    if scale == 0.0:
-        return _uniform(k, "l1")
+    sym, trivial = _symmetric_part(M, "l1")
+    if trivial is not None:
+        return trivial
+    k = sym.shape[0]
     if k <= EXACT_MAX_K:
         raw = _enumerate(k, lambda idx: _selection_face(sym, idx))
     else:
@@ -321,13 +329,10 @@ def reward_shrinking(M: ArrayLike) -> FloatArray:
     projected gradient ascent. Returns a float64 unit vector with w >= 0; uniform 1/sqrt(K) when
     the symmetric part of M is zero.
     """
-    mat = _as_square(M, "M")
-    k = mat.shape[0]
-    if k == 1:
-        return np.ones(1)
-    sym, scale = _sym_scaled(mat)
-    if scale == 0.0:
-        return _uniform(k, "l2")
+    sym, trivial = _symmetric_part(M, "l2")
+    if trivial is not None:
+        return trivial
+    k = sym.shape[0]
 
     def face(idx: IndexArray) -> FloatArray:
         return _shrinking_face(sym, idx)

@@ -82,3 +82,10 @@ class AlgoConfig(NormalizationConfig):
             raise ValueError(f"unknown preset {name!r} for {cls.__name__}; valid: "
                              f"{', '.join(valid)}")  # fmt: skip
         return dataclasses.replace(cls(**fields), **overrides)
+
+
+def split_batch(batch_size: int, num_envs: int) -> int:
+    """Steps per env of a rollout of ``batch_size`` steps over ``num_envs`` envs."""
+    if batch_size % num_envs:
+        raise ValueError(f"batch_size {batch_size} is not a multiple of num_envs {num_envs}")
+    return batch_size // num_envs

@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.config import AlgoConfig
+from asrl.algos.config import AlgoConfig, split_batch
 from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.fast.mlp import NumpyAdam
 from asrl.fast.ppo import ppo_epochs
@@ -64,11 +64,7 @@ class PPOConfig(AlgoConfig):
     """Clip the value update around the old values (Baselines ppo2: always)."""
 
     def steps_per_env(self, num_envs: int) -> int:
-        if self.batch_size % num_envs:
-            raise ValueError(
-                f"batch_size {self.batch_size} is not a multiple of num_envs {num_envs}"
-            )
-        return self.batch_size // num_envs
+        return split_batch(self.batch_size, num_envs)
 
     def __post_init__(self) -> None:
         super().__post_init__()

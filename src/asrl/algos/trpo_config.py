@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from asrl.algos.config import AlgoConfig
+from asrl.algos.config import AlgoConfig, split_batch
 
 TRPO_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -64,11 +64,7 @@ class TRPOConfig(AlgoConfig):
     """Fixed scalarisation of the K reward columns; None = the original reward only."""
 
     def steps_per_env(self, num_envs: int) -> int:
-        if self.batch_size % num_envs:
-            raise ValueError(
-                f"batch_size {self.batch_size} is not a multiple of num_envs {num_envs}"
-            )
-        return self.batch_size // num_envs
+        return split_batch(self.batch_size, num_envs)
 
     def __post_init__(self) -> None:
         super().__post_init__()

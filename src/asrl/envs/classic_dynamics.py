@@ -1,0 +1,324 @@
+"""The dynamics of CartPole-v1, MountainCar-v0 and Acrobot-v1, batched and compiled with numba.
+
+A transcription of Gymnasium 1.x's (same constants, same order of floating-point operations,
+float64 state, float32 observations); the built-in potentials of each (``_<env>_pot``, in
+[0, 1]); and the kernels that step or reset all rows at once with the time limit, the shaped
+rewards and autoreset (``_step_kernel``, ``_reset_kernel``). ``classic.ClassicVecEnv`` wraps
+them; ``tests/envs/test_classic.py`` checks them against Gymnasium step by step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+njit = numba.njit(cache=True, nogil=True)
+
+# --------------------------------------------------------------------------- CartPole-v1
+CP_GRAVITY = 9.8
+CP_MASSCART = 1.0
+CP_MASSPOLE = 0.1
+CP_TOTAL_MASS = CP_MASSPOLE + CP_MASSCART
+CP_LENGTH = 0.5
+CP_POLEMASS_LENGTH = CP_MASSPOLE * CP_LENGTH
+CP_FORCE_MAG = 10.0
+CP_TAU = 0.02
+CP_THETA_THRESHOLD = 12 * 2 * math.pi / 360
+CP_X_THRESHOLD = 2.4
+
+
+@njit
+def _cartpole_phys(s: np.ndarray, a: int) -> tuple[float, bool]:
+    # gymnasium/envs/classic_control/cartpole.py, CartPoleEnv.step, Euler integrator.
+    x, x_dot, theta, theta_dot = s[0], s[1], s[2], s[3]
+    force = CP_FORCE_MAG if a == 1 else -CP_FORCE_MAG
+    costheta = math.cos(theta)
+    sintheta = math.sin(theta)
+    temp = (force + CP_POLEMASS_LENGTH * (theta_dot * theta_dot) * sintheta) / CP_TOTAL_MASS
+    thetaacc = (CP_GRAVITY * sintheta - costheta * temp) / (
+        CP_LENGTH * (4.0 / 3.0 - CP_MASSPOLE * (costheta * costheta) / CP_TOTAL_MASS)
+    )
+    xacc = temp - CP_POLEMASS_LENGTH * thetaacc * costheta / CP_TOTAL_MASS
+    x = x + CP_TAU * x_dot
+    x_dot = x_dot + CP_TAU * xacc
+    theta = theta + CP_TAU * theta_dot
+    theta_dot = theta_dot + CP_TAU * thetaacc
+    s[0], s[1], s[2], s[3] = x, x_dot, theta, theta_dot
+    terminated = (
+        x < -CP_X_THRESHOLD
+        or x > CP_X_THRESHOLD
+        or theta < -CP_THETA_THRESHOLD
+        or theta > CP_THETA_THRESHOLD
+    )
+    return 1.0, terminated
+
+
+@njit
+def _cartpole_obs(s: np.ndarray, out: np.ndarray) -> None:
+    for j in range(4):
+        out[j] = s[j]
+
+
+@njit
+def _cartpole_pot(s: np.ndarray, out: np.ndarray) -> None:
+    out[0] = 1.0 - abs(s[0]) / CP_X_THRESHOLD
+    out[1] = 1.0 - abs(s[2]) / CP_THETA_THRESHOLD
+
+
+@njit
+def _cartpole_reset(s: np.ndarray, u: np.ndarray) -> None:
+    # np_random.uniform(-0.05, 0.05, size=(4,)) = low + (high - low) * random()
+    for j in range(4):
+        s[j] = -0.05 + (0.05 - -0.05) * u[j]
+
+
+# --------------------------------------------------------------------------- MountainCar-v0
+MC_MIN_POSITION = -1.2
+MC_MAX_POSITION = 0.6
+MC_MAX_SPEED = 0.07
+MC_GOAL_POSITION = 0.5
+MC_GOAL_VELOCITY = 0.0
+MC_FORCE = 0.001
+MC_GRAVITY = 0.0025
+
+
+@njit
+def _mountaincar_phys(s: np.ndarray, a: int) -> tuple[float, bool]:
+    # gymnasium/envs/classic_control/mountain_car.py, MountainCarEnv.step
+    position, velocity = s[0], s[1]
+    velocity = velocity + ((a - 1) * MC_FORCE + math.cos(3 * position) * (-MC_GRAVITY))
+    velocity = min(max(velocity, -MC_MAX_SPEED), MC_MAX_SPEED)
+    position = position + velocity
+    position = min(max(position, MC_MIN_POSITION), MC_MAX_POSITION)
+    if position == MC_MIN_POSITION and velocity < 0:
+        velocity = 0.0
+    s[0], s[1] = position, velocity
+    return -1.0, position >= MC_GOAL_POSITION and velocity >= MC_GOAL_VELOCITY
+
+
+@njit
+def _mountaincar_obs(s: np.ndarray, out: np.ndarray) -> None:
+    out[0] = s[0]
+    out[1] = s[1]
+
+
+@njit
+def _mountaincar_pot(s: np.ndarray, out: np.ndarray) -> None:
+    out[0] = (math.sin(3.0 * s[0]) + 1.0) / 2.0
+    out[1] = abs(s[1]) / MC_MAX_SPEED
+    out[2] = (s[0] - MC_MIN_POSITION) / (MC_MAX_POSITION - MC_MIN_POSITION)
+
+
+@njit
+def _mountaincar_reset(s: np.ndarray, u: np.ndarray) -> None:
+    s[0] = -0.6 + (-0.4 - -0.6) * u[0]
+    s[1] = 0.0
+
+
+# --------------------------------------------------------------------------- Acrobot-v1
+AC_DT = 0.2
+AC_MAX_VEL_1 = 4 * math.pi
+AC_MAX_VEL_2 = 9 * math.pi
+
+
+@njit
+def _acrobot_dsdt(y: np.ndarray) -> np.ndarray:
+    # gymnasium/envs/classic_control/acrobot.py, AcrobotEnv._dsdt ("book" dynamics), verbatim.
+    m1 = 1.0
+    m2 = 1.0
+    l1 = 1.0
+    lc1 = 0.5
+    lc2 = 0.5
+    I1 = 1.0
+    I2 = 1.0
+    g = 9.8
+    pi = math.pi
+    a = y[4]
+    theta1 = y[0]
+    theta2 = y[1]
+    dtheta1 = y[2]
+    dtheta2 = y[3]
+    # Gymnasium's `x**2` on numpy floats calls libm pow(x, 2.0), which differs from x * x by one
+    # ulp for some x. An exponent LLVM cannot see as a constant keeps the pow call (a is finite,
+    # so two == 2.0 exactly) and the result bit-identical.
+    two = 2.0 + 0.0 * a
+    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * math.cos(theta2)) + I1 + I2
+    d2 = m2 * (lc2**2 + l1 * lc2 * math.cos(theta2)) + I2
+    phi2 = m2 * lc2 * g * math.cos(theta1 + theta2 - pi / 2.0)
+    phi1 = (
+        -m2 * l1 * lc2 * math.pow(dtheta2, two) * math.sin(theta2)
+        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * math.sin(theta2)
+        + (m1 * lc1 + m2 * l1) * g * math.cos(theta1 - pi / 2)
+        + phi2
+    )
+    ddtheta2 = (
+        a + d2 / d1 * phi1 - m2 * l1 * lc2 * math.pow(dtheta1, two) * math.sin(theta2) - phi2
+    ) / (m2 * lc2**2 + I2 - math.pow(d2, two) / d1)
+    ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
+    out = np.empty(5)
+    out[0] = dtheta1
+    out[1] = dtheta2
+    out[2] = ddtheta1
+    out[3] = ddtheta2
+    out[4] = 0.0
+    return out
+
+
+@njit
+def _wrap(x: float, m: float, big_m: float) -> float:
+    diff = big_m - m
+    while x > big_m:
+        x = x - diff
+    while x < m:
+        x = x + diff
+    return x
+
+
+@njit
+def _acrobot_phys(s: np.ndarray, a: int) -> tuple[float, bool]:
+    # AcrobotEnv.step with rk4(_dsdt, s_augmented, [0, dt]); torque from AVAIL_TORQUE.
+    torque = -1.0 if a == 0 else (0.0 if a == 1 else 1.0)
+    y0 = np.empty(5)
+    for j in range(4):
+        y0[j] = s[j]
+    y0[4] = torque
+    dt = AC_DT - 0
+    dt2 = dt / 2.0
+    k1 = _acrobot_dsdt(y0)
+    k2 = _acrobot_dsdt(y0 + dt2 * k1)
+    k3 = _acrobot_dsdt(y0 + dt2 * k2)
+    k4 = _acrobot_dsdt(y0 + dt * k3)
+    ns = y0 + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    s[0] = _wrap(ns[0], -math.pi, math.pi)
+    s[1] = _wrap(ns[1], -math.pi, math.pi)
+    s[2] = min(max(ns[2], -AC_MAX_VEL_1), AC_MAX_VEL_1)
+    s[3] = min(max(ns[3], -AC_MAX_VEL_2), AC_MAX_VEL_2)
+    terminated = -math.cos(s[0]) - math.cos(s[1] + s[0]) > 1.0
+    return (0.0 if terminated else -1.0), terminated
+
+
+@njit
+def _acrobot_obs(s: np.ndarray, out: np.ndarray) -> None:
+    out[0] = math.cos(s[0])
+    out[1] = math.sin(s[0])
+    out[2] = math.cos(s[1])
+    out[3] = math.sin(s[1])
+    out[4] = s[2]
+    out[5] = s[3]
+
+
+@njit
+def _acrobot_pot(s: np.ndarray, out: np.ndarray) -> None:
+    out[0] = (-math.cos(s[0]) - math.cos(s[1] + s[0]) + 2.0) / 4.0
+
+
+@njit
+def _acrobot_reset(s: np.ndarray, u: np.ndarray) -> None:
+    # uniform(-0.1, 0.1, size=(4,)).astype(np.float32): the initial state is float32-rounded.
+    for j in range(4):
+        s[j] = np.float32(-0.1 + (0.1 - -0.1) * u[j])
+
+
+# --------------------------------------------------------------------------- batched kernel
+# One kernel for all envs, dispatching on an integer id, so that numba can cache it on disk
+# (closures over jitted functions cannot be cached, and compiling costs ~1.5 s per process).
+CARTPOLE, MOUNTAINCAR, ACROBOT = 0, 1, 2
+
+
+@njit
+def _phys(env_id: int, s: np.ndarray, a: int) -> tuple[float, bool]:
+    if env_id == CARTPOLE:
+        return _cartpole_phys(s, a)
+    if env_id == MOUNTAINCAR:
+        return _mountaincar_phys(s, a)
+    return _acrobot_phys(s, a)
+
+
+@njit
+def _obs(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_obs(s, out)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_obs(s, out)
+    else:
+        _acrobot_obs(s, out)
+
+
+@njit
+def _pot(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_pot(s, out)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_pot(s, out)
+    else:
+        _acrobot_pot(s, out)
+
+
+@njit
+def _reset(env_id: int, s: np.ndarray, u: np.ndarray) -> None:
+    if env_id == CARTPOLE:
+        _cartpole_reset(s, u)
+    elif env_id == MOUNTAINCAR:
+        _mountaincar_reset(s, u)
+    else:
+        _acrobot_reset(s, u)
+
+
+@njit
+def _step_kernel(
+    env_id, state, actions, n_actions, elapsed, max_steps, noise, phi, scales, gamma, builtin,
+    obs, final_obs, rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
+):  # fmt: skip
+    """Dynamics, time limit, shaping, autoreset and statistics of every row; returns the index of
+    the first invalid action, or -1."""
+    num_pot = phi.shape[1]
+    tmp = np.empty(max(num_pot, 1))
+    for i in range(state.shape[0]):
+        a = actions[i]
+        if a < 0 or a >= n_actions:
+            return i
+        r, term = _phys(env_id, state[i], a)
+        elapsed[i] += 1
+        trunc = elapsed[i] >= max_steps  # Gymnasium's TimeLimit: may coincide with term
+        _obs(env_id, state[i], final_obs[i])
+        rewards[i, 0] = r
+        if builtin:
+            _pot(env_id, state[i], tmp)
+            for k in range(num_pot):
+                nxt = 0.0 if term else scales[k] * tmp[k]
+                rewards[i, 1 + k] = r + (gamma * nxt - phi[i, k])
+                phi[i, k] = nxt
+        ep_ret[i] += r
+        ep_len[i] += 1
+        terminated[i] = term
+        truncated[i] = trunc
+        if term or trunc:
+            done_ret[i] = ep_ret[i]
+            done_len[i] = ep_len[i]
+            ep_ret[i] = 0.0
+            ep_len[i] = 0
+            elapsed[i] = 0
+            _reset(env_id, state[i], noise[i])
+            _obs(env_id, state[i], obs[i])
+            if builtin:
+                _pot(env_id, state[i], tmp)
+                for k in range(num_pot):
+                    phi[i, k] = scales[k] * tmp[k]
+        else:
+            for j in range(obs.shape[1]):
+                obs[i, j] = final_obs[i, j]
+    return -1
+
+
+@njit
+def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
+    num_pot = phi.shape[1]
+    tmp = np.empty(max(num_pot, 1))
+    for i in range(state.shape[0]):
+        _reset(env_id, state[i], noise[i])
+        _obs(env_id, state[i], obs[i])
+        _pot(env_id, state[i], tmp)
+        for k in range(num_pot):
+            phi[i, k] = scales[k] * tmp[k]

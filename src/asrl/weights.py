@@ -1,5 +1,8 @@
 """The ASR weight problems (Fu et al., IJCAI 2019, section 4.1-4.2, equations 9-12).
 
+(Over 350 lines on purpose: the three solvers share the face enumeration, the projections and
+the polishing below, and each is only readable next to them.)
+
 Given the K x K matrices built from the per-reward gradients ``G`` and natural-gradient search
 directions ``Z`` (``M = ZᵀG``, ``A = ZᵀZ``, ``B = ZᵀHZ``), ASR picks the reward weights ``w`` as
 

@@ -1,5 +1,8 @@
 """Any Gymnasium or MO-Gymnasium id as a :class:`MultiRewardVecEnv`.
 
+(Over 350 lines on purpose: one adapter and the checks its inputs need, each of which names the
+problem in its error; the reward columns themselves are ``reward_sources``.)
+
 ``make_external(name, num_envs, seed, gamma, **options)`` (what ``asrl.envs.make`` calls for any
 name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (each with its own
 ``TimeLimit``) and steps them one after another in Python, with same-step autoreset.

@@ -2,10 +2,14 @@
 
 Each ``benchmarks/results/scaling_study/<env>_<base>_base.json`` holds TRPO and LSRH, and each
 ``<env>_<base>_asr_<scaling>.json`` the three ASR strategies with ``--set advantage_norm=<scaling>``
-(same seeds, budget, potential scale and lambda for all). Printed per env and base: median steps
-until the last-20 mean original return reaches the threshold (checked at every update; seeds
-that reached it) and the area under the curve of that last-20 mean, sampled at every tenth of
-the budget, with a 95% percentile bootstrap interval over seeds. Written to ``summary.md``.
+(same seeds, budget, potential scale and lambda for all). Then the second stage, on the ``zoo``
+base with the chosen scaling (``snr``): ``<env>_zoo_grid_*.json`` give LSRH and the three ASR
+strategies every potential scale in {1/2, 1, 2} x the env's default and lambda in {the preset's,
+0.99} (TRPO: lambda only), seeds 0-4; ``<env>_zoo_heldout.json`` the chosen setting on seeds 5-9.
+Printed per env and base: median steps until the last-20 mean original return reaches the
+threshold (checked at every update; seeds that reached it) and the area under the curve of that
+last-20 mean, sampled at every tenth of the budget, with a 95% percentile bootstrap interval over
+seeds. Written to ``summary.md``.
 
     .venv/bin/python benchmarks/scaling_table.py
 """
@@ -69,9 +73,51 @@ def main() -> None:
                      for s in SCALINGS]  # fmt: skip
             out.append(f"| {m} | " + " | ".join(cells) + " |")
         out.append("")
+    out += grid_tables(seeds)
     text = "\n".join(out)
     print(text)
     (STUDY / "summary.md").write_text(text + "\n")
+
+
+def _by_setting(paths: list[Path]) -> dict[tuple[str, float, float], list[dict]]:
+    by: dict[tuple[str, float, float], list[dict]] = {}
+    for path in paths:
+        for r in json.loads(path.read_text())["runs"]:
+            scale = 0.0 if r["method"] == "trpo" else float(r["scale"])  # TRPO ignores it
+            by.setdefault((r["method"], scale, float(r["lam"])), []).append(r)
+    return by
+
+
+def grid_tables(seeds: set[int]) -> list[str]:
+    """The scale x lambda stage (zoo base, ``snr``) and the held-out seeds 5-9."""
+    out: list[str] = []
+    for env in ("cartpole", "mountaincar", "acrobot"):
+        grid = sorted(STUDY.glob(f"{env}_zoo_grid_*.json"))
+        if not grid:
+            continue
+        # the first stage's runs at the default scale and the preset's lambda belong to the grid
+        first = [STUDY / f"{env}_zoo_base.json", STUDY / f"{env}_zoo_asr_snr.json"]
+        by = _by_setting([p for p in first if p.exists()] + grid)
+        out += [f"## {env} (zoo base, ASR with `snr`): potential scale x lambda, seeds "
+                f"{sorted(seeds)}", "", "| method | scale | lambda | seeds 0-4 |",
+                "|---|---|---|---|"]  # fmt: skip
+        for (m, scale, lam), rs in sorted(by.items()):
+            if m == "lsrh" or m == "trpo" or m.startswith("asr"):
+                out.append(f"| {m} | {'–' if m == 'trpo' else f'{scale:g}'} | {lam:g} "
+                           f"| {_cell(rs, seeds)} |")  # fmt: skip
+        held = STUDY / f"{env}_zoo_heldout.json"
+        if held.exists():
+            hb = _by_setting([held])
+            out += ["", "Held out, seeds 5-9, the setting fixed from seeds 0-4 (beside its "
+                    "seeds 0-4 figure):", "", "| method | scale | lambda | seeds 0-4 | seeds 5-9 |",
+                    "|---|---|---|---|---|"]  # fmt: skip
+            for (m, scale, lam), rs in sorted(hb.items()):
+                tune = by.get((m, scale, lam), [])
+                out.append(f"| {m} | {'–' if m == 'trpo' else f'{scale:g}'} | {lam:g} "
+                           f"| {_cell(tune, seeds) if tune else '–'} "
+                           f"| {_cell(rs, {5, 6, 7, 8, 9})} |")  # fmt: skip
+        out.append("")
+    return out
 
 
 if __name__ == "__main__":

@@ -41,6 +41,26 @@ def test_presets_expand_to_the_paper_grid() -> None:
     assert RunSpec.from_dict(small[0].to_dict()) == small[0]
 
 
+def test_the_zoo_classic_grid_has_the_zoo_budgets_and_keeps_acer_on_baselines() -> None:
+    specs = expand("zoo-classic")
+    assert len(specs) == 3 * 11 * 5
+    budgets = {("CartPole", 100_000), ("MountainCar", 150_000), ("Acrobot", 100_000)}
+    assert {(s.env, s.steps) for s in specs} == budgets
+    by = {(s.env, s.method): s for s in specs if s.seed == 0}
+    assert by["MountainCar", "acer"].preset == "paper"  # ACER has no zoo entry
+    assert {s.preset for s in specs if s.method != "acer"} == {"zoo"}
+    assert dict(by["Acrobot", "asr-maxgrad"].overrides) == {"advantage_norm": "snr"}
+    assert dict(by["Acrobot", "lsrh"].overrides) == {}
+    assert {s.env_options["scale"] for s in specs if s.env == "CartPole"} == {0.5}
+    # every spec builds its config (the zoo entry exists for every env and method but ACER)
+    from asrl.experiments.runner import build_config
+
+    for s in by.values():
+        build_config(s.method, s.preset, s.overrides, s.env)
+    # a user's --steps replaces the per-env budgets
+    assert {s.steps for s in expand("zoo-classic", steps=5000)} == {5000}
+
+
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"preset": "quick", "methods": ["trpo", "dqn"]}, r"method\(s\) \['dqn'\] are not available"),
     ({"preset": "quick", "envs": ["Pong"]}, r"env\(s\) \['Pong'\]"),

@@ -71,9 +71,21 @@ class Preset:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     env_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     thresholds: Mapping[str, float] = field(default_factory=dict)
+    env_steps: Mapping[str, int] = field(default_factory=dict)
+    """Per-env budgets replacing ``steps`` (the zoo's budgets)."""
+    method_config_presets: Mapping[str, str] = field(default_factory=dict)
+    """Per-method config presets replacing ``config_preset`` (ACER has no zoo entry)."""
+    method_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Per-method config overrides, added to ``overrides``."""
 
 
 CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+ZOO_BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
+"""rl-baselines3-zoo's ``n_timesteps`` for sb3-contrib TRPO on each env."""
+ZOO_STUDY_SCALES = {"CartPole": 0.5, "MountainCar": 50.0, "Acrobot": 20.0}
+"""The potentials' scale on the ``zoo`` base, chosen on seeds 0-4 from {1/2, 1, 2} x each env's
+default (the highest AUC averaged over LSRH and the three ASR strategies; the same choice for
+all of them): ``benchmarks/results/scaling_study/summary.md``."""
 
 PRESETS: dict[str, Preset] = {
     "paper-classic": Preset(
@@ -90,6 +102,17 @@ PRESETS: dict[str, Preset] = {
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
         "the video games on state / RAM observations, 1M steps",
         env_options={"Catcher": {"obs": "state"}, "Freeway": {"obs": "ram"}},
+    ),
+    "zoo-classic": Preset(
+        ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 100_000,
+        "the classic-control grid on the zoo base: 3 envs x 11 methods x 5 seeds at the zoo's "
+        "budgets (CartPole 100k, MountainCar 150k, Acrobot 100k); the `zoo` config preset (ACER, "
+        "which has no zoo entry, keeps Baselines' settings), ASR with the `snr` column scaling "
+        "and the potentials' scales the study chose",
+        config_preset="zoo", thresholds=CLASSIC_THRESHOLDS, env_steps=ZOO_BUDGETS,
+        method_config_presets={"acer": "paper"},
+        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+        env_options={e: {"scale": s} for e, s in ZOO_STUDY_SCALES.items()},
     ),
     "quick": Preset(
         ("MountainCar",), ("asr-shrinking", "lsrh", "trpo"), (0, 1), 1_000_000,
@@ -120,8 +143,7 @@ def expand(
     envs = tuple(envs) if envs else p.envs
     methods = tuple(methods) if methods else p.methods
     seeds = tuple(seeds) if seeds is not None and len(seeds) else p.seeds
-    steps = p.steps if steps is None else int(steps)
-    if steps <= 0:
+    if steps is not None and int(steps) <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
     missing_m = [m for m in methods if m not in METHODS]
     if missing_m:
@@ -135,7 +157,8 @@ def expand(
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"repeated seeds in {list(seeds)}")
     return [
-        RunSpec(e, m, int(s), steps, p.config_preset, dict(p.overrides),
-                dict(p.env_options.get(e, {})))
+        RunSpec(e, m, int(s), int(steps) if steps is not None else p.env_steps.get(e, p.steps),
+                p.method_config_presets.get(m, p.config_preset),
+                {**p.overrides, **p.method_overrides.get(m, {})}, dict(p.env_options.get(e, {})))
         for e, m, s in itertools.product(envs, methods, seeds)
     ]  # fmt: skip

@@ -155,3 +155,12 @@ def test_a_failure_during_training_keeps_what_was_written(tmp_path, monkeypatch,
     assert "stopped at step 3072: non-finite loss" in err and str(out) in err
     assert (out / "checkpoint.pt").exists() and not (out / "done.json").exists()
     assert len((out / "updates.csv").read_text().splitlines()) == 3  # header + 2 updates
+
+
+def test_sweep_help_lists_every_sweep_preset(capsys) -> None:
+    from asrl.experiments.spec import PRESETS
+
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in PRESETS), text

@@ -236,8 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue an unfinished run in --out from its checkpoint")  # fmt: skip
     t.set_defaults(func=_cmd_train)
     s = sub.add_parser("sweep", help="run a grid of runs (a preset), locally or on Ray")
-    s.add_argument("--preset", required=True,
-                   help="paper-classic, zoo-classic, paper-games, games-small, quick")
+    s.add_argument(
+        "--preset",
+        required=True,
+        help="paper-classic, zoo-classic, paper-games, games-small, quick",
+    )
     s.add_argument("--envs", nargs="+", default=None, help="only these envs")
     s.add_argument("--methods", nargs="+", default=None, help="only these methods")
     s.add_argument("--seeds", nargs="+", type=int, default=None, help="these seeds")

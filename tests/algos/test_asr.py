@@ -130,8 +130,26 @@ def test_failed_line_search_leaves_the_policy_unchanged(monkeypatch) -> None:
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match="unknown strategy 'best'"):
         ASRConfig(strategy="best")
-    with pytest.raises(ValueError, match="reward_weights must be None"):
-        ASRConfig(reward_weights=(1.0, 0.0))
+    with pytest.raises(TypeError, match="reward_weights"):  # ASR chooses its weights itself
+        ASRConfig(reward_weights=(1.0, 0.0))  # type: ignore[call-arg]
+
+
+def test_an_old_asr_checkpoint_with_the_retired_reward_weights_still_loads(tmp_path) -> None:
+    import dataclasses
+
+    import torch
+
+    model = ASR("MountainCar", ASRConfig(batch_size=64, num_envs=4), seed=0).learn(64)
+    model.save(tmp_path / "ckpt.pt")
+    data = torch.load(tmp_path / "ckpt.pt", weights_only=True)
+    data["config"] = {**data["config"], "reward_weights": None}  # as written before the split
+    torch.save(data, tmp_path / "old.pt")
+    again = ASR.load(tmp_path / "old.pt")
+    assert dataclasses.asdict(again.config) == dataclasses.asdict(model.config)
+    data["config"]["reward_weights"] = [1.0, 0.0, 0.0, 0.0]  # never a valid ASR setting
+    torch.save(data, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="unknown ASRConfig fields.*reward_weights"):
+        ASR.load(tmp_path / "bad.pt")
 
 
 def test_save_load_round_trip(tmp_path) -> None:

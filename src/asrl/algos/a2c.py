@@ -86,7 +86,7 @@ class A2C(JointActorCritic):
         # -- advantages: n-step returns (GAE with lambda 1) of the original reward --------------
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), lam=1.0)
         adv, ret, values = adv[:, 0], ret[:, 0], values[:, 0]
-        lr = self._decayed_lr(roll)
+        lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
         if self.numpy_update:  # asrl.fast: the same step in numpy (tanh MLPs on the CPU)
             n = roll.num_steps
             st = a2c_step(self.optim, roll.obs.reshape(n, -1).astype(np.float32, copy=False),

@@ -218,7 +218,7 @@ class ACER(Algorithm):
             truncated=roll.truncated, mu=mu, final_obs=dict(roll.final_obs),
         )  # fmt: skip
         self.buffer.put(tr)
-        lr = self._decayed_lr(roll)
+        lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
         for group in self.optim.param_groups:
             group["lr"] = lr
         stats = self._train(tr)

@@ -31,8 +31,8 @@ from asrl.advantage_scaling import (
     scale_columns,
     snr_weights,
 )
-from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
-from asrl.algos.trpo_config import TRPOConfig
+from asrl.algos.on_policy import SeparateCritic, explained_variance
+from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.fast.linearization import mlp_surrogate_gradients
 from asrl.nets import Actor, categorical_entropy
 from asrl.rollout import Rollout
@@ -42,7 +42,7 @@ STRATEGIES = ("selection", "shrinking", "maxgrad")
 
 
 @dataclass(frozen=True)
-class ASRConfig(TRPOConfig):
+class ASRConfig(TrustRegionConfig):
     """ASR hyperparameters: TRPO's (``paper`` preset = Baselines' trpo_mpi) plus the strategy."""
 
     strategy: str = "shrinking"
@@ -65,8 +65,6 @@ class ASRConfig(TRPOConfig):
                              f"{', '.join(ADVANTAGE_NORMS)}")  # fmt: skip
         if not 0 < self.advantage_floor <= 1:
             raise ValueError(f"advantage_floor must be in (0, 1], got {self.advantage_floor!r}")
-        if self.reward_weights is not None:
-            raise ValueError("ASR chooses its weights at every update; reward_weights must be None")
 
 
 def solve_weights(strategy: str, m: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -153,7 +151,7 @@ def _half_gradients(
     return g1.detach().cpu().double().numpy(), g2.detach().cpu().double().numpy()
 
 
-class ASR(OnPolicyAlgorithm):
+class ASR(SeparateCritic):
     """Automatic Successive Reinforcement learning (Fu et al. 2019) with a TRPO base learner.
 
     Example:
@@ -171,9 +169,6 @@ class ASR(OnPolicyAlgorithm):
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
         self.num_degenerate = 0
-
-    def _optimizers(self) -> dict[str, Any]:
-        return {"vf_optim": self.vf_optim}
 
     def _extra_state(self) -> dict[str, Any]:
         return {"num_degenerate": self.num_degenerate}

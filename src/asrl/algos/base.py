@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from asrl.algos import checkpoint
+from asrl.algos.config import AlgoConfig
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.fast import Kernels, kernels, numpy_layers
 from asrl.fast.mlp import NumpyMLP
@@ -56,19 +57,19 @@ class Algorithm:
     alone (``asrl.algos.on_policy``); ACER also stores it and replays older ones.
     """
 
-    config_cls: ClassVar[Any]
+    config_cls: ClassVar[type[AlgoConfig]]
     method: ClassVar[str] = "base"
-    config: Any
+    config: AlgoConfig
     actor: Actor
 
     def __init__(
         self,
         env: MultiRewardVecEnv | str,
-        config: Any = None,
+        config: AlgoConfig | None = None,
         seed: int = 0,
         logger: Logger | None = None,
     ) -> None:
-        self.config: Any = config if config is not None else self.config_cls()
+        self.config = config if config is not None else self.config_cls()
         if not isinstance(self.config, self.config_cls):
             raise TypeError(
                 f"{type(self).__name__} needs a {self.config_cls.__name__}, got "
@@ -149,10 +150,10 @@ class Algorithm:
         done = (self.num_timesteps - roll.num_steps) / self.learn_total_steps
         return max(0.0, 1.0 - done)
 
-    def _decayed_lr(self, roll: Rollout) -> float:
-        """``config.lr``, decayed linearly to 0 over the learn call if ``config.lr_decay``."""
-        cfg = self.config
-        return float(cfg.lr * (self._progress_left(roll) if cfg.lr_decay else 1.0))
+    def _decayed(self, value: float, decay: bool, roll: Rollout) -> float:
+        """``value``, decayed linearly to 0 over the learn call if ``decay`` (a learning rate or
+        PPO's clip range)."""
+        return float(value * (self._progress_left(roll) if decay else 1.0))
 
     # -- the loop -----------------------------------------------------------------------------
     def learn(

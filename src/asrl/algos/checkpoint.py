@@ -104,10 +104,19 @@ def read(path: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
+RETIRED_FIELDS: dict[str, Any] = {"reward_weights": None}
+"""Fields a config class no longer has, with the only value it allowed: ASR's and the
+ensembles' configs carried TRPO's ``reward_weights`` (always None) until they stopped
+inheriting it. An old checkpoint with that value still loads."""
+
+
 def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
     """A config from a checkpoint's dict: lists back to tuples, fields added since it was
-    written at their defaults, unknown fields an error."""
+    written at their defaults, retired fields at their only value dropped, unknown fields an
+    error."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    d = {k: v for k, v in d.items()
+         if k in fields or k not in RETIRED_FIELDS or v != RETIRED_FIELDS[k]}  # fmt: skip
     unknown = set(d) - set(fields)
     if unknown:
         raise ValueError(f"unknown {cls.__name__} fields in checkpoint: {sorted(unknown)}")

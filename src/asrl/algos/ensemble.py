@@ -24,8 +24,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
-from asrl.algos.trpo_config import TRPOConfig
+from asrl.algos.on_policy import SeparateCritic, explained_variance
+from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.nets import Actor, gumbel_sample
 from asrl.rollout import Rollout
 from asrl.trust_region import trust_region_step
@@ -34,7 +34,7 @@ VOTES = ("linear", "majority", "rank")
 
 
 @dataclass(frozen=True)
-class EnsembleConfig(TRPOConfig):
+class EnsembleConfig(TrustRegionConfig):
     """TRPO's hyperparameters for every member, plus the vote."""
 
     vote: str = "linear"
@@ -50,10 +50,6 @@ class EnsembleConfig(TRPOConfig):
             raise ValueError(f"unknown vote {self.vote!r}; valid: {', '.join(VOTES)}")
         if not self.temperature > 0 or not self.ratio_cap > 0:
             raise ValueError("temperature and ratio_cap must be > 0")
-        if self.reward_weights is not None:
-            raise ValueError(
-                "an ensemble trains one policy per reward; reward_weights must be None"
-            )
 
 
 def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -> torch.Tensor:
@@ -73,7 +69,7 @@ def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -
     return torch.softmax(prefs.to(probs.dtype) / temperature, -1)
 
 
-class Ensemble(OnPolicyAlgorithm):
+class Ensemble(SeparateCritic):
     """K TRPO policies, policy k trained on reward column k, acting through a vote.
 
     Example:
@@ -99,9 +95,6 @@ class Ensemble(OnPolicyAlgorithm):
 
     def _modules(self) -> dict[str, torch.nn.Module]:
         return {"actors": self.actors, "critic": self.critic}
-
-    def _optimizers(self) -> dict[str, Any]:
-        return {"vf_optim": self.vf_optim}
 
     def _mu(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():

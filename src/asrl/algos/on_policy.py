@@ -1,5 +1,6 @@
 """``OnPolicyAlgorithm``: the methods that learn from each rollout alone with a state-value
-critic V(s) (one head per reward column): TRPO, LSRH, ASR, the ensembles, PPO and A2C.
+critic V(s) (one head per reward column): TRPO, LSRH, ASR, the ensembles (``SeparateCritic``),
+PPO and A2C (``JointActorCritic``).
 
 What they share sits here: the critic's values of a rollout (bootstrapping from V(final obs) at
 time limits), GAE advantages, and the critic's optimisers and fitting (numpy ``asrl.fast`` where
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 
 from asrl.algos.base import Algorithm
+from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.fast.mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin
 from asrl.nets import Actor, Critic
 from asrl.rollout import Rollout, gae, next_state_values
@@ -25,8 +27,6 @@ class OnPolicyAlgorithm(Algorithm):
 
     actor: Actor
     critic: Critic
-    vf_optim: Any
-    """The critic's optimiser, for the methods that fit it on its own (the TRPO family)."""
 
     def _make_nets(self) -> tuple[Actor, Critic]:
         actor = Actor(self.net_spec, self._init_gen).to(self.device)
@@ -66,7 +66,17 @@ class OnPolicyAlgorithm(Algorithm):
         h = rewards.shape[-1]
         return adv.reshape(-1, h), ret.reshape(-1, h), values.reshape(-1, h)
 
-    # -- the critic's own optimiser (the TRPO family) -----------------------------------------
+
+class SeparateCritic(OnPolicyAlgorithm):
+    """The trust-region family (TRPO, LSRH, ASR, the ensembles): after the policy's step, the
+    critic is fitted on its own by Adam (``vf_optim``: numpy ``asrl.fast`` where it applies)."""
+
+    config: TrustRegionConfig
+    vf_optim: Any
+
+    def _optimizers(self) -> dict[str, Any]:
+        return {"vf_optim": self.vf_optim}
+
     def _make_vf_optim(self) -> Any:
         """The critic's optimiser: numpy Adam (``asrl.fast``) where it applies, else torch."""
         layers = self._numpy_layers(self.critic)

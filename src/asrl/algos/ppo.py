@@ -125,8 +125,8 @@ class PPO(JointActorCritic):
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), cfg.lam)
         adv, ret, values = adv[:, 0], ret[:, 0], values[:, 0]
         # -- this update's learning rate and clip range (linear decay if asked) -----------------
-        lr = self._decayed_lr(roll)
-        clip = cfg.clip * (self._progress_left(roll) if cfg.clip_decay else 1.0)
+        lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
+        clip = self._decayed(cfg.clip, cfg.clip_decay, roll)
         if self.numpy_update:  # asrl.fast: the same update in numpy (tanh MLPs on the CPU)
             self.optim.optim.lr = lr
             means = ppo_epochs(

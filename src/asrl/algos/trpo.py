@@ -20,13 +20,13 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.on_policy import OnPolicyAlgorithm, explained_variance
+from asrl.algos.on_policy import SeparateCritic, explained_variance
 from asrl.algos.trpo_config import TRPOConfig
 from asrl.rollout import Rollout
 from asrl.trust_region import trust_region_step
 
 
-class TRPO(OnPolicyAlgorithm):
+class TRPO(SeparateCritic):
     """TRPO on ``reward_weights`` (default: the original reward, column 0).
 
     Example:
@@ -61,9 +61,6 @@ class TRPO(OnPolicyAlgorithm):
         self.reward_weights = self._weights()
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
-
-    def _optimizers(self) -> dict[str, Any]:
-        return {"vf_optim": self.vf_optim}
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config

@@ -1,4 +1,5 @@
-"""TRPO's hyperparameters (``TRPOConfig``), shared by TRPO, LSRH, ASR and the ensembles."""
+"""The trust-region family's hyperparameters: ``TrustRegionConfig`` (shared by TRPO, LSRH, ASR
+and the ensembles) and ``TRPOConfig`` (plus TRPO's fixed scalarisation of the rewards)."""
 
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ TRPO_PRESETS: dict[str, dict[str, Any]] = {
 
 
 @dataclass(frozen=True)
-class TRPOConfig(AlgoConfig):
-    """TRPO hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``.
+class TrustRegionConfig(AlgoConfig):
+    """TRPO's hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``.
 
     Presets: ``paper`` (Baselines' defaults), ``tuned`` (faster on classic control), ``shaping``
     (paper with lambda 0.98, for multi-reward comparisons) and ``zoo`` (rl-baselines3-zoo's tuned
@@ -60,8 +61,6 @@ class TRPOConfig(AlgoConfig):
     """Critic minibatch (Baselines: 64)."""
     normalize_advantages: bool = True
     """Standardise advantages over the batch (Baselines: yes)."""
-    reward_weights: tuple[float, ...] | None = None
-    """Fixed scalarisation of the K reward columns; None = the original reward only."""
 
     def steps_per_env(self, num_envs: int) -> int:
         return split_batch(self.batch_size, num_envs)
@@ -80,3 +79,11 @@ class TRPOConfig(AlgoConfig):
         if not 0 < self.line_search_shrink < 1 or not self.vf_eps > 0:
             raise ValueError(f"line_search_shrink must be in (0, 1) and vf_eps > 0, got "
                              f"{self.line_search_shrink}, {self.vf_eps}")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TRPOConfig(TrustRegionConfig):
+    """TRPO's hyperparameters (``TrustRegionConfig``) and the fixed weights of its reward."""
+
+    reward_weights: tuple[float, ...] | None = None
+    """Fixed scalarisation of the K reward columns; None = the original reward only."""

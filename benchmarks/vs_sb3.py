@@ -168,7 +168,7 @@ def _child_ours(config: str, seed: int, steps: int) -> dict[str, Any]:
     returns = [float(r[2]) for r in model.logger.episode_rows]
     hp = dict(vars(cfg))
     if config == "a2c":
-        hp.update(batch_size=cfg.batch_size, lam=cfg.lam)  # derived properties
+        hp.update(batch_size=cfg.n_steps * cfg.num_envs, lam=1.0)  # what A2C implies
     res = {
         "import_s": t_import, "first_step_s": t_first, "build_s": t_build, "wall_s": wall,
         "num_timesteps": int(model.num_timesteps), "num_episodes": len(returns),

@@ -440,6 +440,6 @@ def test_the_config_switch_turns_every_accelerated_path_off() -> None:
         (optim_on,) = on._optimizers().values()
         (optim_off,) = off._optimizers().values()
         assert type(optim_on).__module__ == "asrl.fast.mlp", method
-        assert isinstance(optim_off, torch.optim.Optimizer), method
+        assert not type(optim_off).__module__.startswith("asrl.fast"), method
         assert on._numpy_layers(on.actor) is not None
         assert off._numpy_layers(off.actor) is None and off._kernels(off.actor) is None

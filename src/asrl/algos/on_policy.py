@@ -78,40 +78,60 @@ class SeparateCritic(OnPolicyAlgorithm):
         return {"vf_optim": self.vf_optim}
 
     def _make_vf_optim(self) -> Any:
-        """The critic's optimiser: numpy Adam (``asrl.fast``) where it applies, else torch."""
+        """The critic's trainer: numpy Adam (``asrl.fast``) where it applies, else torch's."""
+        cfg = self.config
         layers = self._numpy_layers(self.critic)
         if layers is not None:
-            return NumpyCriticTrainer(layers, self.config.vf_stepsize, self.config.vf_eps)
-        return torch.optim.Adam(self.critic.parameters(), lr=self.config.vf_stepsize,
-                                eps=self.config.vf_eps)  # fmt: skip
+            return NumpyCriticTrainer(layers, cfg.vf_stepsize, cfg.vf_eps)
+        return TorchCriticTrainer(self.critic, cfg.vf_stepsize, cfg.vf_eps)
 
     def _fit_critic(self, obs: np.ndarray, returns: np.ndarray) -> float:
         """Adam (``self.vf_optim``, from ``_make_vf_optim``) on the squared error of every
-        head, ``vf_iters`` epochs of ``vf_batch``.
-
-        Whole minibatches only, as Baselines' ``iterbatches(include_final_partial_batch=False)``.
-        """
-        cfg, optim = self.config, self.vf_optim
+        head, ``vf_iters`` epochs of ``vf_batch``; the mean loss over the minibatches."""
+        cfg = self.config
         obs = obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False)
         returns = returns.astype(np.float32, copy=False)
-        if isinstance(optim, NumpyCriticTrainer):
-            return optim.fit(obs, returns, cfg.vf_iters, cfg.vf_batch,
-                             self.shuffle_rng.permutation)  # fmt: skip
-        x, y = self._tensor(obs), self._tensor(returns)
+        return float(self.vf_optim.fit(obs, returns, cfg.vf_iters, cfg.vf_batch,
+                                       self.shuffle_rng.permutation))  # fmt: skip
+
+
+class TorchCriticTrainer:
+    """The critic's Adam and its minibatch loop in torch (``fast.mlp.NumpyCriticTrainer`` is
+    the same in numpy). Its state is the Adam's, as a checkpoint stores it."""
+
+    def __init__(self, critic: Critic, lr: float, eps: float) -> None:
+        self.critic = critic
+        self.optim = torch.optim.Adam(critic.parameters(), lr=lr, eps=eps)
+
+    def fit(
+        self, obs: np.ndarray, returns: np.ndarray, epochs: int, batch: int,
+        permutation: Callable[[int], np.ndarray],
+    ) -> float:  # fmt: skip
+        """Minimise the mean squared error over ``epochs`` shuffled passes of whole minibatches
+        (Baselines' ``iterbatches(include_final_partial_batch=False)``)."""
+        device = next(self.critic.parameters()).device
+        x = torch.as_tensor(obs, dtype=torch.float32, device=device)
+        y = torch.as_tensor(returns, dtype=torch.float32, device=device)
         n = x.shape[0]
-        mb = min(cfg.vf_batch, n)
+        mb = min(batch, n)
         total, count = 0.0, 0
-        for _ in range(cfg.vf_iters):
-            perm = torch.as_tensor(self.shuffle_rng.permutation(n), device=self.device)
+        for _ in range(epochs):
+            perm = torch.as_tensor(permutation(n), device=device)
             for start in range(0, n - mb + 1, mb):
                 idx = perm[start : start + mb]
                 loss = (self.critic(x[idx]) - y[idx]).pow(2).mean()
-                optim.zero_grad(set_to_none=True)
+                self.optim.zero_grad(set_to_none=True)
                 loss.backward()
-                optim.step()
+                self.optim.step()
                 total += float(loss.detach())
                 count += 1
         return total / max(count, 1)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.optim.state_dict()
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        self.optim.load_state_dict(sd)
 
 
 class JointActorCritic(OnPolicyAlgorithm):

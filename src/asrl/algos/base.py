@@ -136,7 +136,7 @@ class Algorithm:
     def _update(self, roll: Rollout) -> dict[str, Any]:
         raise NotImplementedError
 
-    # -- nets ---------------------------------------------------------------------------------
+    # -- rollout length and schedules ---------------------------------------------------------
     @property
     def n_steps(self) -> int:
         """Steps per env per update (``config.steps_per_env``)."""

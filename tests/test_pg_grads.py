@@ -1,5 +1,6 @@
-"""asrl.pg_grads against torch autograd of the same losses (asrl.algos.ppo's torch functions and
-A2C's loss written out), on random batches that cross the clipping bounds, and at ties."""
+"""asrl.fast.pg_grads against torch autograd of the losses the torch updates use
+(asrl.algos.ppo's and asrl.algos.a2c's loss functions), on random batches that cross the
+clipping bounds, and at ties."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from asrl.algos.a2c import policy_loss as a2c_policy_loss
 from asrl.algos.ppo import clipped_surrogate_loss, clipped_value_loss
 from asrl.fast.pg_grads import (
     a2c_policy_grad,
@@ -123,9 +125,8 @@ def test_a2c_policy_grad_equals_autograd() -> None:
     act_t, adv_t = torch.from_numpy(actions), torch.from_numpy(adv)
 
     def loss_fn(z: torch.Tensor) -> torch.Tensor:
-        lp = torch.log_softmax(z, -1)
-        pg = -(lp.gather(1, act_t[:, None])[:, 0] * adv_t).mean()
-        return pg - 0.01 * (-(lp.exp() * lp).sum(-1).mean())
+        pg, ent = a2c_policy_loss(torch.log_softmax(z, -1), act_t, adv_t)
+        return pg - 0.01 * ent
 
     stats, grad = a2c_policy_grad(logits, actions, adv, 0.01)
     ref_loss, ref_grad = _torch_logits_grad(logits, loss_fn)

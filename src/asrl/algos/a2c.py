@@ -63,6 +63,14 @@ class A2CConfig(AlgoConfig):
                 raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
 
+def policy_loss(
+    logp_all: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """-mean(log pi(a|s) A) and the mean entropy, from log pi(.|s) (B, A)."""
+    logp = logp_all.gather(1, actions[:, None])[:, 0]
+    return -(logp * adv).mean(), categorical_entropy(logp_all).mean()
+
+
 class A2C(JointActorCritic):
     """A2C on the original reward (column 0).
 
@@ -107,12 +115,9 @@ class A2C(JointActorCritic):
         for group in self.optim.param_groups:
             group["lr"] = lr
         # -- policy loss -mean(log pi(a|s) A), value loss mean((V - R)^2), entropy bonus --------
-        logp_all = self.actor.log_probs(obs)
-        logp = logp_all.gather(1, actions[:, None])[:, 0]
-        pg = -(logp * self._tensor(adv)).mean()
+        pg, ent = policy_loss(self.actor.log_probs(obs), actions, self._tensor(adv))
         v = self.critic(obs)[:, 0]
         vf = ((v - self._tensor(ret)) ** 2).mean()
-        ent = categorical_entropy(logp_all).mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
         # -- one RMSprop step, the global gradient norm clipped -----------------------------------
         self.optim.zero_grad(set_to_none=True)

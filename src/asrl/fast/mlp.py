@@ -4,7 +4,7 @@ The critic's minibatch steps dominate a TRPO update on classic control (48 Adam 
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
 dispatch and autograd bookkeeping; these few numpy calls take ~80 us
 (``benchmarks/throughput.py``). PPO and A2C take whole actor-critic steps here for the same
-reason (``asrl.pg_grads`` gives the loss gradients at the network outputs).
+reason (``asrl.fast.pg_grads`` gives the loss gradients at the network outputs).
 ``tests/test_fast_mlp.py`` checks the gradients against autograd and the optimisers against
 ``torch.optim.Adam``, ``torch.optim.RMSprop`` and ``clip_grad_norm_``.
 """

@@ -442,4 +442,7 @@ def test_the_config_switch_turns_every_accelerated_path_off() -> None:
         assert type(optim_on).__module__ == "asrl.fast.mlp", method
         assert not type(optim_off).__module__.startswith("asrl.fast"), method
         assert on._numpy_layers(on.actor) is not None
-        assert off._numpy_layers(off.actor) is None and off._kernels(off.actor) is None
+        assert (
+            off._numpy_layers(off.actor) is None
+            and kernels(off.actor, off.device, off.config.fast) is None
+        )

@@ -25,7 +25,7 @@ import torch
 from asrl.algos import checkpoint
 from asrl.algos.config import AlgoConfig
 from asrl.envs.core import MultiRewardVecEnv
-from asrl.fast import Kernels, kernels, numpy_layers
+from asrl.fast import numpy_layers
 from asrl.fast.mlp import NumpyMLP
 from asrl.logger import Logger
 from asrl.nets import Actor, NetSpec, gumbel_noise, gumbel_sample, trunk_for
@@ -283,10 +283,6 @@ class Algorithm:
     # -- helpers ------------------------------------------------------------------------------
     def _tensor(self, x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         return torch.as_tensor(x, dtype=dtype, device=self.device)
-
-    def _kernels(self, net: torch.nn.Module) -> Kernels | None:
-        """What ``asrl.fast`` does for ``net`` in this run (None: torch autograd only)."""
-        return kernels(net, self.device, self.config.fast)
 
     def _numpy_layers(self, net: torch.nn.Module) -> list[torch.nn.Linear] | None:
         """``net``'s Linear layers when the numpy kernels apply to it in this run, else None."""

@@ -130,7 +130,8 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
     modules, optims = model._modules(), model._optimizers()
     for key, module in modules.items():
         module.load_state_dict(state[key])
-    same_format = data.get("optim_format", optim_format(model)) == optim_format(model)
+    current = optim_format(model)
+    same_format = data.get("optim_format", current) == current
     for key, optim in optims.items():
         if key not in state:
             continue

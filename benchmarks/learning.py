@@ -28,7 +28,12 @@ from typing import Any
 
 import numpy as np
 
-THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+THRESHOLDS = {
+    "CartPole": 475.0,
+    "MountainCar": -150.0,
+    "Acrobot": -100.0,
+    "MountainCarContinuous": 90.0,
+}
 # Catcher, Freeway: no threshold in the paper; the figure is the final last-20 mean (and curve)
 
 

@@ -1,11 +1,15 @@
 """Every method on every built-in env gives, byte for byte, the runs recorded in
 ``tests/golden/golden.json`` (``tests/golden/cases.py`` says how they were made and when to
-rewrite them), on the fast path and on the torch path (``fast=False``)."""
+rewrite them), on the fast path and on the torch path (``fast=False``).
+
+The records are exact, so they are per platform (``cases.platform()``). On a platform without
+records each run is still made and its update log's columns and row count are compared with
+another platform's record (they do not depend on rounding), with a warning naming the platform."""
 
 from __future__ import annotations
 
-import json
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -13,12 +17,19 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent / "golden"))
 import cases  # noqa: E402
 
-GOLDEN = json.loads(cases.GOLDEN.read_text())
+ALL = cases.load()
+PLATFORM = cases.platform()
+EXACT = PLATFORM in ALL
+GOLDEN = ALL[PLATFORM] if EXACT else next(iter(ALL.values()))
 CASES = [(m, e, f) for f in (True, False) for e in cases.ENVS for m in cases.methods()]
 
 
 def test_the_golden_set_covers_every_method_env_and_path() -> None:
-    assert set(GOLDEN) == {cases.case_id(m, e, f) for m, e, f in CASES}
+    for records in ALL.values():
+        assert set(records) == {cases.case_id(m, e, f) for m, e, f in CASES}
+    if not EXACT:
+        warnings.warn(f"no golden records for this platform ({PLATFORM}): the runs are checked "
+                      "for their update logs' columns and lengths only", stacklevel=1)  # fmt: skip
 
 
 @pytest.mark.parametrize(("method", "env", "fast"), CASES,
@@ -26,4 +37,8 @@ def test_the_golden_set_covers_every_method_env_and_path() -> None:
 def test_a_run_equals_its_golden_record(method: str, env: str, fast: bool, tmp_path: Path) -> None:
     want = GOLDEN[cases.case_id(method, env, fast)]
     got = cases.run_case(method, env, fast, tmp_path)
-    assert got == want
+    if EXACT:
+        assert got == want
+    else:
+        for key in ("updates_columns", "updates_rows"):
+            assert got[key] == want[key], key

@@ -10,6 +10,7 @@ import torch
 
 from asrl.algos.a2c import policy_loss as a2c_policy_loss
 from asrl.algos.ppo import clipped_surrogate_loss, clipped_value_loss
+from asrl.distributions import Categorical
 from asrl.fast.pg_grads import (
     a2c_policy_grad,
     entropy_and_grad,
@@ -125,7 +126,7 @@ def test_a2c_policy_grad_equals_autograd() -> None:
     act_t, adv_t = torch.from_numpy(actions), torch.from_numpy(adv)
 
     def loss_fn(z: torch.Tensor) -> torch.Tensor:
-        pg, ent = a2c_policy_loss(torch.log_softmax(z, -1), act_t, adv_t)
+        pg, ent = a2c_policy_loss(Categorical(torch.log_softmax(z, -1)), act_t, adv_t)
         return pg - 0.01 * ent
 
     stats, grad = a2c_policy_grad(logits, actions, adv, 0.01)

@@ -1,23 +1,37 @@
-"""The diagonal Gaussian policy's math, beside the categorical one (``nets.categorical_kl`` /
-``categorical_entropy``): log-probabilities, KL and entropy in closed form, and its Fisher-vector
-products (pure functions; ``tests/test_distributions.py`` checks them against
-``torch.distributions`` and an explicit Fisher matrix).
+"""The policies' action distributions: categorical (discrete actions) and diagonal Gaussian
+(continuous actions), as pure functions and as two small classes with one interface.
 
-The policy is N(mu_theta(s), diag(sigma^2)) with a state-independent ``log_std`` (Baselines' and
-SB3's default). Its Fisher information for one state, in the parameters (theta, log_std), is
-block diagonal: J_mu^T diag(1 / sigma^2) J_mu for the mean's parameters (J_mu: the Jacobian of
-the mean) and 2 I for ``log_std``; the cross terms vanish. First step of continuous actions: the
-nets, the sampler and the methods do not use it yet.
+``Categorical`` and ``DiagGaussian`` are what an actor's ``dist(obs)`` returns (``asrl.nets``);
+every method is written against their interface (``log_prob``, ``entropy``, ``kl``, ``detach``,
+``mode``), so the trust-region step, ASR's gradients and PPO's and A2C's losses are one code
+path for both kinds of action. ``tests/test_distributions.py`` checks the closed forms against
+``torch.distributions`` and an explicit Fisher matrix.
+
+The Gaussian policy is N(mu_theta(s), diag(sigma^2)) with a state-independent ``log_std``
+(Baselines' and SB3's default). Its Fisher information for one state, in the parameters
+(theta, log_std), is block diagonal: J_mu^T diag(1 / sigma^2) J_mu for the mean's parameters
+(J_mu: the Jacobian of the mean) and 2 I for ``log_std``; the cross terms vanish.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 
 LOG_2PI_E = math.log(2 * math.pi * math.e)
+
+
+def categorical_kl(logp_old: torch.Tensor, logp_new: torch.Tensor) -> torch.Tensor:
+    """KL(pi_old || pi_new) per row from log-probabilities (B, A)."""
+    return (logp_old.exp() * (logp_old - logp_new)).sum(-1)
+
+
+def categorical_entropy(logp: torch.Tensor) -> torch.Tensor:
+    """Entropy per row from log-probabilities (B, A)."""
+    return -(logp.exp() * logp).sum(-1)
 
 
 def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor,
@@ -61,3 +75,62 @@ def gaussian_fvp_closed_form(
         return torch.cat([mean_vjp(u), 2.0 * v_std], dim=1) + damping * v
 
     return fvp
+
+
+# --------------------------------------------------------------------------- the two classes
+
+
+@dataclass(frozen=True)
+class Categorical:
+    """pi(.|s) over a finite action set, from log-probabilities ``logp`` (B, A); actions are
+    int64 indices (B,)."""
+
+    logp: torch.Tensor
+
+    def log_prob(self, actions: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s) per row, (B,)."""
+        return self.logp.gather(1, actions[:, None])[:, 0]
+
+    def entropy(self) -> torch.Tensor:
+        return categorical_entropy(self.logp)
+
+    def kl(self, other: Distribution) -> torch.Tensor:
+        """KL(self || other) per row, (B,)."""
+        assert isinstance(other, Categorical)
+        return categorical_kl(self.logp, other.logp)
+
+    def detach(self) -> Categorical:
+        return Categorical(self.logp.detach())
+
+    def mode(self) -> torch.Tensor:
+        """The most probable action, (B,)."""
+        return self.logp.argmax(-1)
+
+
+@dataclass(frozen=True)
+class DiagGaussian:
+    """N(mean, diag(exp(log_std)^2)) per row: ``mean`` (B, A), ``log_std`` (A,) shared by every
+    state; actions are float vectors (B, A)."""
+
+    mean: torch.Tensor
+    log_std: torch.Tensor
+
+    def log_prob(self, actions: torch.Tensor) -> torch.Tensor:
+        return gaussian_log_prob(self.mean, self.log_std, actions)
+
+    def entropy(self) -> torch.Tensor:
+        return gaussian_entropy(self.log_std, self.mean.shape[0])
+
+    def kl(self, other: Distribution) -> torch.Tensor:
+        assert isinstance(other, DiagGaussian)
+        return gaussian_kl(self.mean, self.log_std, other.mean, other.log_std)
+
+    def detach(self) -> DiagGaussian:
+        return DiagGaussian(self.mean.detach(), self.log_std.detach())
+
+    def mode(self) -> torch.Tensor:
+        """The mean, (B, A)."""
+        return self.mean
+
+
+Distribution = Categorical | DiagGaussian

@@ -1,5 +1,10 @@
-"""Networks: MLP or NatureCNN trunks, the categorical actor and the multi-head critic (one head
-per reward).
+"""Networks: MLP or NatureCNN trunks, the actors (categorical for discrete actions, diagonal
+Gaussian for continuous ones) and the multi-head critic (one head per reward).
+
+The actor follows the action space (``action_kind``): a ``Discrete`` space gets ``Actor``
+(softmax over logits), a ``Box`` gets ``GaussianActor`` (mean from the trunk, a state-independent
+log std starting at 0, as Baselines' and SB3's). Both have ``dist(obs)``, the action
+distribution of ``asrl.distributions``, which is all the methods use.
 
 The trunk follows the observation space (``trunk_for``): images (uint8 boxes of shape (H, W),
 (C, H, W) or (H, W, C)) get the NatureCNN of Mnih et al. 2015 (convolutions 32x8x8 stride 4,
@@ -8,7 +13,8 @@ an MLP on the flattened observation. Every network takes flattened observations 
 reshapes them itself, so the algorithms never need to know which trunk they train.
 
 Initialisation follows OpenAI Baselines (``a2c/utils.py: ortho_init``): orthogonal weights with
-gain sqrt(2) in hidden layers, 0.01 in the policy head, 1.0 in the value heads; zero biases.
+gain sqrt(2) in hidden layers, 0.01 in the policy head (the logits, or the Gaussian's mean),
+1.0 in the value heads; zero biases.
 Every initialisation draws from an explicit ``torch.Generator`` (no global RNG).
 """
 
@@ -20,7 +26,19 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from torch import nn
+
+from asrl.distributions import (
+    Categorical,
+    DiagGaussian,
+    categorical_entropy,
+    categorical_kl,
+)
+
+__all__ = ["Actor", "Critic", "GaussianActor", "NetSpec", "Policy", "QNet", "action_kind",
+           "actor_for", "categorical_entropy", "categorical_kl", "gumbel_noise", "gumbel_sample",
+           "trunk_for"]  # fmt: skip
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
@@ -64,6 +82,7 @@ class NetSpec:
 
     obs_dim: int
     num_actions: int
+    """The number of actions (categorical) or the action vector's length (Gaussian)."""
     num_heads: int
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
@@ -71,6 +90,24 @@ class NetSpec:
     """``mlp`` or ``cnn`` (NatureCNN), from ``trunk_for(observation space)``."""
     obs_shape: tuple[int, ...] = ()
     """The observation's shape (the CNN reshapes flattened inputs to it)."""
+    actions: str = "categorical"
+    """``categorical`` or ``gaussian``, from ``action_kind(action space)``."""
+
+
+def action_kind(space: object) -> str:
+    """``categorical`` for a ``Discrete`` action space, ``gaussian`` for a 1-D ``Box`` of finite
+    or infinite bounds; a clear error for anything else."""
+    if isinstance(space, spaces.Discrete):
+        return "categorical"
+    if isinstance(space, spaces.Box) and len(space.shape) == 1 and space.shape[0] >= 1:
+        if not np.issubdtype(space.dtype, np.floating):
+            raise ValueError(f"a Box action space of dtype {space.dtype} is not supported "
+                             "(continuous actions must be floats)")  # fmt: skip
+        return "gaussian"
+    raise ValueError(
+        f"action space {space} is not supported: asrl's policies are categorical (Discrete) or "
+        "diagonal Gaussian (a 1-D Box)"
+    )
 
 
 def trunk_for(space: object) -> str:
@@ -156,6 +193,38 @@ class Actor(_Net):
         """log pi(.|s), (B, A)."""
         return torch.log_softmax(self(obs), dim=-1)
 
+    def dist(self, obs: torch.Tensor) -> Categorical:
+        return Categorical(self.log_probs(obs))
+
+
+class GaussianActor(_Net):
+    """Diagonal Gaussian policy N(mean(s), diag(exp(log_std)^2)), ``log_std`` one parameter per
+    action dimension (not a function of the state), initialised to ``log_std_init``."""
+
+    def __init__(self, spec: NetSpec, gen: torch.Generator, log_std_init: float = 0.0) -> None:
+        super().__init__()
+        self._build(spec, spec.num_actions, 0.01, gen)
+        self.log_std = nn.Parameter(torch.full((spec.num_actions,), float(log_std_init)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The mean (B, A)."""
+        return self.net(self._inputs(obs))
+
+    def dist(self, obs: torch.Tensor) -> DiagGaussian:
+        return DiagGaussian(self(obs), self.log_std)
+
+
+Policy = Actor | GaussianActor
+
+
+def actor_for(spec: NetSpec, gen: torch.Generator, log_std_init: float = 0.0) -> Policy:
+    """The actor of ``spec.actions`` (``log_std_init``: the Gaussian's initial log std)."""
+    if spec.actions == "categorical":
+        return Actor(spec, gen)
+    if spec.actions == "gaussian":
+        return GaussianActor(spec, gen, log_std_init)
+    raise ValueError(f"unknown action distribution {spec.actions!r}; valid: categorical, gaussian")
+
 
 class QNet(_Net):
     """Action values Q(s, .) in R^A, one output per action (ACER's critic)."""
@@ -193,13 +262,3 @@ def gumbel_noise(uniform: np.ndarray) -> np.ndarray:
     """-log(-log U) of uniforms in [0, 1) (clipped to [1e-12, 1 - 1e-12])."""
     u = np.clip(uniform, 1e-12, 1.0 - 1e-12)
     return -np.log(-np.log(u))
-
-
-def categorical_kl(logp_old: torch.Tensor, logp_new: torch.Tensor) -> torch.Tensor:
-    """KL(pi_old || pi_new) per row from log-probabilities (B, A)."""
-    return (logp_old.exp() * (logp_old - logp_new)).sum(-1)
-
-
-def categorical_entropy(logp: torch.Tensor) -> torch.Tensor:
-    """Entropy per row from log-probabilities (B, A)."""
-    return -(logp.exp() * logp).sum(-1)

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.normalize import ObsNormalizer
@@ -79,12 +80,20 @@ def next_state_values(
     return np.where(done[(...,) + (None,) * (values.ndim - 2)], final_values, nv)
 
 
+def clip_actions(space: spaces.Space, actions: np.ndarray) -> np.ndarray:
+    """Continuous actions clipped to a Box's bounds (as SB3 does before ``env.step``), in the
+    Box's dtype; discrete actions unchanged."""
+    if not isinstance(space, spaces.Box):
+        return actions
+    return np.clip(actions, space.low, space.high).astype(space.dtype, copy=False)
+
+
 @dataclass
 class Rollout:
     """T steps of N envs: observations, actions, K rewards, flags and true final observations."""
 
     obs: np.ndarray  # (T, N, *obs_shape) float32, as the policy saw them (normalised or not)
-    actions: np.ndarray  # (T, N) int64
+    actions: np.ndarray  # (T, N) int64, or (T, N, A) float32: the samples, before clipping
     rewards: np.ndarray  # (T, N, K) float32
     terminated: np.ndarray  # (T, N) bool
     truncated: np.ndarray  # (T, N) bool
@@ -118,10 +127,16 @@ def collect(
     ``step_offset`` is the global env step count before the rollout; finished episodes are
     recorded with the global step at which they ended (env index order within a step).
     Non-finite observations or rewards raise ``FloatingPointError`` naming the column and step.
+
+    For a Box action space ``actions`` keeps the samples as drawn and the env gets them clipped
+    to the bounds (``clip_actions``).
     """
     n = env.num_envs
+    space = env.single_action_space
+    box = isinstance(space, spaces.Box)
     obs_buf = np.empty((num_steps, *obs.shape), dtype=np.float32)
-    act_buf = np.empty((num_steps, n), dtype=np.int64)
+    act_buf = (np.empty((num_steps, n, *(space.shape or ())), dtype=np.float32) if box
+               else np.empty((num_steps, n), dtype=np.int64))  # fmt: skip
     rew_buf = np.empty((num_steps, n, env.num_rewards), dtype=np.float32)
     term_buf = np.empty((num_steps, n), dtype=bool)
     trunc_buf = np.empty((num_steps, n), dtype=bool)
@@ -134,7 +149,7 @@ def collect(
             raw_buf[t] = obs
         a = sample(x)
         act_buf[t] = a
-        obs, rew, term, trunc, info = env.step(a)
+        obs, rew, term, trunc, info = env.step(clip_actions(space, a) if box else a)
         x = obs if normalize is None else normalize.observe(obs)
         rew_buf[t] = rew
         term_buf[t] = term

@@ -16,11 +16,11 @@ from typing import Protocol
 
 import numpy as np
 import torch
-from torch import nn
-from torch.nn.utils import parameters_to_vector, vector_to_parameters
+from torch.nn.utils import parameters_to_vector
 
-from asrl.fast.linearization import mlp_categorical_fvp
-from asrl.nets import Actor, categorical_entropy, categorical_kl
+from asrl.distributions import Distribution
+from asrl.fast.linearization import mlp_policy_fvp
+from asrl.nets import Policy
 
 
 def conjugate_gradient(
@@ -60,6 +60,22 @@ def conjugate_gradient(
     return x
 
 
+def set_flat(params: Sequence[torch.Tensor], vec: torch.Tensor) -> None:
+    """Copy the flat vector ``vec`` into ``params`` in place.
+
+    Unlike torch's ``vector_to_parameters`` (which makes each parameter a view into ``vec``),
+    the parameters keep their own storage: a parameter that became a view at an odd offset
+    (after a Gaussian policy's one-element log std, say) would meet other SIMD code paths than a
+    freshly loaded one, and a resumed run would round differently from an uninterrupted one.
+    """
+    offset = 0
+    with torch.no_grad():
+        for p in params:
+            n = p.numel()
+            p.copy_(vec[offset : offset + n].view_as(p))
+            offset += n
+
+
 def flat_grad(
     out: torch.Tensor, params: Sequence[torch.Tensor], create_graph: bool = False
 ) -> torch.Tensor:
@@ -69,19 +85,20 @@ def flat_grad(
     return torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in pairs])
 
 
-def categorical_fvp(
-    policy: nn.Module, obs: torch.Tensor, damping: float
+def kl_fvp(
+    policy: Policy, obs: torch.Tensor, damping: float
 ) -> Callable[[torch.Tensor], torch.Tensor]:
-    """Fisher-vector products ``(F + damping I) v`` of a categorical policy at its current weights.
+    """Fisher-vector products ``(F + damping I) v`` of a policy at its current weights.
 
     F is the Hessian of mean KL(pi_old || pi_theta) at theta = theta_old, which equals the Fisher
-    information matrix E[J^T (diag p - p p^T) J] (J: Jacobian of the logits). Computed by
-    Pearlmutter's double-backward trick; the returned function takes V of shape (K, P) and does
-    all K products in one batched backward pass.
+    information matrix (categorical: E[J^T (diag p - p p^T) J], J the Jacobian of the logits;
+    Gaussian: J_mu^T Sigma^-1 J_mu for the mean's parameters, 2 I for the log std). Computed by
+    Pearlmutter's double-backward trick on the policy's ``dist``; the returned function takes V
+    of shape (K, P) and does all K products in one batched backward pass.
     """
     params = [p for p in policy.parameters() if p.requires_grad]
-    logp = torch.log_softmax(policy(obs), dim=-1)
-    kl = categorical_kl(logp.detach(), logp).mean()
+    dist = policy.dist(obs)
+    kl = dist.detach().kl(dist).mean()
     g = flat_grad(kl, params, create_graph=True)
 
     def fvp(v: torch.Tensor) -> torch.Tensor:
@@ -101,13 +118,17 @@ def categorical_fvp(
     return fvp
 
 
+categorical_fvp = kl_fvp
+"""The name of ``kl_fvp`` from when every policy was categorical."""
+
+
 def policy_fvp(
-    policy: nn.Module, obs: torch.Tensor, damping: float, closed_form: bool = True
+    policy: Policy, obs: torch.Tensor, damping: float, closed_form: bool = True
 ) -> Callable[[torch.Tensor], torch.Tensor]:
     """The closed-form MLP products (``asrl.fast.linearization``) where they apply and
     ``closed_form`` allows, else the generic double-backward ones."""
-    fast = mlp_categorical_fvp(policy, obs, damping) if closed_form else None
-    return fast or categorical_fvp(policy, obs, damping)
+    fast = mlp_policy_fvp(policy, obs, damping) if closed_form else None
+    return fast or kl_fvp(policy, obs, damping)
 
 
 @dataclass(frozen=True)
@@ -185,20 +206,20 @@ SKIPPED = {"train/kl": 0.0, "train/gain": 0.0, "train/step_frac": 0.0, "train/ba
 
 
 def surrogate(
-    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, logp_old: torch.Tensor,
+    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, logp_old: torch.Tensor,
     adv: torch.Tensor, ent_coef: float,
-) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
-    """mean(pi/pi_old * A) + ent_coef * entropy, and the log-probabilities (B, A)."""
-    logp = actor.log_probs(obs)
-    ratio = torch.exp(logp.gather(1, actions[:, None])[:, 0] - logp_old)
+) -> tuple[torch.Tensor, Distribution]:  # fmt: skip
+    """mean(pi/pi_old * A) + ent_coef * entropy, and the policy's distribution at ``obs``."""
+    dist = actor.dist(obs)
+    ratio = torch.exp(dist.log_prob(actions) - logp_old)
     gain = (ratio * adv).mean()
     if ent_coef:
-        gain = gain + ent_coef * categorical_entropy(logp).mean()
-    return gain, logp
+        gain = gain + ent_coef * dist.entropy().mean()
+    return gain, dist
 
 
 def trust_region_step(
-    actor: Actor,
+    actor: Policy,
     obs: torch.Tensor,
     actions: torch.Tensor,
     adv: torch.Tensor,
@@ -208,12 +229,12 @@ def trust_region_step(
     gradient is zero, non-finite, or no step passes the line search)."""
     params = [p for p in actor.parameters() if p.requires_grad]
     with torch.no_grad():
-        logp_all_old = actor.log_probs(obs)
-    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
-    gain0, logp = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
+        dist_old = actor.dist(obs).detach()
+    logp_old = dist_old.log_prob(actions)
+    gain0, dist = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
     g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(gain0, params)])
     stats = {"train/grad_norm": float(g.norm()),
-             "train/entropy": float(categorical_entropy(logp.detach()).mean())}  # fmt: skip
+             "train/entropy": float(dist.detach().entropy().mean())}  # fmt: skip
     if not torch.isfinite(g).all() or float(g.abs().max()) == 0.0:
         return {**stats, **SKIPPED}
     fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping, cfg.fast)
@@ -222,31 +243,31 @@ def trust_region_step(
     if not np.isfinite(shs) or shs <= 0:
         return {**stats, **SKIPPED}
     fullstep = (s[0] * np.sqrt(2 * cfg.max_kl / shs)).detach()
-    return {**stats, **search_step(actor, params, fullstep, obs, actions, logp_all_old, adv, cfg)}
+    return {**stats, **search_step(actor, params, fullstep, obs, actions, dist_old, adv, cfg)}
 
 
 def search_step(
-    actor: Actor,
+    actor: Policy,
     params: list[torch.nn.Parameter],
     fullstep: torch.Tensor,
     obs: torch.Tensor,
     actions: torch.Tensor,
-    logp_all_old: torch.Tensor,
+    dist_old: Distribution,
     adv: torch.Tensor,
     cfg: TrustRegionSettings,
 ) -> dict[str, float]:
     """Backtrack along ``fullstep`` on the surrogate of ``adv`` under the KL bound, in place;
     the policy is restored when no step is accepted. Shared by TRPO and ASR."""
-    logp_old = logp_all_old.gather(1, actions[:, None])[:, 0]
+    logp_old = dist_old.log_prob(actions)
     theta_old = parameters_to_vector(params).detach()
     with torch.no_grad():
         base = float(surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)[0])
 
     def evaluate(frac: float) -> tuple[float, float]:
         with torch.no_grad():
-            vector_to_parameters(theta_old + frac * fullstep, params)
-            gain, logp_new = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
-            kl = categorical_kl(logp_all_old, logp_new).mean()
+            set_flat(params, theta_old + frac * fullstep)
+            gain, dist_new = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
+            kl = dist_old.kl(dist_new).mean()
         return float(gain) - base, float(kl)
 
     ls = backtracking_line_search(
@@ -258,7 +279,7 @@ def search_step(
     )
     if not ls.accepted:
         with torch.no_grad():
-            vector_to_parameters(theta_old, params)
+            set_flat(params, theta_old)
     return {
         "train/kl": ls.kl if ls.accepted else 0.0,
         "train/gain": ls.gain if ls.accepted else 0.0,

@@ -25,7 +25,7 @@ def test_per_reward_gradients_equal_separate_backward_passes(closed_form: bool) 
     obs = torch.randn(50, 3, generator=gen)
     actions = torch.randint(0, 4, (50,), generator=gen)
     adv = torch.randn(50, 3, generator=gen)
-    g, _, _ = per_reward_gradients(actor, obs, actions, adv)
+    g, _ = per_reward_gradients(actor, obs, actions, adv)
     params = [p for p in actor.parameters() if p.requires_grad]
     assert g.shape == (3, sum(p.numel() for p in params))
     for k in range(3):

@@ -453,7 +453,8 @@ def test_cartpole_observation_space_equals_gymnasium() -> None:
 
 
 def test_registry_lists_the_builtin_envs() -> None:
-    games = {"Catcher": ("original", "distance"), "Freeway": ("original", "height")}
+    games = {"Catcher": ("original", "distance"), "Freeway": ("original", "height"),
+             "MountainCarContinuous": ("original", "height", "speed", "position")}  # fmt: skip
     assert set(env_names()) == set(NAMES) | set(games)
     for name, reward_names, description in list_envs():
         if name in games:

@@ -8,6 +8,15 @@ and closed-form kernels (``True``, the default) or torch autograd throughout (``
 Rewrite ``golden.json`` only for a change that is meant to change what a run computes:
 
     .venv/bin/python tests/golden/cases.py            # both paths, all cases (~3 min)
+
+The digests are exact, so they hold for one platform: float rounding in torch's and numpy's
+kernels differs between CPUs (a vector unit of another width, another vendor's BLAS paths), and
+over 8k steps a last-bit difference can change an action. ``golden.json`` therefore keys the
+records by ``platform()`` (torch, numpy and numba versions, torch's CPU capability, the CPU's
+model name). On a platform with records the test compares the digests byte for byte; on
+another it compares what does not depend on rounding (the update log's columns and row count)
+and says which platform it lacks. Record a new platform's digests from a commit whose runs are
+known to be right (``cases.py`` adds them beside the others).
 """
 
 from __future__ import annotations
@@ -26,6 +35,31 @@ STEPS = 8000
 ENVS: dict[str, dict[str, Any]] = {
     "CartPole": {}, "MountainCar": {}, "Acrobot": {}, "Catcher": {}, "Freeway": {"obs": "ram"},
 }  # fmt: skip
+
+
+def platform() -> str:
+    """What the exact digests depend on, as one string."""
+    import numba
+    import numpy
+    import torch
+
+    model = "unknown cpu"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        import platform as _platform
+
+        model = _platform.processor() or model
+    return (f"torch {torch.__version__}, numpy {numpy.__version__}, numba {numba.__version__}, "
+            f"{torch.backends.cpu.get_cpu_capability()}, {model}")  # fmt: skip
+
+
+def load() -> dict[str, dict[str, Any]]:
+    """``golden.json``: platform -> case id -> record."""
+    return json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
 
 
 def methods() -> list[str]:
@@ -69,7 +103,8 @@ def run_case(method: str, env: str, fast: bool, root: Path) -> dict[str, Any]:
 
 def main(argv: list[str]) -> None:
     paths = [True, False] if not argv else [a == "fast" for a in argv]
-    golden = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
+    everything = load()
+    golden = everything.setdefault(platform(), {})
     with tempfile.TemporaryDirectory() as tmp:
         for fast in paths:
             for env in ENVS:
@@ -78,7 +113,8 @@ def main(argv: list[str]) -> None:
                     golden[key] = run_case(method, env, fast, Path(tmp))
                     print(key, golden[key]["episodes_rows"], golden[key]["updates_rows"],
                           flush=True)  # fmt: skip
-    GOLDEN.write_text(json.dumps(dict(sorted(golden.items())), indent=1) + "\n")
+    everything[platform()] = dict(sorted(golden.items()))
+    GOLDEN.write_text(json.dumps(everything, indent=1) + "\n")
 
 
 if __name__ == "__main__":

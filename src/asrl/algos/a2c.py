@@ -24,9 +24,9 @@ import torch
 
 from asrl.algos.config import AlgoConfig
 from asrl.algos.on_policy import JointActorCritic, explained_variance
+from asrl.distributions import Distribution
 from asrl.fast.a2c import a2c_step
 from asrl.fast.mlp import NumpyRMSprop
-from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
 
 
@@ -64,11 +64,10 @@ class A2CConfig(AlgoConfig):
 
 
 def policy_loss(
-    logp_all: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+    dist: Distribution, actions: torch.Tensor, adv: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """-mean(log pi(a|s) A) and the mean entropy, from log pi(.|s) (B, A)."""
-    logp = logp_all.gather(1, actions[:, None])[:, 0]
-    return -(logp * adv).mean(), categorical_entropy(logp_all).mean()
+    """-mean(log pi(a|s) A) and the mean entropy, from the policy's distribution."""
+    return -(dist.log_prob(actions) * adv).mean(), dist.entropy().mean()
 
 
 class A2C(JointActorCritic):
@@ -111,11 +110,11 @@ class A2C(JointActorCritic):
         cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
-        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        actions = self._actions(roll)
         for group in self.optim.param_groups:
             group["lr"] = lr
         # -- policy loss -mean(log pi(a|s) A), value loss mean((V - R)^2), entropy bonus --------
-        pg, ent = policy_loss(self.actor.log_probs(obs), actions, self._tensor(adv))
+        pg, ent = policy_loss(self.actor.dist(obs), actions, self._tensor(adv))
         v = self.critic(obs)[:, 0]
         vf = ((v - self._tensor(ret)) ** 2).mean()
         loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent

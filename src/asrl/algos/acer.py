@@ -171,6 +171,10 @@ class ACER(Algorithm):
     config_cls: ClassVar[type] = ACERConfig
     method: ClassVar[str] = "acer"
     config: ACERConfig
+    discrete_only: ClassVar[str] = (
+        "its Q(s, .) head needs a finite action set (ACER's "
+        "continuous variant needs stochastic dueling networks)"
+    )
 
     def _num_heads(self) -> int:
         return 1  # the original reward only

@@ -33,8 +33,9 @@ from asrl.advantage_scaling import (
 )
 from asrl.algos.on_policy import SeparateCritic, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
+from asrl.distributions import Distribution
 from asrl.fast.linearization import mlp_surrogate_gradients
-from asrl.nets import Actor, categorical_entropy
+from asrl.nets import Policy
 from asrl.rollout import Rollout
 from asrl.trust_region import SKIPPED, conjugate_gradient, flat_grad, policy_fvp, search_step
 
@@ -77,34 +78,33 @@ def solve_weights(strategy: str, m: np.ndarray, a: np.ndarray, b: np.ndarray) ->
 
 
 def per_reward_gradients(
-    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
+    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
     closed_form: bool = True,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # fmt: skip
+) -> tuple[torch.Tensor, Distribution]:  # fmt: skip
     """G (K, P): the gradients of the K surrogates at theta_old, in one batched backward pass.
 
     Closed form for MLP policies (``mlp_surrogate_gradients``) if ``closed_form``, else autograd
-    with ``is_grads_batched``. Also returns log pi_old(.|s) (B, A) and the entropy per state.
+    with ``is_grads_batched``. Also returns pi_old's distribution at ``obs`` (detached).
     """
     fast = mlp_surrogate_gradients(actor, obs, actions, adv) if closed_form else None
     if fast is not None:
         with torch.no_grad():
-            logp_old = actor.log_probs(obs)
-        return fast, logp_old, categorical_entropy(logp_old)
+            dist_old = actor.dist(obs).detach()
+        return fast, dist_old
     params = [p for p in actor.parameters() if p.requires_grad]
-    logp = actor.log_probs(obs)
-    logp_all_old = logp.detach()
-    la = logp.gather(1, actions[:, None])[:, 0]
+    dist = actor.dist(obs)
+    la = dist.log_prob(actions)
     ratio = torch.exp(la - la.detach())  # == 1 at theta_old, with the gradient of pi/pi_old
     surr = (ratio[:, None] * adv).mean(0)  # (K,)
     k = adv.shape[1]
     eye = torch.eye(k, dtype=surr.dtype, device=surr.device)
     grads = torch.autograd.grad(surr, params, grad_outputs=eye, is_grads_batched=True)
     g = torch.cat([x.reshape(k, -1) for x in grads], dim=1)
-    return g, logp_all_old, categorical_entropy(logp_all_old)
+    return g, dist.detach()
 
 
 def asr_step(
-    actor: Actor,
+    actor: Policy,
     obs: torch.Tensor,
     actions: torch.Tensor,
     adv: torch.Tensor,
@@ -112,9 +112,10 @@ def asr_step(
 ) -> tuple[dict[str, float], np.ndarray | None]:
     """One ASR policy step in place. Returns the statistics and the weights (None if degenerate)."""
     params = [p for p in actor.parameters() if p.requires_grad]
-    g, logp_all_old, entropy = per_reward_gradients(actor, obs, actions, adv, cfg.fast)
+    g, dist_old = per_reward_gradients(actor, obs, actions, adv, cfg.fast)
+    entropy = dist_old.entropy()
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
-        ent = categorical_entropy(actor.log_probs(obs)).mean()
+        ent = actor.dist(obs).entropy().mean()
         g = g + cfg.ent_coef * flat_grad(ent, params)[None]
     # every row has each key (the CSV's header is the first row's): nan until computed
     stats: dict[str, float] = {"train/entropy": float(entropy.mean()),
@@ -137,12 +138,12 @@ def asr_step(
     wt = torch.as_tensor(w, dtype=z.dtype, device=z.device)
     fullstep = (wt @ z * np.sqrt(2 * cfg.max_kl / dfd)).detach()
     adv_w = adv @ wt  # the weighted surrogate L'w = mean(ratio * A w)
-    step = search_step(actor, params, fullstep, obs, actions, logp_all_old, adv_w, cfg)
+    step = search_step(actor, params, fullstep, obs, actions, dist_old, adv_w, cfg)
     return {**stats, **step}, w
 
 
 def _half_gradients(
-    actor: Actor, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, mask: torch.Tensor,
+    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, mask: torch.Tensor,
     closed_form: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The K surrogate gradients on the two halves of the batch that ``mask`` splits."""
@@ -178,7 +179,7 @@ class ASR(SeparateCritic):
 
     def _gradient_snr(self, obs: torch.Tensor, actions: torch.Tensor, adv: np.ndarray,
                       roll: Rollout) -> np.ndarray:  # fmt: skip
-        t, n = roll.actions.shape
+        t, n = roll.actions.shape[:2]
         mask = torch.as_tensor(batch_halves(t, n), device=self.device)
         g1, g2 = _half_gradients(
             self.actor, obs, actions, self._tensor(adv), mask, self.config.fast
@@ -192,7 +193,7 @@ class ASR(SeparateCritic):
         stats: dict[str, Any] = {f"adv_std/{n}": float(s) for n, s in zip(names, adv.std(0),
                                                                          strict=True)}  # fmt: skip
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
-        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        actions = self._actions(roll)
         if cfg.normalize_advantages:
             adv = scale_columns(adv, cfg.advantage_norm, cfg.advantage_floor)
             if cfg.advantage_norm == "snr":

@@ -28,9 +28,17 @@ from asrl.envs.core import MultiRewardVecEnv
 from asrl.fast import numpy_layers
 from asrl.fast.mlp import NumpyMLP
 from asrl.logger import Logger
-from asrl.nets import Actor, NetSpec, gumbel_noise, gumbel_sample, trunk_for
+from asrl.nets import (
+    GaussianActor,
+    NetSpec,
+    Policy,
+    action_kind,
+    gumbel_noise,
+    gumbel_sample,
+    trunk_for,
+)
 from asrl.normalize import ObsNormalizer, ReturnScaler
-from asrl.rollout import Rollout, collect
+from asrl.rollout import Rollout, clip_actions, collect
 
 Self = TypeVar("Self", bound="Algorithm")
 Callback = Callable[["Algorithm"], bool | None]
@@ -50,7 +58,9 @@ def resolve_device(device: str) -> torch.device:
 
 
 class Algorithm:
-    """Rollout -> update loop over a ``MultiRewardVecEnv`` with a categorical actor.
+    """Rollout -> update loop over a ``MultiRewardVecEnv`` with a categorical actor (discrete
+    actions) or a diagonal Gaussian one (a Box of actions; sampled unclipped, clipped to the
+    bounds only when sent to the env, so log-probabilities are those of the sample).
 
     Every method collects a rollout of ``config.steps_per_env`` steps of every env with its
     current policy, then calls ``_update(rollout)``. The on-policy ones learn from that rollout
@@ -60,7 +70,9 @@ class Algorithm:
     config_cls: ClassVar[type[AlgoConfig]]
     method: ClassVar[str] = "base"
     config: AlgoConfig
-    actor: Actor
+    actor: Policy
+    discrete_only: ClassVar[str] = ""
+    """Why this method takes discrete actions only (empty: it takes both kinds)."""
 
     def __init__(
         self,
@@ -86,8 +98,10 @@ class Algorithm:
                 f"gamma={self.config.gamma}; make the env with gamma={self.config.gamma}"
             )
         self.config.steps_per_env(env.num_envs)  # a batch that does not split: an error now
-        if not hasattr(env.single_action_space, "n"):
-            raise ValueError(f"{type(self).__name__} needs a discrete action space")
+        kind = action_kind(env.single_action_space)
+        if kind != "categorical" and self.discrete_only:
+            raise ValueError(f"{type(self).__name__} takes discrete actions only: "
+                             f"{self.discrete_only}")  # fmt: skip
         self.seed = int(seed)
         self.device = resolve_device(self.config.device)
         self.logger = logger if logger is not None else Logger()
@@ -104,14 +118,18 @@ class Algorithm:
         self.wall_time = 0.0  # seconds spent in learn(), over every call and resume
         self.learn_total_steps = 0  # the target of the current learn() call (for schedules)
         self._obs: np.ndarray | None = None
+        space = env.single_action_space
         self.net_spec = NetSpec(
             obs_dim=int(np.prod(env.single_observation_space.shape or (1,))),
-            num_actions=int(env.single_action_space.n),
+            num_actions=int(getattr(space, "n", 0))
+            if kind == "categorical"
+            else int(tuple(space.shape or (1,))[0]),
             num_heads=self._num_heads(),
             hidden=tuple(self.config.hidden),
             activation=self.config.activation,
             trunk=trunk_for(env.single_observation_space),
             obs_shape=tuple(env.single_observation_space.shape or ()),
+            actions=kind,
         )
         cfg = self.config
         self.obs_norm = (
@@ -215,30 +233,45 @@ class Algorithm:
     def _sampler(self, num_steps: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
         """A function obs -> actions, sampling from the current policy (fixed for the rollout).
 
-        ``num_steps``: the rollout's length; the Gumbel noise of all its steps is then drawn at
-        once (the same uniforms, in the same order, as one draw per step), and the sampler
-        must be called exactly that many times with a batch of every env.
+        ``num_steps``: the rollout's length; the noise of all its steps (Gumbel for a
+        categorical policy, standard normal for a Gaussian one) is then drawn at once (the same
+        numbers, in the same order, as one draw per step), and the sampler must be called
+        exactly that many times with a batch of every env. A Gaussian policy's actions are
+        mean + std * noise, unclipped (``rollout.collect`` clips what it sends to the env).
         """
         layers = self._numpy_layers(self.actor)
         snap = NumpyMLP.of(layers) if layers is not None else None
         rng = self.action_rng
         num_actions = self.net_spec.num_actions
+        gaussian = self.net_spec.actions == "gaussian"
+        if gaussian:
+            std = self._action_std()
+
+        def act(out: np.ndarray, noise: np.ndarray) -> np.ndarray:
+            if gaussian:
+                return (out + std * noise).astype(np.float32)
+            return np.argmax(out + noise, axis=-1)
+
+        def draw(b: int) -> np.ndarray:
+            if gaussian:
+                return rng.standard_normal((b, num_actions))
+            return gumbel_noise(rng.random((b, num_actions)))
 
         if snap is not None and num_steps:
-            noise = gumbel_noise(rng.random((num_steps, self.env.num_envs, num_actions)))
+            noise = draw(num_steps * self.env.num_envs).reshape(num_steps, self.env.num_envs, -1)
             steps = iter(range(num_steps))
 
             def sample_drawn(obs: np.ndarray) -> np.ndarray:
-                logits = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
-                return np.argmax(logits + noise[next(steps)], axis=-1)
+                out = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
+                return act(out, noise[next(steps)])
 
             return sample_drawn
 
         if snap is not None:
 
             def sample(obs: np.ndarray) -> np.ndarray:
-                logits = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
-                return gumbel_sample(logits, rng.random((obs.shape[0], num_actions)))
+                out = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
+                return act(out, draw(obs.shape[0]))
 
             return sample
 
@@ -246,22 +279,35 @@ class Algorithm:
             with torch.inference_mode():
                 x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
                 x = x.reshape(obs.shape[0], -1)
-                logits = self.actor(x).float().cpu().numpy()
-            return gumbel_sample(logits, rng.random((obs.shape[0], num_actions)))
+                out = self.actor(x).float().cpu().numpy()
+            return act(out, draw(obs.shape[0]))
 
         return sample_torch
 
+    def _action_std(self) -> np.ndarray:
+        """The Gaussian policy's std, exp(log_std), float64 (A,)."""
+        assert isinstance(self.actor, GaussianActor)
+        return np.exp(self.actor.log_std.detach().cpu().numpy().astype(np.float64))
+
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Actions for a batch ``(B, *obs_shape)`` or a single observation."""
+        """Actions for a batch ``(B, *obs_shape)`` or a single observation: the most probable
+        action (categorical) or the mean (Gaussian) if ``deterministic``, else a sample (from
+        ``predict_rng``). Continuous actions are clipped to the action space's bounds, as every
+        action sent to the env is."""
         obs, single = self._check_obs(obs)
         x = self.policy_input(obs[None] if single else obs)
         with torch.inference_mode():
-            logits = self.actor(torch.as_tensor(x, device=self.device).reshape(x.shape[0], -1))
-            logits_np = logits.float().cpu().numpy()
-        if deterministic:
-            a = np.argmax(logits_np, axis=-1)
+            out = self.actor(torch.as_tensor(x, device=self.device).reshape(x.shape[0], -1))
+            out_np = out.float().cpu().numpy()
+        if self.net_spec.actions == "gaussian":
+            a = out_np
+            if not deterministic:
+                a = out_np + self._action_std() * self.predict_rng.standard_normal(out_np.shape)
+            a = clip_actions(self.env.single_action_space, a)
+        elif deterministic:
+            a = np.argmax(out_np, axis=-1)
         else:
-            a = gumbel_sample(logits_np, self.predict_rng.random(logits_np.shape))
+            a = gumbel_sample(out_np, self.predict_rng.random(out_np.shape))
         return a[0] if single else a
 
     def _check_obs(self, obs: Any) -> tuple[np.ndarray, bool]:
@@ -283,6 +329,13 @@ class Algorithm:
     # -- helpers ------------------------------------------------------------------------------
     def _tensor(self, x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         return torch.as_tensor(x, dtype=dtype, device=self.device)
+
+    def _actions(self, roll: Rollout) -> torch.Tensor:
+        """The rollout's actions as the actor's ``dist`` takes them: int64 (B,) indices, or
+        float32 (B, A) vectors (the unclipped samples)."""
+        if self.net_spec.actions == "gaussian":
+            return self._tensor(roll.actions.reshape(roll.num_steps, -1))
+        return self._tensor(roll.actions.reshape(-1), torch.int64)
 
     def _numpy_layers(self, net: torch.nn.Module) -> list[torch.nn.Linear] | None:
         """``net``'s Linear layers when the numpy kernels apply to it in this run, else None."""

@@ -36,6 +36,8 @@ class AlgoConfig(NormalizationConfig):
     """Hidden layers of actor and critic (Baselines ``mlp``: 2 x 64)."""
     activation: str = "tanh"
     """Hidden activation (Baselines: tanh)."""
+    log_std_init: float = 0.0
+    """Continuous actions: the Gaussian policy's initial log std (Baselines and SB3: 0)."""
     device: str = "cpu"
     """``cpu``, ``cuda`` or ``auto``."""
     fast: bool = True

@@ -12,11 +12,18 @@ and for majority and rank mu = softmax(p / tau). The experience comes from mu, s
 surrogate weights its advantages A_k by the importance ratio pi_k(a|s) / mu(a|s), truncated at
 ``ratio_cap`` (the gradient of mean(min(rho, c) A_k log pi_k)), and each policy takes its own
 TRPO step under its own KL bound.
+
+Continuous actions (Gaussian members): only the linear vote applies, and mu is the mixture
+(1/K) sum_k N(a | mean_k(s), Sigma_k), whose density is exact (a log-sum-exp of the members'
+log-densities); an action is drawn by picking a member uniformly, then sampling its Gaussian.
+``predict(deterministic=True)`` returns the mixture's mean, (1/K) sum_k mean_k(s). Majority and
+rank votes count each policy's most probable action, which needs a finite action set.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -26,8 +33,9 @@ from torch import nn
 
 from asrl.algos.on_policy import SeparateCritic, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
-from asrl.nets import Actor, gumbel_sample
-from asrl.rollout import Rollout
+from asrl.distributions import DiagGaussian
+from asrl.nets import Actor, GaussianActor, Policy, actor_for, gumbel_sample
+from asrl.rollout import Rollout, clip_actions
 from asrl.trust_region import trust_region_step
 
 VOTES = ("linear", "majority", "rank")
@@ -85,9 +93,17 @@ class Ensemble(SeparateCritic):
 
     def _build(self) -> None:
         k = self.env.num_rewards
+        self.gaussian = self.net_spec.actions == "gaussian"
+        if self.gaussian and self.config.vote != "linear":
+            raise ValueError(
+                f"ENSEMBLE with vote={self.config.vote!r} takes discrete actions only: its votes "
+                "count each policy's most probable action, which needs a finite action set; "
+                "use vote='linear' (ENSEMBLE-L, a mixture of the Gaussians) for continuous actions"
+            )
         single = dataclasses.replace(self.net_spec, num_heads=1)
-        self.members: list[Actor] = [
-            Actor(single, self._init_gen).to(self.device) for _ in range(k)
+        self.members: list[Policy] = [
+            actor_for(single, self._init_gen, self.config.log_std_init).to(self.device)
+            for _ in range(k)
         ]
         self.actors = nn.ModuleList(self.members)  # one state dict for all of them
         _, self.critic = self._make_nets()
@@ -98,11 +114,23 @@ class Ensemble(SeparateCritic):
 
     def _mu(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            probs = torch.stack([a.log_probs(obs).exp() for a in self.members])
+            probs = torch.stack([a.log_probs(obs).exp() for a in self.members
+                                 if isinstance(a, Actor)])  # fmt: skip
         return behaviour_policy(probs, self.config.vote, self.config.temperature)
+
+    def _members_gaussian(self, obs: torch.Tensor) -> list[DiagGaussian]:
+        with torch.no_grad():
+            return [a.dist(obs).detach() for a in self.members if isinstance(a, GaussianActor)]
+
+    def _mixture_log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """log mu(a|s) of the Gaussian mixture, (B,)."""
+        logps = torch.stack([d.log_prob(actions) for d in self._members_gaussian(obs)])
+        return torch.logsumexp(logps, 0) - math.log(len(self.members))
 
     def _sampler(self, num_steps: int | None = None) -> Any:
         num_actions = self.net_spec.num_actions
+        if self.gaussian:
+            return self._mixture_sampler()
 
         def sample(obs: np.ndarray) -> np.ndarray:
             x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
@@ -112,10 +140,38 @@ class Ensemble(SeparateCritic):
 
         return sample
 
+    def _mixture_sampler(self) -> Any:
+        """Pick a member uniformly per state, then sample its Gaussian (unclipped)."""
+
+        def sample(obs: np.ndarray) -> np.ndarray:
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            return self._mixture_draw(x.reshape(obs.shape[0], -1), self.action_rng)
+
+        return sample
+
+    def _mixture_draw(self, x: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
+        dists = self._members_gaussian(x)
+        means = np.stack([d.mean.float().cpu().numpy() for d in dists])  # (K, B, A)
+        stds = np.stack([np.exp(d.log_std.cpu().numpy().astype(np.float64)) for d in dists])
+        b = x.shape[0]
+        pick = rng.integers(len(dists), size=b)
+        noise = rng.standard_normal((b, means.shape[-1]))
+        rows = np.arange(b)
+        return (means[pick, rows] + stds[pick] * noise).astype(np.float32)
+
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         obs, single = self._check_obs(obs)
         x = torch.as_tensor(self.policy_input(obs[None] if single else obs), device=self.device)
-        mu = self._mu(x.reshape(x.shape[0], -1)).cpu().numpy()
+        x = x.reshape(x.shape[0], -1)
+        if self.gaussian:
+            if deterministic:
+                dists = self._members_gaussian(x)
+                a = torch.stack([d.mean for d in dists]).mean(0).float().cpu().numpy()
+            else:
+                a = self._mixture_draw(x, self.predict_rng)
+            a = clip_actions(self.env.single_action_space, a)
+            return a[0] if single else a
+        mu = self._mu(x).cpu().numpy()
         if deterministic:
             a = np.argmax(mu, -1)
         else:
@@ -128,13 +184,19 @@ class Ensemble(SeparateCritic):
         if cfg.normalize_advantages:
             adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
-        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
-        mu_a = self._mu(obs).gather(1, actions[:, None])[:, 0]
+        actions = self._actions(roll)
+        if self.gaussian:
+            log_mu_a = self._mixture_log_prob(obs, actions)
+        else:
+            mu_a = self._mu(obs).gather(1, actions[:, None])[:, 0]
         stats: dict[str, Any] = {}
         for k, (name, actor) in enumerate(zip(self.env.reward_names, self.members, strict=True)):
             with torch.no_grad():
-                pi_a = actor.log_probs(obs).gather(1, actions[:, None])[:, 0].exp()
-            rho = torch.clamp(pi_a / mu_a, max=cfg.ratio_cap)
+                logp_a = actor.dist(obs).log_prob(actions)
+            if self.gaussian:  # pi_k / mu as exp of a difference: no underflow of either density
+                rho = torch.clamp(torch.exp(logp_a - log_mu_a), max=cfg.ratio_cap)
+            else:
+                rho = torch.clamp(logp_a.exp() / mu_a, max=cfg.ratio_cap)
             step = trust_region_step(actor, obs, actions, rho * self._tensor(adv[:, k]), cfg)
             stats[f"train/kl/{name}"] = step["train/kl"]
             stats[f"train/skipped/{name}"] = step["train/skipped"]

@@ -18,18 +18,18 @@ import torch
 from asrl.algos.base import Algorithm
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.fast.mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin
-from asrl.nets import Actor, Critic
+from asrl.nets import Critic, Policy, actor_for
 from asrl.rollout import Rollout, gae, next_state_values
 
 
 class OnPolicyAlgorithm(Algorithm):
     """An ``Algorithm`` with an actor, a V critic and GAE; ``_make_nets`` builds both."""
 
-    actor: Actor
+    actor: Policy
     critic: Critic
 
-    def _make_nets(self) -> tuple[Actor, Critic]:
-        actor = Actor(self.net_spec, self._init_gen).to(self.device)
+    def _make_nets(self) -> tuple[Policy, Critic]:
+        actor = actor_for(self.net_spec, self._init_gen, self.config.log_std_init).to(self.device)
         critic = Critic(self.net_spec, self._init_gen).to(self.device)
         return actor, critic
 
@@ -39,7 +39,7 @@ class OnPolicyAlgorithm(Algorithm):
     # -- values and advantages ----------------------------------------------------------------
     def _values(self, roll: Rollout) -> tuple[np.ndarray, np.ndarray]:
         """Critic values of the rollout's states and of the true next states, (T, N, H) each."""
-        t, n = roll.actions.shape
+        t, n = roll.actions.shape[:2]
         keys = list(roll.final_obs)
         batch = [roll.obs.reshape(t * n, -1), roll.last_obs.reshape(n, -1)]
         if keys:
@@ -143,7 +143,8 @@ class JointActorCritic(OnPolicyAlgorithm):
 
     optim: Any
     numpy_update: bool
-    """The update runs in numpy (``asrl.fast``): actor and critic are tanh MLPs on the CPU."""
+    """The update runs in numpy (``asrl.fast``): actor and critic are tanh MLPs on the CPU and
+    the policy is categorical."""
 
     def _num_heads(self) -> int:
         return 1
@@ -158,7 +159,9 @@ class JointActorCritic(OnPolicyAlgorithm):
         self.actor, self.critic = self._make_nets()
         numpy_optim, torch_optim = self._optim_factories()
         layers = [self._numpy_layers(net) for net in (self.actor, self.critic)]
-        self.numpy_update = all(lay is not None for lay in layers)
+        # the numpy update bodies are the categorical policy's; a Gaussian one runs in torch
+        self.numpy_update = self.net_spec.actions == "categorical" and all(
+            lay is not None for lay in layers)  # fmt: skip
         if self.numpy_update:
             twins = [NumpyTwin(lay) for lay in layers if lay is not None]
             self.optim = NumpyJointOptimizer(twins, numpy_optim)

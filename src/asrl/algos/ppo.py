@@ -25,7 +25,6 @@ from asrl.algos.config import AlgoConfig, split_batch
 from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.fast.mlp import NumpyAdam
 from asrl.fast.ppo import ppo_epochs
-from asrl.nets import categorical_entropy
 from asrl.rollout import Rollout
 
 
@@ -155,10 +154,10 @@ class PPO(JointActorCritic):
         cfg = self.config
         n = roll.num_steps
         obs = self._tensor(roll.obs.reshape(n, -1))
-        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        actions = self._actions(roll)
         adv_t, ret_t, old_v = self._tensor(adv), self._tensor(ret), self._tensor(values)
         with torch.no_grad():
-            logp_old = self.actor.log_probs(obs).gather(1, actions[:, None])[:, 0]
+            logp_old = self.actor.dist(obs).log_prob(actions)
         params = self._joint_params()
         mb = n // cfg.minibatches
         sums = np.zeros(5)
@@ -170,8 +169,8 @@ class PPO(JointActorCritic):
                 a = adv_t[idx]
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 # -- policy loss: the clipped surrogate ----------------------------------------
-                logp_all = self.actor.log_probs(obs[idx])
-                logp = logp_all.gather(1, actions[idx, None])[:, 0]
+                dist = self.actor.dist(obs[idx])
+                logp = dist.log_prob(actions[idx])
                 pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, clip)
                 # -- value loss: clipped around the old values, or plain squared error ----------
                 v = self.critic(obs[idx])[:, 0]
@@ -180,7 +179,7 @@ class PPO(JointActorCritic):
                 else:
                     vf = 0.5 * ((v - ret_t[idx]) ** 2).mean()
                 # -- one Adam step on the total loss, its global gradient norm clipped ---------
-                ent = categorical_entropy(logp_all).mean()
+                ent = dist.entropy().mean()
                 loss = pg - cfg.ent_coef * ent + cfg.vf_coef * vf
                 self.optim.zero_grad(set_to_none=True)
                 loss.backward()

@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-import torch
 
 from asrl.algos.on_policy import SeparateCritic, explained_variance
 from asrl.algos.trpo_config import TRPOConfig
@@ -70,7 +69,7 @@ class TRPO(SeparateCritic):
         if cfg.normalize_advantages:
             a = (a - a.mean()) / (a.std() + 1e-8)
         obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
-        actions = self._tensor(roll.actions.reshape(-1), torch.int64)
+        actions = self._actions(roll)
         stats = trust_region_step(self.actor, obs, actions, self._tensor(a), cfg)
         stats["train/value_loss"] = self._fit_critic(roll.obs.reshape(roll.num_steps, -1), ret)
         stats["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])

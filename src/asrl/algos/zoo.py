@@ -2,7 +2,7 @@
 
 Sources: ``hyperparams/trpo.yml`` (sb3-contrib TRPO), ``hyperparams/ppo.yml`` and
 ``hyperparams/a2c.yml`` (Stable-Baselines3) of the rl-baselines3-zoo repository, for CartPole-v1,
-MountainCar-v0 and Acrobot-v1. A field the zoo leaves out takes the library's default, and those
+MountainCar-v0 and Acrobot-v1, and for MountainCarContinuous-v0 (TRPO and PPO; tables below). A field the zoo leaves out takes the library's default, and those
 defaults are mapped too (the third column says which is which). LSRH, ASR and the ensembles take
 TRPO's entry. ``zoo: normalize: true`` is VecNormalize with its defaults (``norm_obs`` and
 ``norm_reward``, gamma the learner's, clip 10, epsilon 1e-8): here ``normalize_obs`` and
@@ -78,7 +78,31 @@ max_grad_norm (0.5)                    max_grad_norm               0.5         0
 normalize_advantage (False)            (never)                     no          no          no
 =====================================  ==========================  ==========  ==========  =======
 
-Not expressed: SB3 evaluates linear schedules on the progress after the rollout, we before it
+MountainCarContinuous-v0 (continuous actions; the zoo tunes TRPO and PPO, not A2C):
+
+=====================================  ==========================  =============================
+zoo / SB3 field                        our field                   TRPO            PPO
+=====================================  ==========================  =============================
+normalize                              normalize_obs/_reward       yes             yes
+n_envs                                 num_envs                    2               1
+n_steps x n_envs                       batch_size                  2048x2=4096     8x1=8
+batch_size (minibatch)                 vf_batch / minibatches      128 (default)   256 > 8: 1
+n_critic_updates / n_epochs            vf_iters / epochs           10 (default)    10
+learning_rate                          vf_stepsize / lr            1e-3            7.77e-5
+gamma, gae_lambda                      gamma, lam                  0.99, 0.95      0.9999, 0.9
+clip_range                             clip                        -               0.1
+ent_coef                               ent_coef                    0.0             0.00429
+vf_coef x mse                          vf_coef x 0.5 mse           -               0.19: 0.38
+max_grad_norm                          max_grad_norm               -               5
+log_std_init                           log_std_init                0 (default)     -3.29
+use_sde, sde_sample_freq               (not expressed)             True, 4         True
+ortho_init                             (always orthogonal)         True            False
+=====================================  ==========================  =============================
+
+Not expressed: the zoo's MountainCarContinuous entries explore with gSDE (state-dependent
+noise, resampled every 4 steps for TRPO); asrl's Gaussian has a state-independent log std, so
+these presets are the zoo's numbers without that part, and learning speed against the zoo's
+own runs is not comparable there. SB3 evaluates linear schedules on the progress after the rollout, we before it
 (Baselines' order); for PPO the difference is one rollout in the whole run.
 """
 
@@ -105,6 +129,7 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
                      "lam": 0.98, "vf_iters": 20},
         "MountainCar": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048, "vf_iters": 20},
         "Acrobot": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048},
+        "MountainCarContinuous": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 4096},
     },
     "ppo": {
         "CartPole": {**_PPO_COMMON, "num_envs": 8, "batch_size": 256, "minibatches": 1,
@@ -114,6 +139,11 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
                         "minibatches": 4, "epochs": 4, "lam": 0.98},
         "Acrobot": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 16, "batch_size": 4096,
                     "minibatches": 64, "epochs": 4, "lam": 0.94},
+        "MountainCarContinuous": {**_PPO_COMMON, **_NORMALIZE, "num_envs": 1, "batch_size": 8,
+                                  "minibatches": 1, "epochs": 10, "gamma": 0.9999, "lam": 0.9,
+                                  "lr": 7.77e-5, "ent_coef": 0.00429, "clip": 0.1,
+                                  "vf_coef": 0.38, "max_grad_norm": 5.0,
+                                  "log_std_init": -3.29},
     },
     "a2c": {
         "CartPole": {**_A2C_COMMON, "num_envs": 8},
@@ -124,7 +154,12 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
 # fmt: on
 # ZOO: algorithm -> our env name -> config fields.
 
-GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
+GYM_IDS = {
+    "CartPole": "CartPole-v1",
+    "MountainCar": "MountainCar-v0",
+    "Acrobot": "Acrobot-v1",
+    "MountainCarContinuous": "MountainCarContinuous-v0",
+}
 """Our classic env names and the Gymnasium ids the zoo tuned them on."""
 
 

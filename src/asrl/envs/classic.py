@@ -1,7 +1,9 @@
-"""CartPole, MountainCar and Acrobot as batched multi-reward envs, identical to Gymnasium's.
+"""CartPole, MountainCar, Acrobot and MountainCarContinuous as batched multi-reward envs, identical
+to Gymnasium's.
 
 Each env's dynamics (``classic_dynamics``) are a transcription of Gymnasium 1.x's
-``CartPole-v1``, ``MountainCar-v0`` and ``Acrobot-v1`` (same constants, same order of
+``CartPole-v1``, ``MountainCar-v0``, ``Acrobot-v1`` and ``MountainCarContinuous-v0`` (same
+constants, same order of
 floating-point operations, float64 state and float32 observations), compiled with numba and run
 over all ``num_envs`` rows in one call, together with
 the time limit, the built-in potentials, the shaped rewards, autoreset and episode statistics.
@@ -11,7 +13,7 @@ Built-in potentials (DESIGN section 2), each normalised to [0, 1] over the state
 multiplied by ``scale``:
 
 - CartPole: ``position`` = 1 - |x| / 2.4, ``angle`` = 1 - |theta| / (12 degrees);
-- MountainCar: ``height`` = (sin(3x) + 1) / 2, ``speed`` = |v| / 0.07,
+- MountainCar and MountainCarContinuous: ``height`` = (sin(3x) + 1) / 2, ``speed`` = |v| / 0.07,
   ``position`` = (x + 1.2) / 1.8;
 - Acrobot: ``height`` = (-cos(theta1) - cos(theta1 + theta2) + 2) / 4 (end-effector height).
 
@@ -39,6 +41,8 @@ from asrl.envs.classic_dynamics import (
     MC_MAX_SPEED,
     MC_MIN_POSITION,
     MOUNTAINCAR,
+    MOUNTAINCAR_CONTINUOUS,
+    _mcc_step_kernel,
     _reset_kernel,
     _step_kernel,
 )
@@ -66,6 +70,8 @@ class ClassicSpec:
     env_id: int
     default_scale: float = 1.0
     """Potentials' scale unless given: chosen by the sweeps in benchmarks/learning.py (README)."""
+    continuous: bool = False
+    """Actions are a Box(-1, 1, (1,)) of floats (MountainCarContinuous), not ``num_actions``."""
 
 
 def _cartpole_space() -> spaces.Box:
@@ -97,6 +103,15 @@ CLASSIC_SPECS: dict[str, ClassicSpec] = {
         ACROBOT,
         10.0,
     ),
+    "MountainCarContinuous": ClassicSpec(
+        "MountainCarContinuous", "MountainCarContinuous-v0", 2,
+        spaces.Box(np.array([MC_MIN_POSITION, -MC_MAX_SPEED], dtype=np.float32),
+                   np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32), dtype=np.float32),
+        0, 999, ("height", "speed", "position"),
+        MOUNTAINCAR_CONTINUOUS,
+        10.0,
+        continuous=True,
+    ),
 }  # fmt: skip
 
 
@@ -109,7 +124,8 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         seed: seed of the first reset (``reset(seed=...)`` reseeds).
         gamma: discount of the shaping F = gamma * Phi(s') - Phi(s); use the learner's gamma.
         scale: multiplier of every potential (a float), or per potential name (a mapping);
-            default ``spec.default_scale`` (CartPole 1, MountainCar 100, Acrobot 10).
+            default ``spec.default_scale`` (CartPole 1, MountainCar 100, Acrobot 10,
+            MountainCarContinuous 10).
         potentials: your own ``{"name": fn}`` (fn: observations (N, obs_dim) -> (N,)), replacing
             the built-in potentials.
         max_episode_steps: the time limit (default Gymnasium's).
@@ -155,9 +171,10 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             scales = [float(scale)] * len(names)
         if not all(np.isfinite(scales)):
             raise ValueError(f"{spec.name}: scale must be finite, got {scale!r}")
+        action_space = (spaces.Box(-1.0, 1.0, (1,), np.float32) if spec.continuous
+                        else spaces.Discrete(spec.num_actions))  # fmt: skip
         super().__init__(
-            num_envs, ("original", *names), spec.observation_space,
-            spaces.Discrete(spec.num_actions), gamma, seed,
+            num_envs, ("original", *names), spec.observation_space, action_space, gamma, seed,
         )  # fmt: skip
         self.max_episode_steps = int(
             spec.max_episode_steps if max_episode_steps is None else max_episode_steps
@@ -193,7 +210,8 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         self._check_reset()
-        a = self._check_actions(actions)
+        a = self._check_box_actions(actions) if self.spec.continuous else self._check_actions(
+            actions)  # fmt: skip
         n, k = self.num_envs, self.num_rewards
         assert self._rng is not None
         noise = self._rng.random((n, self.spec.state_dim))
@@ -205,11 +223,19 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         trunc = np.empty(n, dtype=np.bool_)
         done_ret = np.zeros(n)
         done_len = np.zeros(n, dtype=np.int64)
-        bad = _step_kernel(
-            self.spec.env_id, self.state, a, self.spec.num_actions, self.elapsed,
-            self.max_episode_steps, noise, self._phi, self._scales, self.gamma, builtin, obs,
-            final_obs, rewards, term, trunc, self._ep_ret, self._ep_len, done_ret, done_len,
-        )  # fmt: skip
+        if self.spec.continuous:
+            bad = -1
+            _mcc_step_kernel(
+                self.state, a, self.elapsed, self.max_episode_steps, noise, self._phi,
+                self._scales, self.gamma, builtin, obs, final_obs, rewards, term, trunc,
+                self._ep_ret, self._ep_len, done_ret, done_len,
+            )  # fmt: skip
+        else:
+            bad = _step_kernel(
+                self.spec.env_id, self.state, a, self.spec.num_actions, self.elapsed,
+                self.max_episode_steps, noise, self._phi, self._scales, self.gamma, builtin, obs,
+                final_obs, rewards, term, trunc, self._ep_ret, self._ep_len, done_ret, done_len,
+            )  # fmt: skip
         if bad >= 0:
             self._needs_reset = True
             raise ValueError(
@@ -221,6 +247,23 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             rewards = self._shape_user(rewards[:, 0], final_obs, obs, term, done)
         info: dict[str, Any] = {"final_obs": final_obs, "_final_obs": done}
         return obs, rewards, term, trunc, episode_info(info, done, done_ret, done_len)
+
+    def _check_box_actions(self, actions: Any) -> np.ndarray:
+        """Continuous actions as float32 (N, 1), as Gymnasium's env reads them (out-of-range
+        values are clipped by the dynamics, and the action cost uses the value as given);
+        non-finite ones refused."""
+        a = np.asarray(actions)
+        n = self.num_envs
+        if a.shape == (n,):
+            a = a[:, None]
+        if a.shape != (n, 1) or a.dtype.kind not in "fiu":
+            raise ValueError(f"{self.name}: actions must be numbers of shape ({n}, 1), got "
+                             f"{a.shape} of dtype {a.dtype}")  # fmt: skip
+        a = np.ascontiguousarray(a, dtype=np.float32)
+        if not np.isfinite(a).all():
+            i = int(np.flatnonzero(~np.isfinite(a[:, 0]))[0])
+            raise ValueError(f"{self.name}: action {a[i, 0]} of env {i} is not finite")
+        return a
 
     def _shape_user(
         self, reward: np.ndarray, final_obs: np.ndarray, obs: np.ndarray, term: np.ndarray,

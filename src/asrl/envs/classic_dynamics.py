@@ -1,10 +1,17 @@
-"""The dynamics of CartPole-v1, MountainCar-v0 and Acrobot-v1, batched and compiled with numba.
+"""The dynamics of CartPole-v1, MountainCar-v0, Acrobot-v1 and MountainCarContinuous-v0, batched
+and compiled with numba.
 
 A transcription of Gymnasium 1.x's (same constants, same order of floating-point operations,
 float64 state, float32 observations); the built-in potentials of each (``_<env>_pot``, in
 [0, 1]); and the kernels that step or reset all rows at once with the time limit, the shaped
 rewards and autoreset (``_step_kernel``, ``_reset_kernel``). ``classic.ClassicVecEnv`` wraps
 them; ``tests/envs/test_classic.py`` checks them against Gymnasium step by step.
+
+MountainCarContinuous-v0 has its own step kernel (``_mcc_step_kernel``: float actions).
+Gymnasium's version mixes float32 and float64 arithmetic (NumPy 2's promotion rules: the state
+is float64 after a reset and float32 after every step, the action is float32, and a Python float
+meeting a float32 becomes float32); ``_mcc_phys`` repeats each operation in the precision
+Gymnasium's has, so that the states agree bit for bit.
 """
 
 from __future__ import annotations
@@ -222,9 +229,56 @@ def _acrobot_reset(s: np.ndarray, u: np.ndarray) -> None:
 
 
 # --------------------------------------------------------------------------- batched kernel
+# ----------------------------------------------------------------- MountainCarContinuous-v0
+MCC_GOAL_POSITION = 0.45
+MCC_POWER = 0.0015
+F32 = np.float32
+
+
+@njit
+def _mcc_phys(s: np.ndarray, a: np.float32, fresh: bool) -> tuple[float, bool]:
+    """gymnasium/envs/classic_control/continuous_mountain_car.py, Continuous_MountainCarEnv.step,
+    each operation in Gymnasium's precision: ``fresh`` (the first step after a reset) means the
+    state is still float64; afterwards it is float32. Returns (reward, terminated)."""
+    p, v = s[0], s[1]
+    # force = min(max(action[0], -1.0), 1.0): the float32 action, or a Python float if clipped
+    clipped = a < F32(-1.0) or a > F32(1.0)
+    f = (-1.0 if a < F32(-1.0) else 1.0) if clipped else 0.0
+    # c = 0.0025 * math.cos(3 * position): 3 * a float32 position is float32
+    c = 0.0025 * math.cos(3 * p) if fresh else 0.0025 * math.cos(np.float64(F32(3.0) * F32(p)))
+    # velocity += force * power - c
+    if clipped:  # Python floats throughout; a float32 velocity takes the float32 of the sum
+        t = f * MCC_POWER - c
+        v = v + t if fresh else np.float64(F32(v) + F32(t))
+    else:  # float32 * power is float32, minus a Python float is float32
+        t32 = F32(F32(a * F32(MCC_POWER)) - F32(c))
+        v = v + np.float64(t32) if fresh else np.float64(F32(v) + t32)
+    v32 = not fresh
+    if (v > F32(MC_MAX_SPEED)) if v32 else (v > MC_MAX_SPEED):
+        v, v32 = MC_MAX_SPEED, False
+    if (v < F32(-MC_MAX_SPEED)) if v32 else (v < -MC_MAX_SPEED):
+        v, v32 = -MC_MAX_SPEED, False
+    # position += velocity: float64 after a reset, else float32 (a Python float becomes float32)
+    p = p + v if fresh else np.float64(F32(p) + F32(v))
+    p32 = not fresh
+    if (p > F32(MC_MAX_POSITION)) if p32 else (p > MC_MAX_POSITION):
+        p, p32 = MC_MAX_POSITION, False
+    if (p < F32(MC_MIN_POSITION)) if p32 else (p < MC_MIN_POSITION):
+        p, p32 = MC_MIN_POSITION, False
+    at_wall = (p == F32(MC_MIN_POSITION)) if p32 else (p == MC_MIN_POSITION)
+    if at_wall and v < 0:
+        v = 0.0
+    goal = (p >= F32(MCC_GOAL_POSITION)) if p32 else (p >= MCC_GOAL_POSITION)
+    term = goal and v >= 0.0
+    a64 = np.float64(a)
+    reward = (100.0 if term else 0.0) - a64 * a64 * 0.1
+    s[0], s[1] = np.float64(F32(p)), np.float64(F32(v))  # the state is stored as float32
+    return reward, term
+
+
 # One kernel for all envs, dispatching on an integer id, so that numba can cache it on disk
 # (closures over jitted functions cannot be cached, and compiling costs ~1.5 s per process).
-CARTPOLE, MOUNTAINCAR, ACROBOT = 0, 1, 2
+CARTPOLE, MOUNTAINCAR, ACROBOT, MOUNTAINCAR_CONTINUOUS = 0, 1, 2, 3
 
 
 @njit
@@ -240,7 +294,7 @@ def _phys(env_id: int, s: np.ndarray, a: int) -> tuple[float, bool]:
 def _obs(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
     if env_id == CARTPOLE:
         _cartpole_obs(s, out)
-    elif env_id == MOUNTAINCAR:
+    elif env_id == MOUNTAINCAR or env_id == MOUNTAINCAR_CONTINUOUS:
         _mountaincar_obs(s, out)
     else:
         _acrobot_obs(s, out)
@@ -250,7 +304,7 @@ def _obs(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
 def _pot(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
     if env_id == CARTPOLE:
         _cartpole_pot(s, out)
-    elif env_id == MOUNTAINCAR:
+    elif env_id == MOUNTAINCAR or env_id == MOUNTAINCAR_CONTINUOUS:
         _mountaincar_pot(s, out)
     else:
         _acrobot_pot(s, out)
@@ -260,10 +314,48 @@ def _pot(env_id: int, s: np.ndarray, out: np.ndarray) -> None:
 def _reset(env_id: int, s: np.ndarray, u: np.ndarray) -> None:
     if env_id == CARTPOLE:
         _cartpole_reset(s, u)
-    elif env_id == MOUNTAINCAR:
+    elif env_id == MOUNTAINCAR or env_id == MOUNTAINCAR_CONTINUOUS:
         _mountaincar_reset(s, u)
     else:
         _acrobot_reset(s, u)
+
+
+@njit
+def _after_phys(
+    env_id, i, r, term, elapsed, max_steps, noise, phi, scales, gamma, builtin, state, tmp, obs,
+    final_obs, rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
+):  # fmt: skip
+    """Row i after its physics step: time limit, shaping, statistics and autoreset."""
+    num_pot = phi.shape[1]
+    elapsed[i] += 1
+    trunc = elapsed[i] >= max_steps  # Gymnasium's TimeLimit: may coincide with term
+    _obs(env_id, state[i], final_obs[i])
+    rewards[i, 0] = r
+    if builtin:
+        _pot(env_id, state[i], tmp)
+        for k in range(num_pot):
+            nxt = 0.0 if term else scales[k] * tmp[k]
+            rewards[i, 1 + k] = r + (gamma * nxt - phi[i, k])
+            phi[i, k] = nxt
+    ep_ret[i] += r
+    ep_len[i] += 1
+    terminated[i] = term
+    truncated[i] = trunc
+    if term or trunc:
+        done_ret[i] = ep_ret[i]
+        done_len[i] = ep_len[i]
+        ep_ret[i] = 0.0
+        ep_len[i] = 0
+        elapsed[i] = 0
+        _reset(env_id, state[i], noise[i])
+        _obs(env_id, state[i], obs[i])
+        if builtin:
+            _pot(env_id, state[i], tmp)
+            for k in range(num_pot):
+                phi[i, k] = scales[k] * tmp[k]
+    else:
+        for j in range(obs.shape[1]):
+            obs[i, j] = final_obs[i, j]
 
 
 @njit
@@ -271,45 +363,32 @@ def _step_kernel(
     env_id, state, actions, n_actions, elapsed, max_steps, noise, phi, scales, gamma, builtin,
     obs, final_obs, rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
 ):  # fmt: skip
-    """Dynamics, time limit, shaping, autoreset and statistics of every row; returns the index of
-    the first invalid action, or -1."""
-    num_pot = phi.shape[1]
-    tmp = np.empty(max(num_pot, 1))
+    """Dynamics, time limit, shaping, autoreset and statistics of every row (discrete actions);
+    returns the index of the first invalid action, or -1."""
+    tmp = np.empty(max(phi.shape[1], 1))
     for i in range(state.shape[0]):
         a = actions[i]
         if a < 0 or a >= n_actions:
             return i
         r, term = _phys(env_id, state[i], a)
-        elapsed[i] += 1
-        trunc = elapsed[i] >= max_steps  # Gymnasium's TimeLimit: may coincide with term
-        _obs(env_id, state[i], final_obs[i])
-        rewards[i, 0] = r
-        if builtin:
-            _pot(env_id, state[i], tmp)
-            for k in range(num_pot):
-                nxt = 0.0 if term else scales[k] * tmp[k]
-                rewards[i, 1 + k] = r + (gamma * nxt - phi[i, k])
-                phi[i, k] = nxt
-        ep_ret[i] += r
-        ep_len[i] += 1
-        terminated[i] = term
-        truncated[i] = trunc
-        if term or trunc:
-            done_ret[i] = ep_ret[i]
-            done_len[i] = ep_len[i]
-            ep_ret[i] = 0.0
-            ep_len[i] = 0
-            elapsed[i] = 0
-            _reset(env_id, state[i], noise[i])
-            _obs(env_id, state[i], obs[i])
-            if builtin:
-                _pot(env_id, state[i], tmp)
-                for k in range(num_pot):
-                    phi[i, k] = scales[k] * tmp[k]
-        else:
-            for j in range(obs.shape[1]):
-                obs[i, j] = final_obs[i, j]
+        _after_phys(env_id, i, r, term, elapsed, max_steps, noise, phi, scales, gamma, builtin,
+                    state, tmp, obs, final_obs, rewards, terminated, truncated, ep_ret, ep_len,
+                    done_ret, done_len)  # fmt: skip
     return -1
+
+
+@njit
+def _mcc_step_kernel(
+    state, actions, elapsed, max_steps, noise, phi, scales, gamma, builtin, obs, final_obs,
+    rewards, terminated, truncated, ep_ret, ep_len, done_ret, done_len,
+):  # fmt: skip
+    """``_step_kernel`` for MountainCarContinuous: ``actions`` float32 (N, 1)."""
+    tmp = np.empty(max(phi.shape[1], 1))
+    for i in range(state.shape[0]):
+        r, term = _mcc_phys(state[i], actions[i, 0], elapsed[i] == 0)
+        _after_phys(MOUNTAINCAR_CONTINUOUS, i, r, term, elapsed, max_steps, noise, phi, scales,
+                    gamma, builtin, state, tmp, obs, final_obs, rewards, terminated, truncated,
+                    ep_ret, ep_len, done_ret, done_len)  # fmt: skip
 
 
 @njit

@@ -21,8 +21,8 @@ def env_names() -> tuple[str, ...]:
 
 
 def classic_names() -> tuple[str, ...]:
-    """The built-in classic-control env names (those with the paper's thresholds)."""
-    return tuple(CLASSIC_SPECS)
+    """The paper's classic-control env names (discrete actions, with the paper's thresholds)."""
+    return tuple(n for n, s in CLASSIC_SPECS.items() if not s.continuous)
 
 
 def list_envs() -> list[tuple[str, tuple[str, ...], str]]:

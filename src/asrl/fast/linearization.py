@@ -1,10 +1,11 @@
 """Closed-form Jacobian products of a tanh or ReLU MLP policy, in torch (``asrl.fast``).
 
 The Fisher-vector products of TRPO's conjugate gradient and ASR's K surrogate gradients, written
-out layer by layer instead of autograd's double backward: one call costs about what one
-autograd product does, whatever the number K of vectors. ``asrl.trust_region.policy_fvp`` and
-``asrl.algos.asr`` use them when the config's ``fast`` is on; ``tests/test_trust_region.py``
-checks them against autograd and an explicit Fisher matrix.
+out layer by layer instead of autograd's double backward, for the categorical policy (an MLP of
+logits) and the diagonal Gaussian one (an MLP of the mean and a state-independent log std): one
+call costs about what one autograd product does, whatever the number K of vectors.
+``asrl.trust_region.policy_fvp`` and ``asrl.algos.asr`` use them when the config's ``fast`` is
+on; ``tests/test_trust_region.py`` checks them against autograd and an explicit Fisher matrix.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
+from asrl.distributions import gaussian_fvp_closed_form
 from asrl.fast import plain_mlp
 
 
@@ -22,7 +24,8 @@ class MLPLinearization:
 
     ``jvp(V)`` gives J v_k (the logits' directional derivatives) for the K rows of V and
     ``vjp(U)`` gives J' u_k, both written out layer by layer as (K, B, .) matmuls, so that K
-    vectors cost about what one does. ``of(policy, obs)`` returns None for any other network.
+    vectors cost about what one does. ``out`` is the last layer's output (logits or the mean)
+    and ``probs`` its softmax. ``of(policy, obs)`` returns None for any other network.
     """
 
     def __init__(self, layers: list[nn.Linear], tanh: bool, obs: torch.Tensor) -> None:
@@ -36,6 +39,7 @@ class MLPLinearization:
                 self.derivs.append(1.0 - h * h if tanh else (z > 0).to(z.dtype))
                 self.hs.append(h)
             logits = torch.addmm(layers[-1].bias, self.hs[-1], layers[-1].weight.t())
+            self.out = logits
             self.probs = torch.softmax(logits, -1)
         self.sizes = [t for lin in layers for t in (lin.weight.numel(), lin.bias.numel())]
 
@@ -46,8 +50,13 @@ class MLPLinearization:
             return None
         layers, activation = found
         params = list(policy.parameters())
+        expected = [p for lin in layers for p in (lin.weight, lin.bias)]
+        log_std = _log_std(policy)
+        if log_std is not None:  # a Gaussian policy: its own log std first, then the mean MLP
+            expected.insert(0, log_std)
         if (
-            params != [p for lin in layers for p in (lin.weight, lin.bias)]
+            len(params) != len(expected)
+            or any(p is not q for p, q in zip(params, expected, strict=True))
             or not all(p.requires_grad for p in params)  # frozen: the generic path handles it
         ):
             return None
@@ -81,6 +90,47 @@ class MLPLinearization:
         return torch.cat(grads[::-1], dim=1)
 
 
+def _log_std(policy: nn.Module) -> nn.Parameter | None:
+    """A Gaussian policy's log std parameter (None: not a Gaussian policy)."""
+    p = getattr(policy, "log_std", None)
+    return p if isinstance(p, nn.Parameter) else None
+
+
+def _gaussian(policy: nn.Module) -> bool:
+    return _log_std(policy) is not None
+
+
+def mlp_policy_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """``mlp_gaussian_fvp`` or ``mlp_categorical_fvp``, by the policy's kind."""
+    if _gaussian(policy):
+        return mlp_gaussian_fvp(policy, obs, damping)
+    return mlp_categorical_fvp(policy, obs, damping)
+
+
+def mlp_gaussian_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """The Gaussian policy's products in closed form: (1/B) J_mu' Sigma^-1 J_mu v for the mean's
+    parameters, 2 v for the log std (``distributions.gaussian_fvp_closed_form``). None unless
+    ``policy`` is an MLP of the mean with a ``log_std`` parameter.
+
+    The flat parameter vector is torch's order, ``log_std`` (A) first, then the MLP's."""
+    log_std = _log_std(policy)
+    lin = MLPLinearization.of(policy, obs) if log_std is not None else None
+    if lin is None or log_std is None:
+        return None
+    a, p_mean = log_std.numel(), sum(lin.sizes)
+    inner = gaussian_fvp_closed_form(lin.jvp, lin.vjp, log_std, p_mean, obs.shape[0], damping)
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        out = inner(torch.cat([v[:, a:], v[:, :a]], dim=1))  # [mean, log std] for the closed form
+        return torch.cat([out[:, p_mean:], out[:, :p_mean]], dim=1)
+
+    return fvp
+
+
 def mlp_categorical_fvp(
     policy: nn.Module, obs: torch.Tensor, damping: float
 ) -> Callable[[torch.Tensor], torch.Tensor] | None:
@@ -90,7 +140,7 @@ def mlp_categorical_fvp(
     whatever K is, which keeps an ASR update close to a TRPO update
     (benchmarks/asr_overhead.py). Returns None for any other architecture.
     """
-    lin = MLPLinearization.of(policy, obs)
+    lin = MLPLinearization.of(policy, obs) if not _gaussian(policy) else None
     if lin is None:
         return None
     n = obs.shape[0]
@@ -106,14 +156,33 @@ def mlp_categorical_fvp(
 def mlp_surrogate_gradients(
     policy: nn.Module, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
 ) -> torch.Tensor | None:
-    """G (K, P): the gradients of mean(pi/pi_old * A_k) at theta_old for a tanh/ReLU MLP.
+    """G (K, P): the gradients of mean(pi/pi_old * A_k) at theta_old for a tanh/ReLU MLP
+    (categorical, or Gaussian: ``_gaussian_surrogate_gradients``).
 
-    d/d logits of mean_b A_bk log pi(a_b|s_b) is A_bk (onehot(a_b) - p_b) / B, back-propagated
-    for all K columns at once. None for any other architecture.
+    Categorical: d/d logits of mean_b A_bk log pi(a_b|s_b) is A_bk (onehot(a_b) - p_b) / B,
+    back-propagated for all K columns at once. None for any other architecture.
     """
     lin = MLPLinearization.of(policy, obs)
     if lin is None:
         return None
+    log_std = _log_std(policy)
+    if log_std is not None:
+        return _gaussian_surrogate_gradients(lin, log_std, actions, adv)
     onehot = torch.zeros_like(lin.probs).scatter_(1, actions[:, None], 1.0)
     u = (onehot - lin.probs)[None] * (adv.T[:, :, None] / obs.shape[0])  # (K, B, A)
     return lin.vjp(u)
+
+
+@torch.no_grad()
+def _gaussian_surrogate_gradients(
+    lin: MLPLinearization, log_std: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+) -> torch.Tensor:
+    """G (K, A + P_mean) of mean_b A_bk log N(a_b | mu(s_b), sigma^2) in torch's parameter order:
+    the log std's part mean_b A_bk ((a - mu)^2 / sigma^2 - 1), then the mean's,
+    J_mu' (A_k (a - mu) / sigma^2) / B.
+    """
+    z = (actions - lin.out) * torch.exp(-log_std.detach())  # (B, A) standardised residuals
+    w = adv.T[:, :, None] / actions.shape[0]  # (K, B, 1)
+    g_mean = lin.vjp(w * (z * torch.exp(-log_std.detach()))[None])
+    g_std = (w * (z * z - 1.0)[None]).sum(1)
+    return torch.cat([g_std, g_mean], dim=1)

@@ -5,8 +5,11 @@ A2C) with the zoo's ``hyperparams/{trpo,ppo,a2c}.yml`` entries, in a ``VecNormal
 says ``normalize: true``. This script runs that and ours (``Config.preset("zoo", env=...)``,
 ``asrl.algos.zoo``) on the same envs, seeds and budgets:
 
-- TRPO on CartPole-v1 (100k steps), MountainCar-v0 (150k) and Acrobot-v1 (100k);
-- PPO and A2C on MountainCar-v0 (150k) and Acrobot-v1 (100k).
+- ``--section classic`` (the default): TRPO on CartPole-v1 (100k steps), MountainCar-v0 (150k)
+  and Acrobot-v1 (100k); PPO and A2C on MountainCar-v0 (150k) and Acrobot-v1 (100k);
+- ``--section mujoco``: TRPO and PPO on Hopper-v5 and HalfCheetah-v5, 1M steps, seeds 0-2
+  (the zoo's entries for v3/v4; continuous actions; no threshold: the final last-20 mean is the
+  figure, beside the zoo's published single runs, TRPO Hopper 3618 and HalfCheetah 1785).
 
 Each run is a fresh subprocess with one thread (OMP_NUM_THREADS=1, ``torch.set_num_threads(1)``);
 runs are interleaved (ours, sb3, ours, sb3 ... per seed) over ``--workers`` processes. Measured per
@@ -24,6 +27,7 @@ updated after every run; a rerun skips the runs already there (``--fresh`` to st
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py                   # all, 5 seeds
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --algos trpo --seeds 0 1
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --section mujoco   # 3 seeds, 1M steps
 """
 
 from __future__ import annotations
@@ -49,6 +53,14 @@ PLAN = {"trpo": ("CartPole", "MountainCar", "Acrobot"), "ppo": ("MountainCar", "
 LAST_N = 20
 OUT = _common.RESULTS_DIR / "vs_zoo.json"
 
+MUJOCO_IDS = {"Hopper": "Hopper-v5", "HalfCheetah": "HalfCheetah-v5"}
+MUJOCO_PLAN = {"trpo": ("Hopper", "HalfCheetah"), "ppo": ("Hopper", "HalfCheetah")}
+GYM_IDS.update(MUJOCO_IDS)
+BUDGETS.update({e: 1_000_000 for e in MUJOCO_IDS})
+SECTIONS = {"classic": PLAN, "mujoco": MUJOCO_PLAN}
+_RELU_256 = {"log_std_init": -2, "ortho_init": False, "activation_fn": "relu",
+             "net_arch": {"pi": [256, 256], "vf": [256, 256]}}  # fmt: skip
+
 # rl-baselines3-zoo's entries, verbatim (hyperparams/trpo.yml, ppo.yml, a2c.yml): n_envs, whether
 # to wrap in VecNormalize, and the algorithm's keyword arguments (the rest: the library defaults).
 # fmt: off
@@ -71,6 +83,23 @@ ZOO_SB3: dict[str, dict[str, tuple[int, bool, dict[str, Any]]]] = {
         "Acrobot": (16, True, {"ent_coef": 0.0}),
     },
 }
+# trpo.yml's mujoco-defaults (v4) and ppo.yml's tuned v3 entries
+_TRPO_MJ = {"batch_size": 128, "n_steps": 1024, "gamma": 0.99, "gae_lambda": 0.95,
+            "sub_sampling_factor": 1, "cg_max_steps": 25, "cg_damping": 0.1,
+            "n_critic_updates": 20, "learning_rate": 1e-3}
+ZOO_SB3["trpo"].update({"Hopper": (2, True, _TRPO_MJ),
+                        "HalfCheetah": (2, True, {**_TRPO_MJ, "target_kl": 0.04})})
+ZOO_SB3["ppo"].update({
+    "Hopper": (1, True, {"batch_size": 32, "n_steps": 512, "gamma": 0.999,
+                         "learning_rate": 9.80828e-05, "ent_coef": 0.00229519, "clip_range": 0.2,
+                         "n_epochs": 5, "gae_lambda": 0.99, "max_grad_norm": 0.7,
+                         "vf_coef": 0.835671, "policy_kwargs": _RELU_256}),
+    "HalfCheetah": (1, True, {"batch_size": 64, "n_steps": 512, "gamma": 0.98,
+                              "learning_rate": 2.0633e-05, "ent_coef": 0.000401762,
+                              "clip_range": 0.1, "n_epochs": 20, "gae_lambda": 0.92,
+                              "max_grad_norm": 0.8, "vf_coef": 0.58096,
+                              "policy_kwargs": _RELU_256}),
+})
 # fmt: on
 
 
@@ -113,6 +142,11 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import VecNormalize
 
     n_envs, normalize, kwargs = ZOO_SB3[algo][env]
+    kwargs = dict(kwargs)
+    if "policy_kwargs" in kwargs:  # the zoo's policy_kwargs, with the activation as a class
+        pk = dict(kwargs["policy_kwargs"])
+        pk["activation_fn"] = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[pk["activation_fn"]]
+        kwargs["policy_kwargs"] = pk
     cls = {"trpo": TRPO, "ppo": PPO, "a2c": A2C}[algo]
     t0 = time.perf_counter()
     venv = make_vec_env(GYM_IDS[env], n_envs=n_envs, seed=seed)
@@ -130,18 +164,20 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
     episodes.sort()
     return {"wall_s": wall, "num_timesteps": int(model.num_timesteps),
             "episodes": [(s, r) for s, _, r in episodes],
-            "hyperparameters": {"n_envs": n_envs, "normalize": normalize, **kwargs}}  # fmt: skip
+            "hyperparameters": {"n_envs": n_envs, "normalize": normalize,
+                                **ZOO_SB3[algo][env][2]}}  # fmt: skip
 
 
 # --------------------------------------------------------------------------- parent
-def run_child(lib: str, algo: str, env: str, seed: int) -> dict[str, Any]:
-    steps = BUDGETS[env]
+def run_child(lib: str, algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
     cmd = [sys.executable, __file__, "--child", lib, algo, env, str(seed), str(steps)]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{lib} {algo} {env} seed {seed} failed:\n{proc.stderr[-2000:]}")
     res = json.loads(proc.stdout.strip().splitlines()[-1])
-    res["steps_to_threshold"] = steps_to_threshold(res["episodes"], THRESHOLDS[env])
+    threshold = THRESHOLDS.get(env)
+    res["steps_to_threshold"] = (None if threshold is None
+                                 else steps_to_threshold(res["episodes"], threshold))  # fmt: skip
     rets = [r for _, r in res["episodes"]]
     res["final_last20"] = statistics.fmean(rets[-LAST_N:]) if rets else None
     res["num_episodes"] = len(rets)
@@ -157,12 +193,18 @@ def _ratio(x: float | None, y: float | None) -> float | None:
     return x / y if x and y else None
 
 
-def summarise(runs: dict[str, Any], algos: list[str], seeds: list[int]) -> list[dict[str, Any]]:
+def summarise(
+    runs: dict[str, Any],
+    algos: list[str],
+    seeds: list[int],
+    plan: dict[str, tuple[str, ...]],
+    budgets: dict[str, int],
+) -> list[dict[str, Any]]:
     rows = []
     for algo in algos:
-        for env in PLAN[algo]:
-            row: dict[str, Any] = {"algo": algo, "env": env, "budget": BUDGETS[env],
-                                   "threshold": THRESHOLDS[env]}  # fmt: skip
+        for env in plan.get(algo, ()):
+            row: dict[str, Any] = {"algo": algo, "env": env, "budget": budgets[env],
+                                   "threshold": THRESHOLDS.get(env)}  # fmt: skip
             for lib in ("asrl", "sb3"):
                 rs = [runs[k] for s in seeds if (k := key(lib, algo, env, s)) in runs]
                 hits = [r["steps_to_threshold"] for r in rs if r["steps_to_threshold"] is not None]
@@ -192,11 +234,13 @@ def print_table(rows: list[dict[str, Any]]) -> None:
     for r in rows:
         a, b = r["asrl"], r["sb3"]
         out.append([
-            r["algo"], f"{r['env']} ({r['budget'] // 1000}k, {r['threshold']:g})",
+            r["algo"], f"{r['env']} ({r['budget'] // 1000}k, {r['threshold'] or '-'})",
             f"{steps(a['median_steps'])} ({a['reached']}/{a['seeds']})",
             f"{steps(b['median_steps'])} ({b['reached']}/{b['seeds']})",
             "-" if r["steps_ratio"] is None else f"{r['steps_ratio']:.2f}",
-            f"{a['median_final']:.1f} / {b['median_final']:.1f}" if a["seeds"] and b["seeds"]
+            f"{a['median_final']:.1f} / {b['median_final']:.1f}"
+            if a["seeds"] and b["seeds"] and a["median_final"] is not None
+            and b["median_final"] is not None
             else "-",
             f"{a['median_wall_s']:.1f} / {b['median_wall_s']:.1f}" if a["seeds"] and b["seeds"]
             else "-",
@@ -210,10 +254,19 @@ def print_table(rows: list[dict[str, Any]]) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--algos", nargs="+", default=list(PLAN), choices=list(PLAN))
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    p.add_argument("--section", choices=list(SECTIONS), default="classic")
+    p.add_argument("--algos", nargs="+", default=None, choices=["trpo", "ppo", "a2c"])
+    p.add_argument("--envs", nargs="+", default=None, help="only these envs of the section")
+    p.add_argument(
+        "--seeds", nargs="+", type=int, default=None, help="default: 0-4 (classic), 0-2 (mujoco)"
+    )
+    p.add_argument("--steps", type=int, default=None, help="override every budget (a smoke run)")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", default=str(OUT))
+    p.add_argument(
+        "--out",
+        default=None,
+        help="default: results/vs_zoo.json, or vs_zoo_mujoco.json for --section mujoco",
+    )
     p.add_argument("--fresh", action="store_true", help="ignore the runs already in --out")
     p.add_argument("--child", nargs=5, metavar=("LIB", "ALGO", "ENV", "SEED", "STEPS"))
     args = p.parse_args()
@@ -223,24 +276,32 @@ def main() -> None:
         print(json.dumps(fn(algo, env, int(seed), int(steps))))
         return
     _common.set_one_thread()
-    env_info = _common.environment(("sb3_contrib", "stable_baselines3", "gymnasium"))
+    plan = {a: tuple(e for e in envs if args.envs is None or e in args.envs)
+            for a, envs in SECTIONS[args.section].items()}  # fmt: skip
+    args.algos = args.algos or list(plan)
+    args.seeds = args.seeds or ([0, 1, 2] if args.section == "mujoco" else [0, 1, 2, 3, 4])
+    budgets = {e: args.steps or BUDGETS[e] for envs in plan.values() for e in envs}
+    default_out = OUT if args.section == "classic" else OUT.with_name("vs_zoo_mujoco.json")
+    out = Path(args.out or default_out)
+    env_info = _common.environment(("sb3_contrib", "stable_baselines3", "gymnasium", "mujoco"))
     _common.print_environment(env_info)
-    out = Path(args.out)
     runs: dict[str, Any] = {}
     if out.exists() and not args.fresh:
         runs = json.loads(out.read_text()).get("runs", {})
-    todo = [(lib, algo, env, s) for algo in args.algos for env in PLAN[algo] for s in args.seeds
-            for lib in ("asrl", "sb3") if key(lib, algo, env, s) not in runs]  # fmt: skip
+    todo = [(lib, algo, env, s) for algo in args.algos for env in plan.get(algo, ())
+            for s in args.seeds for lib in ("asrl", "sb3")
+            if key(lib, algo, env, s) not in runs]  # fmt: skip
     print(f"# {len(todo)} runs to do, {args.workers} at a time")
 
     def save() -> None:
-        _common.write_json(out, {**env_info, "plan": {a: list(PLAN[a]) for a in PLAN},
-                                 "budgets": BUDGETS, "thresholds": THRESHOLDS, "last_n": LAST_N,
+        _common.write_json(out, {**env_info, "plan": {a: list(e) for a, e in plan.items()},
+                                 "budgets": budgets, "thresholds": THRESHOLDS, "last_n": LAST_N,
                                  "zoo_sb3": ZOO_SB3, "runs": runs,
-                                 "summary": summarise(runs, args.algos, args.seeds)})  # fmt: skip
+                                 "summary": summarise(runs, args.algos, args.seeds, plan,
+                                                      budgets)})  # fmt: skip
 
     with ThreadPoolExecutor(args.workers) as pool:
-        futures = {pool.submit(run_child, *job): job for job in todo}
+        futures = {pool.submit(run_child, *job, budgets[job[2]]): job for job in todo}
         for fut, job in futures.items():
             res = fut.result()
             runs[key(*job)] = res
@@ -251,7 +312,7 @@ def main() -> None:
             )
             save()
     save()
-    print_table(summarise(runs, args.algos, args.seeds))
+    print_table(summarise(runs, args.algos, args.seeds, plan, budgets))
 
 
 if __name__ == "__main__":

@@ -125,8 +125,6 @@ CLI_CASES = [
      "unknown option(s) ['nosuch']"),
     ("missing-box2d", ["train", "--env", "LunarLander-v3", "--method", "trpo", "--out", "{out}"],
      None, 2, "LunarLander-v3 needs a package that is not installed"),
-    ("missing-mujoco", ["train", "--env", "HalfCheetah-v5", "--method", "trpo", "--out", "{out}"],
-     None, 2, "HalfCheetah-v5 needs a package that is not installed"),
     ("dict-observations", ["train", "--env", "AsrlTestDictObs-v0", "--method", "trpo", "--out",
                            "{out}"], None, 2, "observation space Dict is not supported"),
     ("out-is-a-file", [*TRAIN, "--out", "{tmp}/afile"], None, 2, "cannot hold a run folder"),
@@ -201,6 +199,25 @@ def test_cli_bad_input(case, tmp_path, done_run, capsys) -> None:  # noqa: ANN00
     assert _snapshot(run) == before  # nothing already written changed
     assert (tmp_path / "afile").read_text() == "a file, not a folder\n"
     assert not list(tmp_path.rglob("*.tmp"))
+
+
+@pytest.mark.parametrize(("env", "fragment"), [
+    ("Hopper", "Hopper needs MuJoCo: pip install 'asrl[mujoco]'"),
+    ("HalfCheetah-v5", "HalfCheetah-v5 needs a package that is not installed"),
+])  # fmt: skip
+def test_cli_names_a_missing_mujoco(env, fragment, tmp_path, monkeypatch, capsys) -> None:  # noqa: ANN001
+    """MuJoCo is in the dev extras; its absence is simulated (an import of it fails)."""
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    for mod in [m for m in sys.modules if m.startswith("gymnasium.envs.mujoco")]:
+        monkeypatch.delitem(sys.modules, mod)
+    try:
+        code = main(["train", "--env", env, "--method", "trpo", "--out", str(tmp_path / "o")])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and fragment in lines[0], err
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_bad_input_in_a_real_process(tmp_path) -> None:

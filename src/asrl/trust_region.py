@@ -16,9 +16,10 @@ from typing import Protocol
 
 import numpy as np
 import torch
+from torch import nn
 from torch.nn.utils import parameters_to_vector
 
-from asrl.distributions import Distribution
+from asrl.distributions import Categorical, Distribution
 from asrl.fast.linearization import mlp_policy_fvp
 from asrl.nets import Policy
 
@@ -86,7 +87,7 @@ def flat_grad(
 
 
 def kl_fvp(
-    policy: Policy, obs: torch.Tensor, damping: float
+    policy: Policy | nn.Module, obs: torch.Tensor, damping: float
 ) -> Callable[[torch.Tensor], torch.Tensor]:
     """Fisher-vector products ``(F + damping I) v`` of a policy at its current weights.
 
@@ -97,7 +98,7 @@ def kl_fvp(
     of shape (K, P) and does all K products in one batched backward pass.
     """
     params = [p for p in policy.parameters() if p.requires_grad]
-    dist = policy.dist(obs)
+    dist = policy_dist(policy, obs)
     kl = dist.detach().kl(dist).mean()
     g = flat_grad(kl, params, create_graph=True)
 
@@ -120,6 +121,16 @@ def kl_fvp(
 
 categorical_fvp = kl_fvp
 """The name of ``kl_fvp`` from when every policy was categorical."""
+
+
+def policy_dist(policy: nn.Module, obs: torch.Tensor) -> Distribution:
+    """``policy.dist(obs)`` for an ``asrl.nets`` actor; a bare network is taken to output the
+    logits of a categorical policy."""
+    dist = getattr(policy, "dist", None)
+    if callable(dist):
+        out: Distribution = dist(obs)
+        return out
+    return Categorical(torch.log_softmax(policy(obs), dim=-1))
 
 
 def policy_fvp(

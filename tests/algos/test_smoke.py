@@ -22,8 +22,8 @@ def test_the_built_in_envs_are_all_covered() -> None:
 @pytest.mark.parametrize(("env_name", "options"), STATE_ENVS, ids=[e for e, _ in STATE_ENVS])
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_on_every_env(method: str, env_name: str, options: dict) -> None:
-    if env_name == "MountainCarContinuous" and method in ("acer", "ensemble-majority",
-                                                         "ensemble-rank"):  # fmt: skip
+    continuous = env_name in ("MountainCarContinuous", "Hopper", "HalfCheetah", "Walker2d")
+    if continuous and method in ("acer", "ensemble-majority", "ensemble-rank"):
         with pytest.raises(ValueError, match="takes discrete actions only"):
             _run(method, env_name, options, batch=256, updates=3, num_envs=8)
         return

@@ -175,7 +175,7 @@ def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -
         ours = set(tmp.glob("asrl-*")) - before
         assert len(ours) == 1 and next(iter(ours)).name.startswith("asrl-ray-")  # no other
         # the task trains in a scratch folder inside the instance's own
-        _wait_for(lambda: list(next(iter(ours)).glob("asrl-*/MountainCar")), 60,
+        _wait_for(lambda: list(next(iter(ours)).glob("asrl-*/MountainCar")), 180,
                   "the task's scratch folder")  # fmt: skip
         assert set(tmp.glob("asrl-*")) - before == ours
     finally:

@@ -25,6 +25,8 @@ class AlgoConfig(NormalizationConfig):
 
     presets: ClassVar[dict[str, dict[str, Any]]] = {"paper": {}}
     zoo: ClassVar[str | None] = None
+    paper_continuous: ClassVar[dict[str, Any] | None] = None
+    """``paper`` on the continuous-action envs, where Baselines has ``mujoco`` defaults."""
 
     num_envs: int = 16
     """Envs stepped together when the env is given by name (Baselines: one per MPI worker)."""
@@ -74,9 +76,13 @@ class AlgoConfig(NormalizationConfig):
 
     @classmethod
     def preset(cls: type[C], name: str, env: str | None = None, **overrides: Any) -> C:
-        """The preset ``name`` (``zoo`` needs ``env``), then ``overrides``."""
+        """The preset ``name`` (``zoo`` needs ``env``), then ``overrides``. ``paper`` on a
+        continuous-action env (``CONTINUOUS_ENVS``) is ``paper_continuous`` where the method has
+        one (Baselines' ``mujoco`` defaults)."""
         if name == "zoo":
             fields = zoo_fields(cls.zoo, cls.__name__, env)
+        elif name == "paper" and cls.paper_continuous is not None and env in CONTINUOUS_ENVS:
+            fields = {**cls.presets["paper"], **cls.paper_continuous}
         elif name in cls.presets:
             fields = cls.presets[name]
         else:
@@ -84,6 +90,19 @@ class AlgoConfig(NormalizationConfig):
             raise ValueError(f"unknown preset {name!r} for {cls.__name__}; valid: "
                              f"{', '.join(valid)}")  # fmt: skip
         return dataclasses.replace(cls(**fields), **overrides)
+
+
+CONTINUOUS_ENVS = (
+    "MountainCarContinuous",
+    "MountainCarContinuous-v0",
+    "Hopper",
+    "Hopper-v5",
+    "HalfCheetah",
+    "HalfCheetah-v5",
+    "Walker2d",
+    "Walker2d-v5",
+)
+"""The envs whose ``paper`` preset is Baselines' ``mujoco`` one (our names and Gymnasium ids)."""
 
 
 def split_batch(batch_size: int, num_envs: int) -> int:

@@ -33,6 +33,14 @@ class PPOConfig(AlgoConfig):
     """PPO hyperparameters; defaults are the ``paper`` preset (Baselines ``ppo2``)."""
 
     zoo: ClassVar[str | None] = "ppo"
+    paper_continuous: ClassVar[dict[str, Any] | None] = {
+        "batch_size": 2048, "minibatches": 32, "lam": 0.95, "gamma": 0.99, "epochs": 10,
+        "lr": 3e-4, "lr_decay": True, "clip": 0.2, "ent_coef": 0.0, "normalize_obs": True,
+        "normalize_reward": True,
+    }  # fmt: skip
+    """Baselines ``ppo2/defaults.py: mujoco()`` (nsteps 2048, nminibatches 32, lam 0.95, gamma
+    0.99, noptepochs 10, lr 3e-4 decayed linearly, cliprange 0.2) with ``run.py``'s
+    VecNormalize for MuJoCo: the ``paper`` preset on the continuous-action envs."""
 
     batch_size: int = 2048
     """Env steps per update over all envs (Baselines ``nsteps`` with one env)."""

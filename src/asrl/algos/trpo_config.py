@@ -19,6 +19,17 @@ TRPO_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+TRPO_MUJOCO: dict[str, Any] = {
+    "hidden": (32, 32), "batch_size": 1024, "max_kl": 0.01, "cg_iters": 10, "cg_damping": 0.1,
+    "gamma": 0.99, "lam": 0.98, "vf_iters": 5, "vf_stepsize": 1e-3, "normalize_obs": True,
+}  # fmt: skip
+"""Baselines ``trpo_mpi/defaults.py: mujoco()``: ``mlp(num_hidden=32, num_layers=2)``,
+``timesteps_per_batch`` 1024, ``max_kl`` 0.01, ``cg_iters`` 10, ``cg_damping`` 0.1, ``gamma``
+0.99, ``lam`` 0.98, ``vf_iters`` 5, ``vf_stepsize`` 1e-3, ``normalize_observations`` (the rest,
+critic minibatch 64 and Fisher products on every 5th sample, are ``trpo_mpi.learn``'s, as in
+``paper``). The ``paper`` preset on the continuous-action envs."""
+
+
 @dataclass(frozen=True)
 class TrustRegionConfig(AlgoConfig):
     """TRPO's hyperparameters. Defaults are the ``paper`` preset: OpenAI Baselines ``trpo_mpi``.
@@ -30,6 +41,7 @@ class TrustRegionConfig(AlgoConfig):
 
     presets: ClassVar[dict[str, dict[str, Any]]] = TRPO_PRESETS
     zoo: ClassVar[str | None] = "trpo"
+    paper_continuous: ClassVar[dict[str, Any] | None] = TRPO_MUJOCO
 
     batch_size: int = 1024
     """Env steps per update, over all envs (Baselines ``timesteps_per_batch``)."""

@@ -2,11 +2,11 @@
 
 Sources: ``hyperparams/trpo.yml`` (sb3-contrib TRPO), ``hyperparams/ppo.yml`` and
 ``hyperparams/a2c.yml`` (Stable-Baselines3) of the rl-baselines3-zoo repository, for CartPole-v1,
-MountainCar-v0 and Acrobot-v1, and for MountainCarContinuous-v0 (TRPO and PPO; tables below). A field the zoo leaves out takes the library's default, and those
-defaults are mapped too (the third column says which is which). LSRH, ASR and the ensembles take
-TRPO's entry. ``zoo: normalize: true`` is VecNormalize with its defaults (``norm_obs`` and
-``norm_reward``, gamma the learner's, clip 10, epsilon 1e-8): here ``normalize_obs`` and
-``normalize_reward`` (``asrl.normalize``).
+MountainCar-v0 and Acrobot-v1, and for MountainCarContinuous-v0 (TRPO and PPO; tables below). A
+field the zoo leaves out takes the library's default, and those defaults are mapped too (the third
+column says which is which). LSRH, ASR and the ensembles take TRPO's entry. ``zoo: normalize:
+true`` is VecNormalize with its defaults (``norm_obs`` and ``norm_reward``, gamma the learner's,
+clip 10, epsilon 1e-8): here ``normalize_obs`` and ``normalize_reward`` (``asrl.normalize``).
 
 TRPO (sb3-contrib ``TRPO``):
 
@@ -99,11 +99,27 @@ use_sde, sde_sample_freq               (not expressed)             True, 4      
 ortho_init                             (always orthogonal)         True            False
 =====================================  ==========================  =============================
 
+MuJoCo, Hopper / HalfCheetah / Walker2d (the zoo tuned them on v3/v4; we run v5):
+
+- TRPO (``trpo.yml``, ``mujoco-defaults``): normalize, 2 envs x 1024 steps (batch 2048),
+  critic minibatch 128, 20 critic epochs at 1e-3, gamma 0.99, lambda 0.95, CG 25 iterations,
+  damping 0.1, Fisher products on every sample, max KL 0.01 (HalfCheetah: ``target_kl`` 0.04),
+  the sb3-contrib defaults otherwise (64x64 tanh, log std 0) as for the classic envs.
+- PPO (``ppo.yml``'s tuned v3 entries): normalize, 1 env x 512 steps; minibatch 32 (Hopper,
+  Walker2d: 16 minibatches) or 64 (HalfCheetah: 8); Hopper gamma 0.999, lambda 0.99, lr
+  9.80828e-5, ent 0.00229519, clip 0.2, 5 epochs, grad clip 0.7, vf 0.835671; HalfCheetah gamma
+  0.98, lambda 0.92, lr 2.0633e-5, ent 0.000401762, clip 0.1, 20 epochs, grad clip 0.8, vf
+  0.58096; Walker2d gamma 0.99, lambda 0.95, lr 5.05041e-5, ent 0.000585045, clip 0.1, 20
+  epochs, grad clip 1, vf 0.871923 (``vf_coef`` here is twice SB3's, as in the PPO table).
+  Hopper and HalfCheetah set ``policy_kwargs`` log_std_init -2, ReLU, 256x256 for actor and
+  critic: ``log_std_init``, ``activation``, ``hidden``; their ``ortho_init=False`` is not
+  expressed (asrl always initialises orthogonally).
+
 Not expressed: the zoo's MountainCarContinuous entries explore with gSDE (state-dependent
 noise, resampled every 4 steps for TRPO); asrl's Gaussian has a state-independent log std, so
 these presets are the zoo's numbers without that part, and learning speed against the zoo's
-own runs is not comparable there. SB3 evaluates linear schedules on the progress after the rollout, we before it
-(Baselines' order); for PPO the difference is one rollout in the whole run.
+own runs is not comparable there. SB3 evaluates linear schedules on the progress after the
+rollout, we before it (Baselines' order); for PPO the difference is one rollout in the whole run.
 """
 
 from __future__ import annotations
@@ -123,6 +139,13 @@ _PPO_COMMON = {"epochs": 10, "gamma": 0.99, "lam": 0.95, "lr": 3e-4, "lr_decay":
 _A2C_COMMON = {"n_steps": 5, "lr": 7e-4, "lr_decay": False, "alpha": 0.99, "eps": 1e-5,
                "vf_coef": 0.5, "ent_coef": 0.0, "max_grad_norm": 0.5, "gamma": 0.99}
 
+# the zoo's MuJoCo TRPO entries (trpo.yml, ``mujoco-defaults`` = ``pybullet-defaults``, v4)
+_TRPO_MUJOCO = {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048, "vf_batch": 128,
+                "cg_iters": 25, "cg_damping": 0.1, "vf_iters": 20, "lam": 0.95}
+# ppo.yml's tuned MuJoCo entries (v3): one env of 512 steps; net and log std where they set them
+_PPO_MUJOCO = {**_PPO_COMMON, **_NORMALIZE, "num_envs": 1, "batch_size": 512}
+_PPO_MUJOCO_NET = {"hidden": (256, 256), "activation": "relu", "log_std_init": -2.0}
+
 ZOO: dict[str, dict[str, dict[str, Any]]] = {
     "trpo": {
         "CartPole": {**_TRPO_COMMON, "batch_size": 1024, "vf_batch": 512, "cg_damping": 1e-3,
@@ -130,6 +153,9 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
         "MountainCar": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048, "vf_iters": 20},
         "Acrobot": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 2048},
         "MountainCarContinuous": {**_TRPO_COMMON, **_NORMALIZE, "batch_size": 4096},
+        "Hopper": _TRPO_MUJOCO,
+        "Walker2d": _TRPO_MUJOCO,
+        "HalfCheetah": {**_TRPO_MUJOCO, "max_kl": 0.04},
     },
     "ppo": {
         "CartPole": {**_PPO_COMMON, "num_envs": 8, "batch_size": 256, "minibatches": 1,
@@ -144,6 +170,15 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
                                   "lr": 7.77e-5, "ent_coef": 0.00429, "clip": 0.1,
                                   "vf_coef": 0.38, "max_grad_norm": 5.0,
                                   "log_std_init": -3.29},
+        "Hopper": {**_PPO_MUJOCO, "minibatches": 16, "gamma": 0.999, "lr": 9.80828e-05,
+                   "ent_coef": 0.00229519, "clip": 0.2, "epochs": 5, "lam": 0.99,
+                   "max_grad_norm": 0.7, "vf_coef": 2 * 0.835671, **_PPO_MUJOCO_NET},
+        "HalfCheetah": {**_PPO_MUJOCO, "minibatches": 8, "gamma": 0.98, "lr": 2.0633e-05,
+                        "ent_coef": 0.000401762, "clip": 0.1, "epochs": 20, "lam": 0.92,
+                        "max_grad_norm": 0.8, "vf_coef": 2 * 0.58096, **_PPO_MUJOCO_NET},
+        "Walker2d": {**_PPO_MUJOCO, "minibatches": 16, "gamma": 0.99, "lr": 5.05041e-05,
+                     "ent_coef": 0.000585045, "clip": 0.1, "epochs": 20, "lam": 0.95,
+                     "max_grad_norm": 1.0, "vf_coef": 2 * 0.871923},
     },
     "a2c": {
         "CartPole": {**_A2C_COMMON, "num_envs": 8},
@@ -154,12 +189,9 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
 # fmt: on
 # ZOO: algorithm -> our env name -> config fields.
 
-GYM_IDS = {
-    "CartPole": "CartPole-v1",
-    "MountainCar": "MountainCar-v0",
-    "Acrobot": "Acrobot-v1",
-    "MountainCarContinuous": "MountainCarContinuous-v0",
-}
+GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1",
+           "MountainCarContinuous": "MountainCarContinuous-v0", "Hopper": "Hopper-v5",
+           "HalfCheetah": "HalfCheetah-v5", "Walker2d": "Walker2d-v5"}  # fmt: skip
 """Our classic env names and the Gymnasium ids the zoo tuned them on."""
 
 

@@ -151,10 +151,18 @@ def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int
         infos[key], infos[f"_{key}"] = array, mask
 
 
+def _env_attr(env: gym.Env, attr: str) -> Any:
+    """``attr`` of the outermost wrapper that has it, or of the unwrapped env (None: neither)."""
+    try:
+        return env.get_wrapper_attr(attr)
+    except AttributeError:
+        return None
+
+
 def _reward_names(env: gym.Env, k: int) -> tuple[str, ...]:
     """The env's own objective names when it has ``k`` distinct strings, else r0..r{k-1}."""
     for attr in _NAME_ATTRS:
-        names = getattr(env.unwrapped, attr, None)
+        names = _env_attr(env, attr)
         if (
             isinstance(names, Sequence)
             and not isinstance(names, str)
@@ -168,7 +176,7 @@ def _reward_names(env: gym.Env, k: int) -> tuple[str, ...]:
 
 def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any]) -> int | None:
     """K if the env's reward is a vector (declared ``reward_space`` or a probe step), else None."""
-    rs = getattr(env.unwrapped, "reward_space", None)
+    rs = _env_attr(env, "reward_space")
     if isinstance(rs, spaces.Box) and len(rs.shape) == 1:
         return int(rs.shape[0])
     if rs is not None:

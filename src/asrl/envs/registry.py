@@ -13,11 +13,12 @@ CATCHER_OPTIONS = ("obs", "frame_stack", "scale", "max_episode_steps")
 FREEWAY_OPTIONS = ("obs", "sticky", "noop_max", "frame_stack", "scale", "max_episode_steps",
                    "num_threads")  # fmt: skip
 GAMES = ("Catcher", "Freeway")
+MUJOCO = ("Hopper", "HalfCheetah", "Walker2d")
 
 
 def env_names() -> tuple[str, ...]:
     """The built-in env names."""
-    return (*CLASSIC_SPECS, *GAMES)
+    return (*CLASSIC_SPECS, *GAMES, *MUJOCO)
 
 
 def classic_names() -> tuple[str, ...]:
@@ -35,6 +36,12 @@ def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
                 "PLE's Catcher (64x64, 3 lives), obs=state|pixels, potential x1"))  # fmt: skip
     out.append(("Freeway", ("original", "height"),
                 "ALE Freeway-v5 (atari extra), obs=pixels|ram, potential x1"))  # fmt: skip
+    from asrl.envs.mujoco import MUJOCO_SPECS
+
+    for name, mj in MUJOCO_SPECS.items():
+        out.append((name, ("original", *mj.potentials),
+                    f"{mj.gym_id} (mujoco extra), potentials x1; reward_terms=True for "
+                    "Gymnasium's terms"))  # fmt: skip
     return out
 
 
@@ -70,6 +77,11 @@ def make(
 
         _check_options(name, options, FREEWAY_OPTIONS)
         return FreewayVecEnv(num_envs, seed, gamma, **options)
+    if name in MUJOCO:
+        from asrl.envs.mujoco import MUJOCO_OPTIONS, make_mujoco
+
+        _check_options(name, options, MUJOCO_OPTIONS)
+        return make_mujoco(name, num_envs, seed, gamma, **options)
     from asrl.envs import adapters
 
     try:

@@ -1,0 +1,165 @@
+"""MuJoCo locomotion as multi-reward envs: ``Hopper``, ``HalfCheetah``, ``Walker2d`` (Gymnasium's
+v5 dynamics; the ``mujoco`` extra).
+
+Gymnasium's envs are stepped through ``adapters.ExternalVecEnv`` (one after another in Python,
+same-step autoreset). Gymnasium rather than envpool: envpool's v5 tasks report no
+``reward_survive`` or ``reward_ctrl`` for Hopper and Walker2d, which ``reward_terms`` needs, and
+Gymnasium is the reference the zoo's and our published figures use (speeds measured in the
+README).
+
+Two ways to fill the reward columns:
+
+- default: ``("original", *potentials)``, the env's reward and its potential-based shapings
+  (``asrl.envs.shaping``), the potentials below, each in [0, 1] and times ``scale`` (default 1,
+  not swept). They see the raw observation (``exclude_current_positions_from_observation``, so
+  the x position is not in it and forward progress enters as the speed):
+
+  - Hopper: ``height`` = clip((z - 0.7) / 0.55, 0, 1) (z the torso height, healthy above 0.7,
+    1.25 at the start), ``upright`` = 1 - min(|angle| / 0.2, 1) (the healthy torso angle),
+    ``speed`` = (clip(v_x, -3, 3) + 3) / 6;
+  - Walker2d: ``height`` = clip((z - 0.8) / 0.45, 0, 1), ``upright`` = 1 - min(|angle|, 1),
+    ``speed`` as Hopper's;
+  - HalfCheetah: ``upright`` = 1 - min(|angle| / pi, 1) (a flipped cheetah scores 0),
+    ``speed`` = (clip(v_x, -10, 10) + 10) / 20.
+
+- ``reward_terms=True``: Gymnasium's own terms as the columns, ``("original", "forward",
+  "ctrl", "survive")`` (HalfCheetah: no ``survive``), read from each step's ``info``; the
+  original is their sum. These are a decomposition of the reward, not shapings of it: a method
+  that mixes them optimises another objective than the original (the columns say what it
+  weighs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from asrl.envs.adapters import ExternalVecEnv
+
+MUJOCO_OPTIONS = ("scale", "potentials", "reward_terms", "max_episode_steps", "env_kwargs")
+
+
+def _height(low: float, span: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda obs: np.clip((obs[:, 0] - low) / span, 0.0, 1.0)
+
+
+def _upright(limit: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda obs: 1.0 - np.minimum(np.abs(obs[:, 1]) / limit, 1.0)
+
+
+def _speed(column: int, limit: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda obs: (np.clip(obs[:, column], -limit, limit) + limit) / (2 * limit)
+
+
+@dataclass(frozen=True)
+class MujocoSpec:
+    """One locomotion task: its Gymnasium id, built-in potentials and reward terms."""
+
+    gym_id: str
+    potentials: Mapping[str, Callable[[np.ndarray], np.ndarray]]
+    terms: tuple[str, ...]
+    """``info`` keys of Gymnasium's reward terms (column names drop the ``reward_``)."""
+
+
+MUJOCO_SPECS: dict[str, MujocoSpec] = {
+    "Hopper": MujocoSpec(
+        "Hopper-v5",
+        {"height": _height(0.7, 0.55), "upright": _upright(0.2), "speed": _speed(5, 3.0)},
+        ("reward_forward", "reward_ctrl", "reward_survive"),
+    ),
+    "Walker2d": MujocoSpec(
+        "Walker2d-v5",
+        {"height": _height(0.8, 0.45), "upright": _upright(1.0), "speed": _speed(8, 3.0)},
+        ("reward_forward", "reward_ctrl", "reward_survive"),
+    ),
+    "HalfCheetah": MujocoSpec(
+        "HalfCheetah-v5",
+        {"upright": _upright(float(np.pi)), "speed": _speed(8, 10.0)},
+        ("reward_forward", "reward_ctrl"),
+    ),
+}
+
+
+class RewardTerms(gym.Wrapper):  # type: ignore[misc]
+    """A MuJoCo env whose reward is the vector (reward, *info terms): what ``ExternalVecEnv``
+    takes as K objectives (``reward_space`` and ``reward_names`` declare them)."""
+
+    def __init__(self, env: gym.Env, terms: tuple[str, ...]) -> None:
+        super().__init__(env)
+        self.terms = terms
+        self.reward_names = ("original", *(t.removeprefix("reward_") for t in terms))
+        self.reward_space = gym.spaces.Box(-np.inf, np.inf, (len(self.reward_names),), np.float64)
+
+    def step(self, action: Any) -> tuple[Any, np.ndarray, bool, bool, dict[str, Any]]:
+        obs, reward, term, trunc, info = self.env.step(action)
+        missing = [t for t in self.terms if t not in info]
+        if missing:
+            raise KeyError(f"{self.spec.id if self.spec else self.env}: info lacks {missing}")
+        vec = np.array([reward, *(info[t] for t in self.terms)], dtype=np.float64)
+        return obs, vec, term, trunc, info
+
+
+def _terms_id(name: str) -> str:
+    """A Gymnasium id for ``name`` with its reward terms as a vector (registered on first use)."""
+    spec = MUJOCO_SPECS[name]
+    env_id = f"asrl/{name}Terms-v5"
+    if env_id not in gym.registry:
+        base = gym.spec(spec.gym_id)
+
+        def entry(**kwargs: Any) -> gym.Env:
+            inner = gym.make(spec.gym_id, disable_env_checker=True, **kwargs).unwrapped
+            return RewardTerms(inner, spec.terms)
+
+        gym.register(env_id, entry_point=entry, max_episode_steps=base.max_episode_steps,
+                     disable_env_checker=True)  # fmt: skip
+    return env_id
+
+
+def make_mujoco(
+    name: str,
+    num_envs: int = 1,
+    seed: int | None = None,
+    gamma: float = 0.99,
+    scale: float | Mapping[str, float] | None = None,
+    potentials: Mapping[str, Callable[[np.ndarray], np.ndarray]] | None = None,
+    reward_terms: bool = False,
+    max_episode_steps: int | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> ExternalVecEnv:
+    """``Hopper``, ``HalfCheetah`` or ``Walker2d`` with the built-in potentials (or your own), or
+    with Gymnasium's reward terms as the columns (``reward_terms=True``)."""
+    spec = MUJOCO_SPECS[name]
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        raise ImportError(f"{name} needs MuJoCo: pip install 'asrl[mujoco]'") from None
+    if reward_terms:
+        if potentials is not None or scale is not None:
+            raise ValueError(f"{name}: reward_terms=True takes the env's own terms as the "
+                             "columns; it takes no potentials or scale")  # fmt: skip
+        env = ExternalVecEnv(
+            _terms_id(name),
+            num_envs,
+            seed,
+            gamma,
+            max_episode_steps=max_episode_steps,
+            env_kwargs=env_kwargs,
+        )
+    else:
+        pots = potentials if potentials is not None else spec.potentials
+        env = ExternalVecEnv(
+            spec.gym_id,
+            num_envs,
+            seed,
+            gamma,
+            scale=scale,
+            potentials=pots,
+            max_episode_steps=max_episode_steps,
+            env_kwargs=env_kwargs,
+        )
+    env.name = name
+    return env

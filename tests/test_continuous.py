@@ -235,3 +235,17 @@ def test_lsrh_on_pendulum_through_the_gymnasium_adapter() -> None:
     model.learn(400)
     assert model.num_updates == 2 and model.net_spec.actions == "gaussian"
     assert model.predict(np.zeros(3, np.float32)).shape == (1,)
+
+
+def test_shaping_lets_lsrh_solve_mountaincar_continuous_where_trpo_does_not() -> None:
+    """The zoo's TRPO settings without gSDE never find the goal in 32k steps (the action cost
+    teaches it to stand still); LSRH, the same learner on the uniform mix of the shaped columns,
+    reaches a last-20 mean of 90 (seed 0; measured 42 -> 90, TRPO -44 -> -31)."""
+    returns = {}
+    for cls in (TRPO, LSRH):
+        cfg = METHODS[cls.method].config("zoo", {}, "MountainCarContinuous")
+        model = cls("MountainCarContinuous", cfg, seed=0).learn(32_768)
+        returns[cls.method] = np.array([e[2] for e in model.logger.episode_rows])
+    lsrh, trpo = returns["lsrh"], returns["trpo"]
+    assert lsrh[-20:].mean() > 85 and lsrh[-20:].mean() > lsrh[:20].mean() + 30
+    assert trpo.max() < 90 and trpo[-20:].mean() < 0

@@ -34,7 +34,7 @@ THRESHOLDS = {
     "Acrobot": -100.0,
     "MountainCarContinuous": 90.0,
 }
-# Catcher, Freeway: no threshold in the paper; the figure is the final last-20 mean (and curve)
+# Catcher, Freeway, the MuJoCo envs: no threshold; the figure is the final last-20 mean (and curve)
 
 
 def run(job: dict[str, Any]) -> dict[str, Any]:
@@ -185,7 +185,8 @@ def plot_weights(rows: list[dict[str, Any]], path: str, window: int = 25) -> Non
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="CartPole",
-                   choices=[*sorted(THRESHOLDS), "Catcher", "Freeway"])  # fmt: skip
+                   choices=[*sorted(THRESHOLDS), "Catcher", "Freeway", "Hopper", "HalfCheetah",
+                            "Walker2d"])  # fmt: skip
     p.add_argument("--env-opt", nargs="*", default=[], metavar="KEY=VALUE",
                    help="env options, e.g. obs=pixels")  # fmt: skip
     p.add_argument("--methods", nargs="+", default=["trpo"])

@@ -454,7 +454,10 @@ def test_cartpole_observation_space_equals_gymnasium() -> None:
 
 def test_registry_lists_the_builtin_envs() -> None:
     games = {"Catcher": ("original", "distance"), "Freeway": ("original", "height"),
-             "MountainCarContinuous": ("original", "height", "speed", "position")}  # fmt: skip
+             "MountainCarContinuous": ("original", "height", "speed", "position"),
+             "Hopper": ("original", "height", "upright", "speed"),
+             "Walker2d": ("original", "height", "upright", "speed"),
+             "HalfCheetah": ("original", "upright", "speed")}  # fmt: skip
     assert set(env_names()) == set(NAMES) | set(games)
     for name, reward_names, description in list_envs():
         if name in games:

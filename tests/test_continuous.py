@@ -249,3 +249,12 @@ def test_shaping_lets_lsrh_solve_mountaincar_continuous_where_trpo_does_not() ->
     lsrh, trpo = returns["lsrh"], returns["trpo"]
     assert lsrh[-20:].mean() > 85 and lsrh[-20:].mean() > lsrh[:20].mean() + 30
     assert trpo.max() < 90 and trpo[-20:].mean() < 0
+
+
+def test_asr_on_a_continuous_mo_gymnasium_id() -> None:
+    pytest.importorskip("mo_gymnasium")
+    env = make("mo-mountaincarcontinuous-v0", num_envs=2, seed=0)
+    assert env.num_rewards == 2 and action_kind(env.single_action_space) == "gaussian"
+    model = ASR(env, ASRConfig(batch_size=256, num_envs=2, vf_batch=64), seed=0).learn(512)
+    weights = [v for k, v in model.logger.update_rows[-1].items() if k.startswith("weight/")]
+    assert model.num_updates == 2 and len(weights) == 2 and min(weights) >= 0

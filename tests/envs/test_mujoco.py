@@ -70,3 +70,15 @@ def test_errors_name_the_problem() -> None:
         make("Hopper", reward_terms=True, scale=2.0)
     with pytest.raises(ValueError, match="unknown option"):
         make("Hopper", obs="pixels")
+
+
+@pytest.mark.parametrize("options", [{"scale": 2.0}, {"reward_terms": True}])
+def test_a_checkpoint_rebuilds_the_env_with_its_options(options: dict, tmp_path) -> None:  # noqa: ANN001
+    from asrl import TRPO, TRPOConfig
+
+    cfg = TRPOConfig(batch_size=256, num_envs=2, vf_batch=64)
+    model = TRPO(make("Hopper", num_envs=2, **options), cfg, seed=0).learn(256)
+    model.save(tmp_path / "h.pt")
+    back = TRPO.load(tmp_path / "h.pt")
+    assert back.env.name == "Hopper" and back.env.reward_names == model.env.reward_names
+    assert back.learn(512).num_updates == 2

@@ -218,6 +218,10 @@ class ExternalVecEnv(MultiRewardVecEnv):
         env_kwargs: keyword arguments for ``gymnasium.make``.
     """
 
+    options: dict[str, Any] | None = None
+    """The options a checkpoint rebuilds the env from (None: it cannot; ``asrl.envs.mujoco``
+    sets them for the built-in MuJoCo names)."""
+
     def __init__(
         self,
         name: str,

@@ -162,4 +162,11 @@ def make_mujoco(
             env_kwargs=env_kwargs,
         )
     env.name = name
+    options: dict[str, Any] = {  # what a checkpoint needs to rebuild it (checkpoint.saved_env)
+        "scale": dict(scale) if isinstance(scale, Mapping) else scale,
+        "reward_terms": bool(reward_terms), "max_episode_steps": max_episode_steps,
+        "env_kwargs": dict(env_kwargs) if env_kwargs else None,
+        "potentials": potentials is not None,
+    }  # fmt: skip
+    env.options = options
     return env

@@ -199,6 +199,12 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--weights-plot", default=None)
     p.add_argument(
+        "--weights-window",
+        type=int,
+        default=25,
+        help="updates in the plot's moving mean (few updates: make it small)",
+    )
+    p.add_argument(
         "--set",
         nargs="*",
         default=[],
@@ -217,7 +223,14 @@ def main() -> None:
     print_tables(args, rows, summary)
     print(f"\n{len(rows)} runs in {time.perf_counter() - t0:.0f} s with {args.workers} workers")
     if args.weights_plot:
-        plot_weights(rows, args.weights_plot)
+        plot_weights(rows, args.weights_plot, args.weights_window)
+        for r in rows:  # the original reward's mean weight, first and last quarter of updates
+            w = np.array(r["weights"], dtype=float)[:, 1:]
+            if r["method"].startswith("asr-") and len(w):
+                q = max(1, len(w) // 4)
+                print(f"{r['method']} seed {r['seed']}: weight of {r['reward_names'][0]!r} "
+                      f"{np.nanmean(w[:q, 0]):.3f} (first quarter), {np.nanmean(w[-q:, 0]):.3f} "
+                      f"(last quarter); uniform 1/K = {1 / w.shape[1]:.3f}")  # fmt: skip
     out = Path(args.out or f"benchmarks/results/learning_{args.env.lower()}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     import torch

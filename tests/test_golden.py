@@ -21,7 +21,7 @@ ALL = cases.load()
 PLATFORM = cases.platform()
 EXACT = PLATFORM in ALL
 GOLDEN = ALL[PLATFORM] if EXACT else next(iter(ALL.values()))
-CASES = [(m, e, f) for f in (True, False) for e in cases.ENVS for m in cases.methods()]
+CASES = cases.all_cases()
 
 
 def test_the_golden_set_covers_every_method_env_and_path() -> None:

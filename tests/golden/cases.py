@@ -8,6 +8,7 @@ and closed-form kernels (``True``, the default) or torch autograd throughout (``
 Rewrite ``golden.json`` only for a change that is meant to change what a run computes:
 
     .venv/bin/python tests/golden/cases.py            # both paths, all cases (~3 min)
+    .venv/bin/python tests/golden/cases.py --new      # only cases without a record here
 
 The digests are exact, so they hold for one platform: float rounding in torch's and numpy's
 kernels differs between CPUs (a vector unit of another width, another vendor's BLAS paths), and
@@ -34,7 +35,16 @@ GOLDEN = Path(__file__).with_name("golden.json")
 STEPS = 8000
 ENVS: dict[str, dict[str, Any]] = {
     "CartPole": {}, "MountainCar": {}, "Acrobot": {}, "Catcher": {}, "Freeway": {"obs": "ram"},
+    "MountainCarContinuous": {},
 }  # fmt: skip
+DISCRETE_ONLY = ("acer", "ensemble-majority", "ensemble-rank")
+"""Methods that refuse Box actions: no MountainCarContinuous case for them."""
+
+
+def all_cases() -> list[tuple[str, str, bool]]:
+    """(method, env, fast) of every golden run."""
+    return [(m, e, f) for f in (True, False) for e in ENVS for m in methods()
+            if not (e == "MountainCarContinuous" and m in DISCRETE_ONLY)]  # fmt: skip
 
 
 def platform() -> str:
@@ -102,17 +112,18 @@ def run_case(method: str, env: str, fast: bool, root: Path) -> dict[str, Any]:
 
 
 def main(argv: list[str]) -> None:
+    only_new = "--new" in argv  # only the cases this platform has no record of
+    argv = [a for a in argv if a != "--new"]
     paths = [True, False] if not argv else [a == "fast" for a in argv]
     everything = load()
     golden = everything.setdefault(platform(), {})
     with tempfile.TemporaryDirectory() as tmp:
-        for fast in paths:
-            for env in ENVS:
-                for method in methods():
-                    key = case_id(method, env, fast)
-                    golden[key] = run_case(method, env, fast, Path(tmp))
-                    print(key, golden[key]["episodes_rows"], golden[key]["updates_rows"],
-                          flush=True)  # fmt: skip
+        for method, env, fast in all_cases():
+            if fast not in paths or (only_new and case_id(method, env, fast) in golden):
+                continue
+            key = case_id(method, env, fast)
+            golden[key] = run_case(method, env, fast, Path(tmp))
+            print(key, golden[key]["episodes_rows"], golden[key]["updates_rows"], flush=True)
     everything[platform()] = dict(sorted(golden.items()))
     GOLDEN.write_text(json.dumps(everything, indent=1) + "\n")
 

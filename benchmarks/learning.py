@@ -228,9 +228,11 @@ def main() -> None:
             w = np.array(r["weights"], dtype=float)[:, 1:]
             if r["method"].startswith("asr-") and len(w):
                 q = max(1, len(w) // 4)
+                k = w.shape[1]  # shrinking's weights are a unit vector, the others sum to 1
+                uniform = k**-0.5 if r["method"] == "asr-shrinking" else 1 / k
                 print(f"{r['method']} seed {r['seed']}: weight of {r['reward_names'][0]!r} "
                       f"{np.nanmean(w[:q, 0]):.3f} (first quarter), {np.nanmean(w[-q:, 0]):.3f} "
-                      f"(last quarter); uniform 1/K = {1 / w.shape[1]:.3f}")  # fmt: skip
+                      f"(last quarter); uniform {uniform:.3f}")  # fmt: skip
     out = Path(args.out or f"benchmarks/results/learning_{args.env.lower()}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     import torch

@@ -80,6 +80,13 @@ def _cartpole_space() -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float32)
 
 
+def _mountaincar_space() -> spaces.Box:
+    # MountainCar-v0 and MountainCarContinuous-v0: position and velocity bounds.
+    low = np.array([MC_MIN_POSITION, -MC_MAX_SPEED], dtype=np.float32)
+    return spaces.Box(low, np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32),
+                      dtype=np.float32)  # fmt: skip
+
+
 def _acrobot_space() -> spaces.Box:
     high = np.array([1.0, 1.0, 1.0, 1.0, AC_MAX_VEL_1, AC_MAX_VEL_2], dtype=np.float32)
     return spaces.Box(-high, high, dtype=np.float32)
@@ -91,9 +98,7 @@ CLASSIC_SPECS: dict[str, ClassicSpec] = {
         CARTPOLE,
     ),
     "MountainCar": ClassicSpec(
-        "MountainCar", "MountainCar-v0", 2,
-        spaces.Box(np.array([MC_MIN_POSITION, -MC_MAX_SPEED], dtype=np.float32),
-                   np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32), dtype=np.float32),
+        "MountainCar", "MountainCar-v0", 2, _mountaincar_space(),
         3, 200, ("height", "speed", "position"),
         MOUNTAINCAR,
         100.0,
@@ -104,9 +109,7 @@ CLASSIC_SPECS: dict[str, ClassicSpec] = {
         10.0,
     ),
     "MountainCarContinuous": ClassicSpec(
-        "MountainCarContinuous", "MountainCarContinuous-v0", 2,
-        spaces.Box(np.array([MC_MIN_POSITION, -MC_MAX_SPEED], dtype=np.float32),
-                   np.array([MC_MAX_POSITION, MC_MAX_SPEED], dtype=np.float32), dtype=np.float32),
+        "MountainCarContinuous", "MountainCarContinuous-v0", 2, _mountaincar_space(),
         0, 999, ("height", "speed", "position"),
         MOUNTAINCAR_CONTINUOUS,
         10.0,

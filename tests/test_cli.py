@@ -162,5 +162,5 @@ def test_sweep_help_lists_every_sweep_preset(capsys) -> None:
 
     with pytest.raises(SystemExit):
         main(["sweep", "--help"])
-    text = " ".join(capsys.readouterr().out.split())
+    text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse wraps at "-"
     assert all(name in text for name in PRESETS), text

@@ -239,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--preset",
         required=True,
-        help="paper-classic, zoo-classic, paper-games, games-small, quick",
+        help="paper-classic, zoo-classic, zoo-continuous, paper-games, games-small, quick",
     )
     s.add_argument("--envs", nargs="+", default=None, help="only these envs")
     s.add_argument("--methods", nargs="+", default=None, help="only these methods")

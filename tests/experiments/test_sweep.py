@@ -61,6 +61,23 @@ def test_the_zoo_classic_grid_has_the_zoo_budgets_and_keeps_acer_on_baselines() 
     assert {s.steps for s in expand("zoo-classic", steps=5000)} == {5000}
 
 
+def test_the_continuous_grid_gives_each_env_its_seeds_and_budget() -> None:
+    specs = expand("zoo-continuous")
+    per_env = {e: sorted({s.seed for s in specs if s.env == e}) for e in {s.env for s in specs}}
+    assert per_env == {"MountainCarContinuous": [0, 1, 2, 3, 4], "Hopper": [0, 1, 2]}
+    assert len(specs) == 5 * (5 + 3)
+    assert {(s.env, s.steps) for s in specs} == {("MountainCarContinuous", 100_000),
+                                                 ("Hopper", 1_000_000)}  # fmt: skip
+    assert {s.preset for s in specs} == {"zoo"}
+    # a user's --seeds replaces every env's
+    assert {s.seed for s in expand("zoo-continuous", seeds=[7])} == {7}
+    from asrl.experiments.runner import build_config
+
+    for s in specs:
+        if s.seed == 0:
+            build_config(s.method, s.preset, s.overrides, s.env)
+
+
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"preset": "quick", "methods": ["trpo", "dqn"]}, r"method\(s\) \['dqn'\] are not available"),
     ({"preset": "quick", "envs": ["Pong"]}, r"env\(s\) \['Pong'\]"),

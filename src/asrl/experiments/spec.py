@@ -77,9 +77,14 @@ class Preset:
     """Per-method config presets replacing ``config_preset`` (ACER has no zoo entry)."""
     method_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     """Per-method config overrides, added to ``overrides``."""
+    env_seeds: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
+    """Per-env seeds replacing ``seeds`` (fewer where a run costs more)."""
 
 
 CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+THRESHOLDS = {**CLASSIC_THRESHOLDS, "MountainCarContinuous": 90.0}
+"""The last-20 mean original return counted as solved (Gymnasium's reward thresholds, CartPole's
+and Acrobot's from the zoo's study); envs without one (the MuJoCo tasks) report no steps to it."""
 ZOO_BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
 """rl-baselines3-zoo's ``n_timesteps`` for sb3-contrib TRPO on each env."""
 ZOO_STUDY_SCALES = {"CartPole": 0.5, "MountainCar": 50.0, "Acrobot": 20.0}
@@ -114,6 +119,17 @@ PRESETS: dict[str, Preset] = {
         method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
         env_options={e: {"scale": s} for e, s in ZOO_STUDY_SCALES.items()},
     ),
+    "zoo-continuous": Preset(
+        ("MountainCarContinuous", "Hopper"), ("trpo", "lsrh", *ASR_METHODS), (0, 1, 2, 3, 4),
+        1_000_000,
+        "continuous actions on the zoo base: TRPO, LSRH and the three ASR strategies on "
+        "MountainCarContinuous (5 seeds x 100k) and Hopper-v5 with asrl's potentials (3 seeds x "
+        "1M); ASR with the `snr` column scaling",
+        config_preset="zoo", thresholds=THRESHOLDS,
+        env_steps={"MountainCarContinuous": 100_000, "Hopper": 1_000_000},
+        env_seeds={"Hopper": (0, 1, 2)},
+        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+    ),
     "quick": Preset(
         ("MountainCar",), ("asr-shrinking", "lsrh", "trpo"), (0, 1), 1_000_000,
         "a few minutes here: MountainCar, ASR-shrinking vs LSRH vs TRPO, 2 seeds x 1M steps "
@@ -142,7 +158,7 @@ def expand(
     p = PRESETS[preset]
     envs = tuple(envs) if envs else p.envs
     methods = tuple(methods) if methods else p.methods
-    seeds = tuple(seeds) if seeds is not None and len(seeds) else p.seeds
+    given_seeds = tuple(seeds) if seeds is not None and len(seeds) else None
     if steps is not None and int(steps) <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
     missing_m = [m for m in methods if m not in METHODS]
@@ -154,11 +170,12 @@ def expand(
     if missing_e:
         raise ValueError(f"preset {preset!r}: env(s) {missing_e} are not available in this "
                          f"version; available envs: {', '.join(have)}")  # fmt: skip
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"repeated seeds in {list(seeds)}")
+    if given_seeds is not None and len(set(given_seeds)) != len(given_seeds):
+        raise ValueError(f"repeated seeds in {list(given_seeds)}")
     return [
         RunSpec(e, m, int(s), int(steps) if steps is not None else p.env_steps.get(e, p.steps),
                 p.method_config_presets.get(m, p.config_preset),
                 {**p.overrides, **p.method_overrides.get(m, {})}, dict(p.env_options.get(e, {})))
-        for e, m, s in itertools.product(envs, methods, seeds)
+        for e in envs
+        for m, s in itertools.product(methods, given_seeds or p.env_seeds.get(e, p.seeds))
     ]  # fmt: skip

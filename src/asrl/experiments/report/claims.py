@@ -10,7 +10,7 @@ import numpy as np
 
 from asrl.envs.registry import GAMES, classic_names
 from asrl.experiments.report.load import Run
-from asrl.experiments.spec import ASR_METHODS, CLASSIC_THRESHOLDS, SINGLE_REWARD_METHODS
+from asrl.experiments.spec import ASR_METHODS, THRESHOLDS, SINGLE_REWARD_METHODS
 from asrl.experiments.stats import (
     best_k,
     bootstrap_ci,
@@ -46,7 +46,7 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
     if not done:
         return 0, {}
     n = min(MAX_EPISODES, min(r.returns.size for r in done))
-    threshold = CLASSIC_THRESHOLDS.get(done[0].env)
+    threshold = THRESHOLDS.get(done[0].env)
     by_method: dict[str, list[Run]] = defaultdict(list)
     for r in done:
         by_method[r.method].append(r)

@@ -21,7 +21,7 @@ from asrl.experiments.report.claims import (
 )
 from asrl.experiments.report.figures import plot_curves, plot_weights
 from asrl.experiments.report.load import load_runs, load_runs_checked
-from asrl.experiments.spec import CLASSIC_THRESHOLDS
+from asrl.experiments.spec import THRESHOLDS
 from asrl.experiments.stats import bootstrap_ci, iqm, standard_error
 
 DEFINITIONS = """\
@@ -91,7 +91,7 @@ def write_report(root: str | Path) -> Path:
         if not stats:
             lines += ["No finished runs.", ""]
             continue
-        threshold = CLASSIC_THRESHOLDS.get(env)
+        threshold = THRESHOLDS.get(env)
         lines += env_table(stats, threshold) + [""]
         fig = root / f"curves_{env}.png"
         plot_curves(env, stats, fig)

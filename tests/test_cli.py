@@ -164,3 +164,12 @@ def test_sweep_help_lists_every_sweep_preset(capsys) -> None:
         main(["sweep", "--help"])
     text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # argparse wraps at "-"
     assert all(name in text for name in PRESETS), text
+
+
+def test_sweep_gpus_per_run_without_ray_is_an_error_and_writes_nothing(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", "--preset", "quick", "--gpus-per-run", "0.25", "--out", str(tmp_path / "s"),
+              "--no-progress"])  # fmt: skip
+    assert e.value.code == 2
+    assert "needs the ray backend" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -156,13 +156,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps)
     except ValueError as e:
         _fail(str(e))
+    device = args.device or ("cuda" if args.gpus_per_run else None)
+    if device is not None:  # a config field (a resume may change it), so not a run setting
+        specs = [dataclasses.replace(s, overrides={**s.overrides, "device": device})
+                 for s in specs]  # fmt: skip
     out = args.out or f"runs/{args.preset}"
     print(f"sweep {args.preset}: {len(specs)} runs ({PRESETS[args.preset].description}) -> {out}")
     try:
         res = run_sweep(specs, out, backend=args.backend, workers=args.workers,
                         ray_address=args.ray_address, dashboard=args.dashboard,
                         progress=not args.no_progress,
-                        checkpoint_every=args.checkpoint_every)  # fmt: skip
+                        checkpoint_every=args.checkpoint_every,
+                        gpus_per_run=args.gpus_per_run)  # fmt: skip
     except (ValueError, ImportError, FolderBusyError, OSError) as e:
         _fail(str(e))
     except RuntimeError as e:  # e.g. a Ray instance that could not be made loopback-only
@@ -247,6 +252,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=int, default=None, help="env steps per run")
     s.add_argument("--out", default=None, help="sweep folder (default runs/<preset>)")
     s.add_argument("--backend", default="local", choices=("local", "ray"))
+    s.add_argument("--gpus-per-run", type=float, default=0.0, metavar="F",
+                   help="Ray's num_gpus per run: 0.25 puts four runs on each GPU (ray backend; "
+                        "the runs then default to --device cuda)")  # fmt: skip
+    s.add_argument(
+        "--device",
+        default=None,
+        help="every run's device (cpu, cuda, cuda:N, auto; default: the config's)",
+    )
     s.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
     s.add_argument("--ray-address", default=None, help="an existing Ray cluster to use")
     s.add_argument("--dashboard", action="store_true", help="start Ray's dashboard (127.0.0.1)")

@@ -201,18 +201,36 @@ def test_ray_sweep_writes_the_same_files_as_the_local_one(tmp_path) -> None:
 
     local = run_sweep(_specs(), tmp_path / "local", workers=2, progress=False)
     assert len(local.done) == 2
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+    # one GPU declared (Ray takes the count on trust; the runs compute on the CPU): two runs
+    # asking for half a GPU each share it
+    ray.init(num_cpus=2, num_gpus=1, include_dashboard=False, _node_ip_address="127.0.0.1",
              log_to_driver=False)  # fmt: skip
     try:
-        remote = run_sweep(_specs(), tmp_path / "ray", backend="ray", progress=False)
+        remote = run_sweep(_specs(), tmp_path / "ray", backend="ray", progress=False,
+                           gpus_per_run=0.5)  # fmt: skip
+        with pytest.raises(ValueError, match="asks for 2 GPU but the Ray cluster has 1"):
+            run_sweep(_specs(), tmp_path / "ray2", backend="ray", progress=False, gpus_per_run=2)
     finally:
         ray.shutdown()
     assert sorted(remote.done) == sorted(local.done)
+    assert remote.resources == {s.name: {"CPU": 1.0, "GPU": 0.5} for s in _specs()}
     for s in _specs():
         a, b = s.run_dir(tmp_path / "local"), s.run_dir(tmp_path / "ray")
         assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
         assert _rows(a / "updates.csv") == _rows(b / "updates.csv")
         assert (b / "done.json").exists() and (b / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize(("gpus", "backend", "message"), [
+    (0.5, "local", "needs the ray backend"),
+    (1.5, "ray", "a fraction below 1 or a whole number"),
+    (-1, "ray", "a fraction below 1 or a whole number"),
+    (float("nan"), "ray", "must be a number"),
+])  # fmt: skip
+def test_gpus_per_run_is_checked_before_anything_runs(tmp_path, gpus, backend, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        run_sweep(_specs(), tmp_path, backend=backend, progress=False, gpus_per_run=gpus)
+    assert not tmp_path.joinpath("sweep.json").exists()
 
 
 def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:

@@ -13,6 +13,7 @@ raises is recorded in its ``failed.json`` and the sweep goes on.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -52,6 +53,8 @@ class SweepResult:
     done: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
+    resources: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Ray backend: the resources Ray assigned to each run's task (``{"CPU": 1.0, "GPU": 0.5}``)."""
 
 
 def run_sweep(
@@ -65,10 +68,17 @@ def run_sweep(
     checkpoint_every: float = 30.0,
     checkpoint_updates: int | None = None,
     on_result: Callable[[str, str], None] | None = None,
+    gpus_per_run: float = 0.0,
 ) -> SweepResult:
-    """Run every spec into ``<out>/<env>/<method>/seed<k>``."""
+    """Run every spec into ``<out>/<env>/<method>/seed<k>``.
+
+    ``gpus_per_run`` (Ray backend only) is each run's ``num_gpus``: a fraction below 1 lets
+    several runs share one GPU (0.25: four per GPU), a whole number gives a run that many. Ray
+    only schedules by it; the runs' ``device`` (a config field) says where they compute.
+    """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    check_gpus_per_run(gpus_per_run, backend)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):  # fmt: skip
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
@@ -79,13 +89,26 @@ def run_sweep(
     root = Path(out)
     with FolderLock(root, "sweep folder"):  # one sweep per folder; runs lock their own folders
         return _sweep_locked(specs, root, backend, workers, ray_address, dashboard, progress,
-                             checkpoint_every, checkpoint_updates, on_result)  # fmt: skip
+                             checkpoint_every, checkpoint_updates, on_result,
+                             float(gpus_per_run))  # fmt: skip
+
+
+def check_gpus_per_run(gpus: float, backend: str) -> None:
+    """Ray's ``num_gpus``: 0, a fraction in (0, 1), or a whole number; only with Ray."""
+    if isinstance(gpus, bool) or not isinstance(gpus, (int, float)) or not math.isfinite(gpus):
+        raise ValueError(f"gpus per run must be a number, got {gpus!r}")
+    if gpus < 0 or (gpus > 1 and gpus != int(gpus)):
+        raise ValueError(f"gpus per run must be 0, a fraction below 1 or a whole number, "
+                         f"got {gpus}")  # fmt: skip
+    if gpus and backend != "ray":
+        raise ValueError("gpus per run is a Ray resource: it needs the ray backend")
 
 
 def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: int | None,
                   ray_address: str | None, dashboard: bool, progress: bool,
                   checkpoint_every: float, checkpoint_updates: int | None,
-                  on_result: Callable[[str, str], None] | None) -> SweepResult:  # fmt: skip
+                  on_result: Callable[[str, str], None] | None,
+                  gpus_per_run: float) -> SweepResult:  # fmt: skip
     # a folder that holds a run of other settings (another budget, preset, ...) is an error
     # before anything starts: never skipped as if finished, never overwritten
     clashes = [p for s in specs if (s.run_dir(root) / "config.json").exists()
@@ -123,7 +146,8 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
         elif backend == "local":
             _run_local(todo, root, workers or min(len(todo), os.cpu_count() or 1), kwargs, record)
         else:
-            _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record)
+            _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record, gpus_per_run,
+                     result.resources)  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
@@ -242,10 +266,17 @@ def _after_break(flight: dict[Any, RunSpec], queue: list[RunSpec], root: Path,
 
 
 # --------------------------------------------------------------------------- Ray
-def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes],
-              kwargs: dict[str, Any]) -> tuple[str, str | None, dict[str, bytes]]:  # fmt: skip
-    """Runs on a Ray worker: train in a scratch folder, return the run's files."""
+def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes], kwargs: dict[str, Any]
+              ) -> tuple[str, str | None, dict[str, bytes], dict[str, float]]:  # fmt: skip
+    """Runs on a Ray worker: train in a scratch folder, return the run's files and the
+    resources Ray gave the task."""
+    import ray
+
     _pin_threads()
+    assigned = {
+        k: float(sum(v for _, v in ids)) if isinstance(ids, list) else float(ids)
+        for k, ids in ray.get_runtime_context().get_assigned_resources().items()
+    }
     spec = RunSpec.from_dict(spec_dict)
     # on asrl's own instance, inside its temporary folder (removed with it, however it ends)
     scratch = Path(tempfile.mkdtemp(prefix="asrl-", dir=os.environ.get("ASRL_SCRATCH") or None))
@@ -256,14 +287,15 @@ def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes],
             (run_dir / name).write_bytes(data)
         status, error = _execute(spec_dict, str(scratch), kwargs)
         out = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.name in RUN_FILES}
-        return status, error, out
+        return status, error, out, assigned
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
 def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str | None,
              dashboard: bool, kwargs: dict[str, Any],
-             record: Callable[[str, str, str | None], None]) -> None:  # fmt: skip
+             record: Callable[[str, str, str | None], None], gpus_per_run: float = 0.0,
+             resources: dict[str, dict[str, float]] | None = None) -> None:  # fmt: skip
     try:
         import ray
     except ImportError as e:
@@ -287,7 +319,11 @@ def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str
             local = start_local_ray(workers or os.cpu_count() or 1, dashboard, init)
         started = True
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        have = float(ray.cluster_resources().get("GPU", 0.0))
+        if gpus_per_run > have:
+            raise ValueError(f"each run asks for {gpus_per_run:g} GPU but the Ray cluster has "
+                             f"{have:g}: no run could start")  # fmt: skip
+        task = ray.remote(num_cpus=1, num_gpus=gpus_per_run, max_retries=0)(_ray_task)
         refs = {}
         for s in specs:
             d = s.run_dir(root)
@@ -299,7 +335,9 @@ def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str
             ready, pending = ray.wait(pending, num_returns=1)
             spec = refs[ready[0]]
             try:
-                status, error, out = ray.get(ready[0])
+                status, error, out, assigned = ray.get(ready[0])
+                if resources is not None:
+                    resources[spec.name] = assigned
             except Exception as e:  # noqa: BLE001 - the task or its node died
                 status, error, out = "failed", f"ray task failed: {type(e).__name__}: {e}", {}
             _write_back(spec.run_dir(root), out, status, error)

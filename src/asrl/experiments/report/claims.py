@@ -10,7 +10,7 @@ import numpy as np
 
 from asrl.envs.registry import GAMES, classic_names
 from asrl.experiments.report.load import Run
-from asrl.experiments.spec import ASR_METHODS, THRESHOLDS, SINGLE_REWARD_METHODS
+from asrl.experiments.spec import ASR_METHODS, SINGLE_REWARD_METHODS, THRESHOLDS
 from asrl.experiments.stats import (
     best_k,
     bootstrap_ci,

@@ -175,7 +175,9 @@ class _Net(nn.Module):
         c, h, w, last = self._image
         x = obs.reshape(obs.shape[0], h, w, c).permute(0, 3, 1, 2) if last else obs.reshape(
             obs.shape[0], c, h, w)  # fmt: skip
-        return x * (1.0 / 255.0)
+        # channels-last layout: oneDNN's convolutions take about half the time of a backward
+        # pass in it on this CPU (benchmarks/pixel_bound.py); the values are the same
+        return x.contiguous(memory_format=torch.channels_last) * (1.0 / 255.0)
 
 
 class Actor(_Net):

@@ -222,11 +222,19 @@ def surrogate(
 ) -> tuple[torch.Tensor, Distribution]:  # fmt: skip
     """mean(pi/pi_old * A) + ent_coef * entropy, and the policy's distribution at ``obs``."""
     dist = actor.dist(obs)
+    return surrogate_of(dist, actions, logp_old, adv, ent_coef), dist
+
+
+def surrogate_of(
+    dist: Distribution, actions: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor,
+    ent_coef: float,
+) -> torch.Tensor:  # fmt: skip
+    """``surrogate`` of a distribution already computed (no network pass)."""
     ratio = torch.exp(dist.log_prob(actions) - logp_old)
     gain = (ratio * adv).mean()
     if ent_coef:
         gain = gain + ent_coef * dist.entropy().mean()
-    return gain, dist
+    return gain
 
 
 def trust_region_step(
@@ -239,10 +247,10 @@ def trust_region_step(
     """One TRPO policy step in place; returns its statistics (the policy is left unchanged if the
     gradient is zero, non-finite, or no step passes the line search)."""
     params = [p for p in actor.parameters() if p.requires_grad]
-    with torch.no_grad():
-        dist_old = actor.dist(obs).detach()
+    dist = actor.dist(obs)  # one pass at theta_old gives pi_old and the surrogate's graph
+    dist_old = dist.detach()
     logp_old = dist_old.log_prob(actions)
-    gain0, dist = surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)
+    gain0 = surrogate_of(dist, actions, logp_old, adv, cfg.ent_coef)
     g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(gain0, params)])
     stats = {"train/grad_norm": float(g.norm()),
              "train/entropy": float(dist.detach().entropy().mean())}  # fmt: skip
@@ -271,8 +279,8 @@ def search_step(
     the policy is restored when no step is accepted. Shared by TRPO and ASR."""
     logp_old = dist_old.log_prob(actions)
     theta_old = parameters_to_vector(params).detach()
-    with torch.no_grad():
-        base = float(surrogate(actor, obs, actions, logp_old, adv, cfg.ent_coef)[0])
+    with torch.no_grad():  # the surrogate at theta_old is pi_old's own: no network pass
+        base = float(surrogate_of(dist_old, actions, logp_old, adv, cfg.ent_coef))
 
     def evaluate(frac: float) -> tuple[float, float]:
         with torch.no_grad():

@@ -18,7 +18,7 @@ one TRPO and one ASR update make on Catcher pixels, and the training speed those
    here; steps per update over that is the bound on steps/s. Measured steps/s is printed beside
    it with the fraction of the bound reached, and the time per phase.
 
-    .venv/bin/python benchmarks/pixel_bound.py [--updates 3] [--out benchmarks/results/pixel_bound.json]
+    .venv/bin/python benchmarks/pixel_bound.py [--updates 3] [--out results/pixel_bound.json]
 
 One torch thread. Run it alone on the machine.
 """
@@ -96,7 +96,8 @@ def rates(model: Any) -> tuple[dict[str, Any], float, float, float]:
         r_f, r_fb = n * f / t_f / 1e9, n * (f + b) / t_fb / 1e9
         best = max(best, r_f, r_fb)
         rows[str(n)] = {"forward_ms": t_f * 1e3, "forward_gflops": r_f,
-                        "forward_backward_ms": t_fb * 1e3, "forward_backward_gflops": r_fb}  # fmt: skip
+                        "forward_backward_ms": t_fb * 1e3,
+                        "forward_backward_gflops": r_fb}  # fmt: skip
     return rows, best, f, b
 
 
@@ -179,7 +180,8 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
     return {"method": method, "steps_per_update": per_update, "updates": updates,
             "gflop_per_update": total_flops / 1e9, "seconds_per_update": wall / updates,
             "least_seconds_per_update": least, "steps_per_s": measured,
-            "bound_steps_per_s": per_update / least, "fraction_of_bound": measured * least / per_update,
+            "bound_steps_per_s": per_update / least,
+            "fraction_of_bound": measured * least / per_update,
             "phases": phases}  # fmt: skip
 
 

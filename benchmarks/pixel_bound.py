@@ -4,7 +4,8 @@ one TRPO and one ASR update make on Catcher pixels, and the training speed those
 1. **Rate.** NatureCNN (Catcher's 4 x 64 x 64 frames, 3 actions) is timed forward without
    autograd and forward + backward (the weights' gradients) at the batch sizes an update uses:
    16 (one rollout step of 16 envs), 64 (a critic minibatch), 205 (the Fisher products'
-   subsample, 1024 / 5) and 1024 (the whole batch). FLOPs are counted layer by layer (2 per
+   subsample, 1024 / 5) and 1024 (the whole batch), on inputs in the default (NCHW) layout and
+   in the channels-last one the nets use. FLOPs are counted layer by layer (2 per
    multiply-add; the backward pass is the weights' gradients plus the inputs' gradients of every
    layer but the first). The best rate measured is the bound's rate.
 2. **Passes.** TRPO and ASR (reward selection, the ``paper`` preset: 16 envs x 64 steps, critic
@@ -78,26 +79,29 @@ def time_call(fn: Any, min_s: float = 0.5) -> float:
 
 
 def rates(model: Any) -> tuple[dict[str, Any], float, float, float]:
+    """Forward and forward + backward times of the actor's CNN per batch size, on inputs in the
+    default (NCHW) and the channels-last layout; the best GFLOP/s of all."""
     net = model.actor.net
     shape = (4, 64, 64)
     f, b = layer_flops(net, shape)
     rows: dict[str, Any] = {}
     best = 0.0
-    for n in BATCHES:
-        x = torch.rand(n, *shape)
-        with torch.no_grad():
-            t_f = time_call(lambda x=x: net(x))
+    for layout, fmt in (("nchw", torch.contiguous_format), ("channels_last", torch.channels_last)):
+        for n in BATCHES:
+            x = torch.rand(n, *shape).contiguous(memory_format=fmt)
+            with torch.no_grad():
+                t_f = time_call(lambda x=x: net(x))
 
-        def fb(x: torch.Tensor = x) -> None:
-            net.zero_grad(set_to_none=True)
-            net(x).sum().backward()
+            def fb(x: torch.Tensor = x) -> None:
+                net.zero_grad(set_to_none=True)
+                net(x).sum().backward()
 
-        t_fb = time_call(fb)
-        r_f, r_fb = n * f / t_f / 1e9, n * (f + b) / t_fb / 1e9
-        best = max(best, r_f, r_fb)
-        rows[str(n)] = {"forward_ms": t_f * 1e3, "forward_gflops": r_f,
-                        "forward_backward_ms": t_fb * 1e3,
-                        "forward_backward_gflops": r_fb}  # fmt: skip
+            t_fb = time_call(fb)
+            r_f, r_fb = n * f / t_f / 1e9, n * (f + b) / t_fb / 1e9
+            best = max(best, r_f, r_fb)
+            rows[f"{layout} {n}"] = {"forward_ms": t_f * 1e3, "forward_gflops": r_f,
+                                     "forward_backward_ms": t_fb * 1e3,
+                                     "forward_backward_gflops": r_fb}  # fmt: skip
     return rows, best, f, b
 
 
@@ -201,7 +205,10 @@ def main() -> None:
     table, best, f, b = rates(probe)
     print(f"NatureCNN on 4x64x64: {f / 1e6:.2f} MFLOP forward, {b / 1e6:.2f} MFLOP backward per "
           f"sample; one torch thread")  # fmt: skip
-    print("| batch | forward ms | GFLOP/s | forward+backward ms | GFLOP/s |\n|---|---|---|---|---|")
+    print(
+        "| layout, batch | forward ms | GFLOP/s | forward+backward ms | GFLOP/s |\n"
+        "|---|---|---|---|---|"
+    )
     for n, r in table.items():
         print(
             f"| {n} | {r['forward_ms']:.2f} | {r['forward_gflops']:.1f} "

@@ -262,9 +262,16 @@ def test_nature_cnn_shapes_layout_and_scaling() -> None:
     assert actor(x.reshape(5, -1)).shape == (5, 3)
     critic = Critic(first, torch.Generator().manual_seed(0))
     assert critic(x.reshape(5, -1)).shape == (5, 2)
-    # the input is scaled by 1/255 inside: the net on x equals its layers on x / 255
+    # the input is scaled by 1/255 inside: the net on x equals its layers on x / 255 (in NCHW;
+    # the nets feed the convolutions channels-last, which only rounds the sums differently)
+    seen = []
+    hook = convs[0].register_forward_hook(lambda m, i, o: seen.append(
+        i[0].is_contiguous(memory_format=torch.channels_last)))  # fmt: skip
+    out = actor(x.reshape(5, -1))
+    hook.remove()
+    assert seen == [True]
     ref = actor.net(x / 255.0)
-    torch.testing.assert_close(actor(x.reshape(5, -1)), ref)
+    torch.testing.assert_close(out, ref)
     # channels-last observations (H, W, C) are permuted to (C, H, W)
     last = NetSpec(64 * 64 * 4, 3, 1, trunk="cnn", obs_shape=(64, 64, 4))
     a_last = Actor(last, torch.Generator().manual_seed(0))

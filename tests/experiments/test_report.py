@@ -17,12 +17,14 @@ NAMES = ("original", "height", "speed", "position")
 
 
 def _fake_run(root: Path, env: str, method: str, seed: int, returns: np.ndarray,
-              share: float | None = None, steps_per_ep: int = 200) -> None:  # fmt: skip
+              share: float | None = None, steps_per_ep: int = 200,
+              env_options: dict | None = None) -> None:  # fmt: skip
     d = root / env / method / f"seed{seed}"
     d.mkdir(parents=True)
     steps = steps_per_ep * (np.arange(returns.size) + 1)
     (d / "config.json").write_text(json.dumps({"env": env, "method": method, "seed": seed,
                                                "steps": int(steps[-1]),
+                                               "env_options": env_options or {},
                                                "reward_names": list(NAMES)}))  # fmt: skip
     with open(d / "episodes.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -84,6 +86,31 @@ def test_report_tables_and_claims_on_a_known_sweep(tmp_path) -> None:
     assert "best 2" in claims["(a)"][3] and "AUC" in claims["(a)"][5]
     assert "sd over seeds" in claims["(b)"][5] and "sd over seeds" not in claims["(b)"][3]
     assert "(a) holds in both views" in text
+
+
+def test_game_results_are_labelled_with_their_observations_and_budget(tmp_path) -> None:
+    rng = np.random.default_rng(1)
+    for seed in range(3):
+        for method, level in (("asr-selection", 40.0), ("trpo", 0.0), ("lsrh", 10.0)):
+            _fake_run(
+                tmp_path,
+                "Catcher",
+                method,
+                seed,
+                level + rng.normal(size=500),
+                steps_per_ep=2000,
+                env_options={"obs": "state"},
+            )  # 500 x 2000 = 1M
+            _fake_run(tmp_path, "Freeway", method, seed, level + rng.normal(size=500),
+                      steps_per_ep=2000, env_options={"obs": "ram"})  # fmt: skip
+    text = write_report(tmp_path).read_text()
+    assert "## Catcher (state observations, 1M steps)" in text
+    assert "## Freeway (ram observations, 1M steps)" in text
+    row = next(line for line in text.splitlines() if line.startswith("| (c)"))
+    assert row.startswith(
+        "| (c) ASR is best on Catcher and Freeway (Catcher: state observations, "
+        "1M steps; Freeway: ram observations, 1M steps) | **holds** |"
+    ), row
 
 
 def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:

@@ -193,7 +193,9 @@ def claims(
         d = _diff_ci(_metric(asr, view), _metric(rival, view))
         verdicts.append(_verdict(d[1], d[2]))
         rows.append(f"{env}: {what} {asr.method} − {rival.method} (best other) = {ci(*d)}")
-    out.append(Claim("(c) ASR is best on Catcher and Freeway", _combine(verdicts),
+    games = [g for e in GAMES if (g := game_label([r for r in runs if r.env == e]))]
+    out.append(Claim("(c) ASR is best on Catcher and Freeway"
+                     + (f" ({'; '.join(games)})" if games else ""), _combine(verdicts),
                      "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
     # (d) ASR gives the original reward a below-average weight early in training
     early, ks = [], []
@@ -217,6 +219,16 @@ def claims(
     out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
                      "training", v, ev))  # fmt: skip
     return out
+
+
+def game_label(runs: list[Run]) -> str:
+    """``"Catcher: state observations, 1M steps"``: what a game's runs saw and for how long (the
+    paper's Figure 2 is pixels x 10M steps, so results on less are labelled as such)."""
+    if not runs:
+        return ""
+    obs = "/".join(sorted({r.obs for r in runs if r.obs})) or "default"
+    budgets = "/".join(f"{b / 1e6:g}M" for b in sorted({r.budget for r in runs if r.budget}))
+    return f"{runs[0].env}: {obs} observations, {budgets or '?'} steps"
 
 
 def support(paper: str, all_seeds: str) -> str:

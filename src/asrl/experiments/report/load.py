@@ -27,6 +27,12 @@ class Run:
     wall_s: float = float("nan")
     error: str = ""
     budget: int = 0
+    obs: str = ""
+    """The observation type of a game run (``state``, ``pixels``, ``ram``); empty elsewhere."""
+
+
+GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
+"""The games' default ``obs`` (``CatcherVecEnv``, ``FreewayVecEnv``)."""
 
 
 def load_runs(root: str | Path) -> list[Run]:
@@ -77,9 +83,12 @@ def _load_run(cfg_path: Path) -> Run:
     d = cfg_path.parent
     cfg = _json_object(cfg_path)
     try:
-        run = Run(str(cfg["env"]), str(cfg["method"]), int(cfg["seed"]), d, "unfinished",
+        env = str(cfg["env"])
+        options = cfg.get("env_options") or {}
+        run = Run(env, str(cfg["method"]), int(cfg["seed"]), d, "unfinished",
                   reward_names=tuple(cfg.get("reward_names", ())),
-                  budget=int(cfg.get("steps", 0)))  # fmt: skip
+                  budget=int(cfg.get("steps", 0)),
+                  obs=str(options.get("obs", GAME_OBS_DEFAULTS.get(env, ""))))  # fmt: skip
     except (KeyError, TypeError, ValueError) as e:
         raise _Damaged(cfg_path, f"missing or bad field {e}") from None
     if (d / "done.json").exists():

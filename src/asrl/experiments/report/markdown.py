@@ -9,13 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from asrl.envs.registry import env_names
+from asrl.envs.registry import GAMES, env_names
 from asrl.experiments.report.claims import (
     VIEWS,
     MethodStats,
     ci,
     claims,
     fmt,
+    game_label,
     summarise_env,
     support,
 )
@@ -87,7 +88,8 @@ def write_report(root: str | Path) -> Path:
         env_runs = [r for r in runs if r.env == env]
         n, stats = summarise_env(env_runs)
         per_env[env] = stats
-        lines += [f"## {env}", ""]
+        label = game_label(env_runs) if env in GAMES else ""
+        lines += [f"## {env}" + (f" ({label.split(': ', 1)[1]})" if label else ""), ""]
         if not stats:
             lines += ["No finished runs.", ""]
             continue

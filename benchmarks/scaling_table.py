@@ -133,9 +133,12 @@ def grid_tables(seeds: set[int]) -> list[str]:
                                f"| {_cell(rs, seeds)} |")  # fmt: skip
             chosen, trpo_lam = choose(by, seeds)
             if chosen is not None:
-                out += ["", f"Fixed from seeds {sorted(seeds)} (the highest AUC averaged over "
-                        f"LSRH and the three ASR strategies): scale {chosen[0]:g}, lambda "
-                        f"{chosen[1]:g}; TRPO's lambda (its own highest AUC): {trpo_lam:g}."]
+                out += [
+                    "",
+                    f"Fixed from seeds {sorted(seeds)} (the highest AUC averaged over "
+                    f"LSRH and the three ASR strategies): scale {chosen[0]:g}, lambda "
+                    f"{chosen[1]:g}; TRPO's lambda (its own highest AUC): {trpo_lam:g}.",
+                ]
             held = STUDY / f"{env}_{base}_heldout.json"
             if held.exists():
                 hb = _by_setting([held])

@@ -12,7 +12,8 @@ one TRPO and one ASR update make on Catcher pixels, and the training speed those
    3 epochs of minibatch 64, CG 10 iterations on every 5th sample) train ``--updates`` updates
    after one warm-up update. Forward hooks on each network's first convolution count the rows it
    sees, with and without autograd, per phase (rollout, critic values, policy step, critic fit);
-   the Fisher-vector products are counted by wrapping them. A row seen with autograd is counted
+   the Fisher-vector products are counted by wrapping them (the passes inside one are not
+   counted again). A row seen with autograd is counted
    as a forward and a backward; each Fisher-vector product as one forward and one backward of its
    rows (Pearlmutter's product costs at least that), so the count is a lower bound on the work.
 3. **Bound.** FLOPs per update / the best rate = the least time an update can take on one core
@@ -142,19 +143,29 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
     c = Counter()
     for net in (model.actor.net, model.critic.net):
         next(m for m in net if isinstance(m, nn.Conv2d)).register_forward_hook(c.hook)
-    orig_collect, orig_kl_fvp = base_mod.collect, tr.kl_fvp
+    # (the Gauss-Newton products are newer than the "before" code this script also measures)
+    found = [x for x in ("kl_fvp", "gauss_newton_fvp") if hasattr(tr, x)]
+    orig_collect, orig_fvps = base_mod.collect, {x: getattr(tr, x) for x in found}
 
-    def counting_kl_fvp(policy: Any, obs: torch.Tensor, damping: float) -> Any:
-        inner = orig_kl_fvp(policy, obs, damping)
+    def counting(make_fvp: Any) -> Any:
+        def made(policy: Any, obs: torch.Tensor, damping: float) -> Any:
+            inner = make_fvp(policy, obs, damping)
 
-        def fvp(v: torch.Tensor) -> torch.Tensor:
-            c.fvp_rows[c.phase] += int(obs.shape[0]) * int(v.shape[0])
-            return inner(v)
+            def fvp(v: torch.Tensor) -> torch.Tensor:
+                c.fvp_rows[c.phase] += int(obs.shape[0]) * int(v.shape[0])
+                outer, c.phase = c.phase, "inside a Fisher product"  # counted as fvp rows
+                try:
+                    return inner(v)
+                finally:
+                    c.phase = outer
 
-        return fvp
+            return fvp
+
+        return made
 
     base_mod.collect = c.timed("rollout", orig_collect)
-    tr.kl_fvp = counting_kl_fvp
+    for name, make_fvp in orig_fvps.items():
+        setattr(tr, name, counting(make_fvp))
     model._values = c.timed("values", model._values)
     model._fit_critic = c.timed("critic fit", model._fit_critic)
     update = c.timed("update", model._update)
@@ -164,7 +175,9 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
         model.learn(per_update * (updates + 1))
         wall = time.perf_counter() - t0
     finally:
-        base_mod.collect, tr.kl_fvp = orig_collect, orig_kl_fvp
+        base_mod.collect = orig_collect
+        for name, make_fvp in orig_fvps.items():
+            setattr(tr, name, make_fvp)
     seconds = dict(c.seconds)
     seconds["policy step"] = seconds.pop("update") - seconds.get("values", 0) - seconds.get(
         "critic fit", 0)  # fmt: skip

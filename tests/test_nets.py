@@ -246,6 +246,14 @@ def test_trunk_follows_the_observation_space() -> None:
     assert trunk_for(spaces.Box(0, 255, (128,), np.uint8)) == "mlp"  # Atari RAM
     assert trunk_for(spaces.Box(-1, 1, (64, 64), np.float32)) == "mlp"
     assert trunk_for(spaces.Box(0, 255, (8, 8), np.uint8)) == "mlp"  # too small to convolve
+    # NatureCNN's smallest input: 36 builds, 35 would not (its third convolution gets 2 x 2)
+    from asrl.nets import nature_cnn
+
+    assert trunk_for(spaces.Box(0, 255, (35, 40), np.uint8)) == "mlp"
+    assert trunk_for(spaces.Box(0, 255, (36, 36), np.uint8)) == "cnn"
+    nature_cnn((1, 36, 36), 3, 0.01, torch.Generator().manual_seed(0))
+    with pytest.raises(RuntimeError):
+        nature_cnn((1, 35, 35), 3, 0.01, torch.Generator().manual_seed(0))
 
 
 def test_nature_cnn_shapes_layout_and_scaling() -> None:

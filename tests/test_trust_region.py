@@ -399,3 +399,37 @@ def test_mlp_fvp_declines_other_architectures() -> None:
     assert mlp_categorical_fvp(frozen, torch.zeros(4, 3, dtype=F64), 0.1) is None
     mixed = nn.Sequential(nn.Linear(3, 4), nn.Tanh(), nn.Linear(4, 4), nn.ReLU(), nn.Linear(4, 2))
     assert mlp_categorical_fvp(mixed, torch.zeros(4, 3), 0.1) is None
+
+
+def test_gauss_newton_fvp_equals_explicit_fisher_on_a_conv_net() -> None:
+    from asrl.trust_region import gauss_newton_fvp
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Conv2d(1, 2, 3), nn.Tanh(), nn.Flatten(), nn.Linear(2 * 4 * 4, 3)).to(
+        F64
+    )
+    obs = torch.randn(7, 1, 6, 6, generator=torch.Generator().manual_seed(1), dtype=F64)
+    fisher, hess = explicit_fisher_and_kl_hessian(net, obs)
+    n = sum(prm.numel() for prm in net.parameters())
+    torch.testing.assert_close(fisher, hess, rtol=0, atol=1e-10)
+    v = torch.randn(3, n, generator=torch.Generator().manual_seed(2), dtype=F64)
+    fvp = gauss_newton_fvp(net, obs, 0.1)
+    expected = v @ (fisher + 0.1 * torch.eye(n, dtype=F64))
+    torch.testing.assert_close(fvp(v), expected, rtol=0, atol=1e-10)
+    torch.testing.assert_close(fvp(v[1:2]), expected[1:2], rtol=0, atol=1e-10)  # graph kept
+
+
+def test_cnn_actor_takes_the_gauss_newton_products_unless_closed_forms_are_off() -> None:
+    from asrl.trust_region import gauss_newton_fvp, kl_fvp, policy_fvp
+
+    spec = NetSpec(36 * 36, 3, 1, trunk="cnn", obs_shape=(1, 36, 36))
+    actor = Actor(spec, torch.Generator().manual_seed(0)).to(F64)
+    obs = torch.randint(0, 256, (6, 36 * 36), generator=torch.Generator().manual_seed(1)).to(F64)
+    n = sum(prm.numel() for prm in actor.parameters())
+    v = torch.randn(2, n, generator=torch.Generator().manual_seed(2), dtype=F64)
+    double_backward = kl_fvp(actor, obs, 0.01)(v)
+    torch.testing.assert_close(policy_fvp(actor, obs, 0.01)(v), double_backward, rtol=1e-9,
+                               atol=1e-12)  # fmt: skip
+    torch.testing.assert_close(gauss_newton_fvp(actor, obs, 0.01)(v), double_backward, rtol=1e-9,
+                               atol=1e-12)  # fmt: skip
+    assert torch.equal(policy_fvp(actor, obs, 0.01, closed_form=False)(v), double_backward)

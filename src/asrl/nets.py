@@ -110,14 +110,18 @@ def action_kind(space: object) -> str:
     )
 
 
+NATURE_CNN_MIN_SIDE = 36
+"""The smallest image side NatureCNN takes: 8x8 stride 4, 4x4 stride 2, then 3x3."""
+
+
 def trunk_for(space: object) -> str:
-    """``cnn`` for image observations (a uint8 box of 2 or 3 dimensions, each side >= 32 except
-    a channel axis), else ``mlp``."""
+    """``cnn`` for image observations (a uint8 box of 2 or 3 dimensions, each side >= 36 except
+    a channel axis: NatureCNN's three convolutions need 36 pixels), else ``mlp``."""
     shape = tuple(getattr(space, "shape", None) or ())
     if getattr(space, "dtype", None) != np.uint8 or len(shape) not in (2, 3):
         return "mlp"
     sides = sorted(shape)[-2:]
-    return "cnn" if min(sides) >= 32 else "mlp"
+    return "cnn" if min(sides) >= NATURE_CNN_MIN_SIDE else "mlp"
 
 
 def image_layout(shape: tuple[int, ...]) -> tuple[int, int, int, bool]:

@@ -21,7 +21,7 @@ from torch.nn.utils import parameters_to_vector
 
 from asrl.distributions import Categorical, Distribution
 from asrl.fast.linearization import mlp_policy_fvp
-from asrl.nets import Policy
+from asrl.nets import Actor, Policy
 
 
 def conjugate_gradient(
@@ -133,13 +133,57 @@ def policy_dist(policy: nn.Module, obs: torch.Tensor) -> Distribution:
     return Categorical(torch.log_softmax(policy(obs), dim=-1))
 
 
+def gauss_newton_fvp(
+    policy: nn.Module, obs: torch.Tensor, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``kl_fvp``'s products for a categorical policy of any architecture, in the Gauss-Newton
+    form ``(1/B) J' (diag p - p p') J v + damping v`` (J the Jacobian of the logits, p pi_old).
+
+    J v comes from forward-mode AD (``torch.func.jvp``), J' u from one backward pass through the
+    logits' graph, which is built once. For the NatureCNN this costs about 0.6 of the double
+    backward per product and a third of its set-up (``benchmarks/pixel_bound.py``); the values
+    are the same up to rounding (``tests/test_trust_region.py``: both against the explicit
+    Fisher).
+    """
+    named = [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
+    params = [p for _, p in named]
+    sizes = [p.numel() for p in params]
+    logits = policy(obs)
+    probs = torch.softmax(logits.detach(), dim=-1)
+    primals = {n: p.detach() for n, p in named}
+
+    def logits_at(weights: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.func.functional_call(policy, weights, (obs,))
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        rows = []
+        for row in v:
+            tangents = {n: t.view_as(p) for (n, p), t in zip(named, torch.split(row, sizes),
+                                                             strict=True)}  # fmt: skip
+            jv = torch.func.jvp(logits_at, (primals,), (tangents,))[1]
+            u = probs * jv
+            u = (u - probs * u.sum(-1, keepdim=True)) / obs.shape[0]
+            g = torch.autograd.grad(logits, params, grad_outputs=u, retain_graph=True)
+            rows.append(torch.cat([x.reshape(-1) for x in g]))
+        return torch.stack(rows) + damping * v
+
+    return fvp
+
+
 def policy_fvp(
     policy: Policy, obs: torch.Tensor, damping: float, closed_form: bool = True
 ) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The closed-form MLP products (``asrl.fast.linearization``) where they apply and
-    ``closed_form`` allows, else the generic double-backward ones."""
-    fast = mlp_policy_fvp(policy, obs, damping) if closed_form else None
-    return fast or kl_fvp(policy, obs, damping)
+    """Where ``closed_form`` allows: the closed-form MLP products (``asrl.fast.linearization``),
+    or for another categorical network (the CNN) the Gauss-Newton ones; else, and for a
+    Gaussian policy that is not an MLP, the generic double-backward ones."""
+    if not closed_form:
+        return kl_fvp(policy, obs, damping)
+    fast = mlp_policy_fvp(policy, obs, damping)
+    if fast is not None:
+        return fast
+    if isinstance(policy, Actor):
+        return gauss_newton_fvp(policy, obs, damping)
+    return kl_fvp(policy, obs, damping)
 
 
 @dataclass(frozen=True)

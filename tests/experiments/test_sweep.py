@@ -221,6 +221,18 @@ def test_ray_sweep_writes_the_same_files_as_the_local_one(tmp_path) -> None:
         assert (b / "done.json").exists() and (b / "checkpoint.pt").exists()
 
 
+def test_a_sweep_resumed_on_another_device_is_the_same_sweep(tmp_path) -> None:
+    import dataclasses
+
+    first = run_sweep(_specs(), tmp_path, workers=1, progress=False)
+    moved = [dataclasses.replace(s, overrides={**s.overrides, "device": "cpu"}) for s in _specs()]
+    again = run_sweep(moved, tmp_path, workers=1, progress=False)
+    assert sorted(again.skipped) == sorted(first.done) and not again.failed
+    other = [dataclasses.replace(s, overrides={**s.overrides, "gamma": 0.9}) for s in _specs()]
+    with pytest.raises(ValueError, match="holds a run with other settings"):
+        run_sweep(other, tmp_path, workers=1, progress=False)
+
+
 @pytest.mark.parametrize(("gpus", "backend", "message"), [
     (0.5, "local", "needs the ray backend"),
     (1.5, "ray", "a fraction below 1 or a whole number"),

@@ -102,13 +102,22 @@ def read_json(path: Path) -> dict[str, Any]:
 
 def settings_mismatch(out: Path, record: Mapping[str, Any]) -> str | None:
     """None if ``out/config.json`` is of the run ``record`` describes, else what differs."""
-    saved = read_json(out / "config.json")
-    want = json.loads(json.dumps(dict(record), default=str))
+    saved = _without_device(read_json(out / "config.json"))
+    want = _without_device(json.loads(json.dumps(dict(record), default=str)))
     diff = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
     if not diff:
         return None
     parts = ", ".join(f"{k} {a!r} (asked: {b!r})" for k, (a, b) in diff.items())
     return f"{out} holds a run with other settings: {parts}; use another folder"
+
+
+def _without_device(record: Mapping[str, Any]) -> dict[str, Any]:
+    """``record`` without a ``device`` override: where a run computes is not one of its
+    settings (a resume may move it, e.g. ``asrl sweep --device cuda``)."""
+    out = dict(record)
+    if isinstance(out.get("overrides"), dict):
+        out["overrides"] = {k: v for k, v in out["overrides"].items() if k != "device"}
+    return out
 
 
 def _run_record(

@@ -78,6 +78,17 @@ def test_the_continuous_grid_gives_each_env_its_seeds_and_budget() -> None:
             build_config(s.method, s.preset, s.overrides, s.env)
 
 
+@pytest.mark.parametrize("preset", ["games-small", "paper-games"])
+def test_the_games_run_asr_with_the_scaling_the_study_chose(preset: str) -> None:
+    specs = expand(preset)
+    by = {(s.env, s.method): s for s in specs if s.seed == 0}
+    for env in ("Catcher", "Freeway"):
+        for m in ("asr-selection", "asr-shrinking", "asr-maxgrad"):
+            assert dict(by[env, m].overrides) == {"advantage_norm": "snr"}
+        assert dict(by[env, "lsrh"].overrides) == {}
+        assert dict(by[env, "trpo"].overrides) == {}
+
+
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"preset": "quick", "methods": ["trpo", "dqn"]}, r"method\(s\) \['dqn'\] are not available"),
     ({"preset": "quick", "envs": ["Pong"]}, r"env\(s\) \['Pong'\]"),

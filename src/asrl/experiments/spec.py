@@ -100,13 +100,17 @@ PRESETS: dict[str, Preset] = {
     ),
     "paper-games": Preset(
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 10_000_000,
-        "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M",
+        "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M; "
+        "ASR with the `snr` column scaling",
         env_options={"Catcher": {"obs": "pixels", "frame_stack": 4}, "Freeway": {"obs": "pixels"}},
+        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
     ),
     "games-small": Preset(
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
-        "the video games on state / RAM observations, 1M steps",
+        "the video games on state / RAM observations, 1M steps; ASR with the `snr` column "
+        "scaling",
         env_options={"Catcher": {"obs": "state"}, "Freeway": {"obs": "ram"}},
+        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
     ),
     "zoo-classic": Preset(
         ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 100_000,

@@ -9,8 +9,9 @@ batch) and the line search. This script prices that work on this core:
 1. **Kernels.** Every matrix product and ``tanh`` the work needs, timed alone at its exact shape
    (numpy float32, one thread, the best of 5 repeats): a critic minibatch step is its forward
    (3 products, 2 ``tanh``) and its backward (the weights' gradients of 3 layers and the inputs'
-   gradients of the 2 upper ones); a Fisher-vector product is a tangent forward (3 products)
-   and a backward (5 products) on the whole batch, its ``tanh`` activations shared; the policy
+   gradients of the 2 upper ones); a Fisher-vector product is a tangent forward (5 products:
+   one for the first layer, two for each above) and a backward (5) on the whole batch, its
+   ``tanh`` activations shared; the policy
    gradient is one forward and one backward on the batch (the old policy's and the critic's
    values one forward each), the line search one more forward; one rollout step is one policy
    forward on ``n_envs`` rows. The env's own stepping, elementwise work other than ``tanh``, the
@@ -101,8 +102,11 @@ class Kernels:
         return t + sum(self.tanh(rows, h) for h in dims[1:-1])
 
     def tangent(self, rows: int, dims: list[int]) -> float:
-        """A forward-mode pass with the activations known: the products only."""
-        return sum(self.mm(rows, a, b) for a, b in zip(dims[:-1], dims[1:], strict=True))
+        """A forward-mode pass with the activations known: dz_1 = x dW_1', then
+        dz_i = dh_(i-1) W_i' + h_(i-1) dW_i' (two products per layer above the first)."""
+        pairs = list(zip(dims[:-1], dims[1:], strict=True))
+        return sum(self.mm(rows, a, b) for a, b in pairs) + sum(
+            self.mm(rows, a, b) for a, b in pairs[1:])  # fmt: skip
 
     def backward(self, rows: int, dims: list[int]) -> float:
         """Weights' gradients of every layer, inputs' gradients of every layer but the first."""

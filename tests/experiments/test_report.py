@@ -106,11 +106,27 @@ def test_game_results_are_labelled_with_their_observations_and_budget(tmp_path) 
     text = write_report(tmp_path).read_text()
     assert "## Catcher (state observations, 1M steps)" in text
     assert "## Freeway (ram observations, 1M steps)" in text
+    # the games' thresholds (250 and 20): ASR-selection's level 40 reaches both, TRPO's 0 neither
+    assert "| steps to 250 (median; reached) |" in text
+    assert "| steps to 20 (median; reached) |" in text
+    catcher = text.split("## Catcher")[1].split("## Freeway")[0]
+    freeway = text.split("## Freeway")[1].split("## The paper")[0]
+    assert "| never (0/3) |" in next(x for x in catcher.splitlines() if x.startswith("| trpo |"))
+    assert "(3/3) |" in next(x for x in freeway.splitlines() if x.startswith("| asr-selection |"))
     row = next(line for line in text.splitlines() if line.startswith("| (c)"))
     assert row.startswith(
         "| (c) ASR is best on Catcher and Freeway (Catcher: state observations, "
         "1M steps; Freeway: ram observations, 1M steps) | **holds** |"
     ), row
+
+
+def test_an_env_without_a_threshold_has_no_steps_to_it(tmp_path) -> None:
+    for seed in range(2):
+        _fake_run(tmp_path, "Hopper", "trpo", seed, np.linspace(0, 3000, 100))
+    text = write_report(tmp_path).read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| trpo |"))
+    assert "| steps to – (median; reached) |" in text
+    assert "never" not in row and row.split("|")[7].strip() == "–", row
 
 
 def test_report_says_when_a_claim_does_not_hold(tmp_path) -> None:

@@ -82,9 +82,15 @@ class Preset:
 
 
 CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
-THRESHOLDS = {**CLASSIC_THRESHOLDS, "MountainCarContinuous": 90.0}
+GAME_THRESHOLDS = {"Catcher": 250.0, "Freeway": 20.0}
+"""The games' (ours: neither PLE nor ALE defines one). Catcher: a 10,000-frame episode drops
+about 285 fruit and perfect play scores about that; 250 is most of them caught and at most two
+lives lost. Freeway: crossings in one ALE episode (about 2 min 16 s of play); a random policy
+scores 0 and a human 29.6 (the DQN paper's figure), so 20 is two thirds of human play."""
+THRESHOLDS = {**CLASSIC_THRESHOLDS, "MountainCarContinuous": 90.0, **GAME_THRESHOLDS}
 """The last-20 mean original return counted as solved (Gymnasium's reward thresholds, CartPole's
-and Acrobot's from the zoo's study); envs without one (the MuJoCo tasks) report no steps to it."""
+and Acrobot's from the zoo's study; the games' above); envs without one (the MuJoCo tasks)
+report no steps to it."""
 ZOO_BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
 """rl-baselines3-zoo's ``n_timesteps`` for sb3-contrib TRPO on each env."""
 ZOO_STUDY_SCALES = {"CartPole": 0.5, "MountainCar": 50.0, "Acrobot": 20.0}

@@ -46,17 +46,21 @@ def _mean_se(x: np.ndarray) -> str:
 def env_table(stats: dict[str, MethodStats], threshold: float | None) -> list[str]:
     head = ("| method | seeds | final return (mean ± se) | IQM final [95% CI] "
             "| AUC steps (mean ± se) | AUC episodes (mean ± se) "
-            f"| steps to {fmt(threshold)} (median; reached) | wall s / run |")  # fmt: skip
+            f"| steps to {'–' if threshold is None else f'{threshold:g}'} (median; reached) "
+            "| wall s / run |")  # fmt: skip
     lines = [head, "|" + "---|" * 8]
     for m, s in stats.items():
         q = bootstrap_ci([s.final], iqm)
         hits = [h for h in s.steps_to if h is not None]
-        reached = f"{len(hits)}/{len(s.steps_to)}"
-        med = f"{int(np.median(hits)) // 1000}k" if hits else "never"
+        if threshold is None:  # no threshold defined for the env: nothing was measured
+            steps_to = "–"
+        else:
+            med = f"{int(np.median(hits)) // 1000}k" if hits else "never"
+            steps_to = f"{med} ({len(hits)}/{len(s.steps_to)})"
         lines.append(
             f"| {m} | {len(s.seeds)} | {_mean_se(s.final)} | {ci(*q)} | {_mean_se(s.auc)} "
             f"| {_mean_se(s.auc_episodes)} "
-            f"| {med} ({reached}) | {fmt(float(np.nanmean(s.wall_s)))} |"
+            f"| {steps_to} | {fmt(float(np.nanmean(s.wall_s)))} |"
         )
     return lines
 

@@ -14,10 +14,12 @@ The digests are exact, so they hold for one platform: float rounding in torch's 
 kernels differs between CPUs (a vector unit of another width, another vendor's BLAS paths), and
 over 8k steps a last-bit difference can change an action. ``golden.json`` therefore keys the
 records by ``platform()`` (torch, numpy and numba versions, torch's CPU capability, the CPU's
-model name). On a platform with records the test compares the digests byte for byte; on
-another it compares what does not depend on rounding (the update log's columns and row count)
-and says which platform it lacks. Record a new platform's digests from a commit whose runs are
-known to be right (``cases.py`` adds them beside the others).
+model name, family and model numbers). On a platform with records the test compares the digests
+byte for byte; on another it compares what does not depend on rounding (the update log's columns
+and row count) and says which platform it lacks. Record a new platform's digests from a commit
+whose runs are known to be right (``cases.py`` adds them beside the others). Records under a key
+of the older form (no family and model numbers: two AMD EPYC generations shared one key, and one
+of them failed the other's digests) are kept for the structural comparison only.
 """
 
 from __future__ import annotations
@@ -48,21 +50,29 @@ def all_cases() -> list[tuple[str, str, bool]]:
 
 
 def platform() -> str:
-    """What the exact digests depend on, as one string."""
+    """What the exact digests depend on, as one string: the library versions, torch's CPU
+    capability, the CPU's model name and its family and model numbers (a VM's model name, "AMD
+    EPYC", can hide two generations whose BLAS kernels round differently)."""
     import numba
     import numpy
     import torch
 
-    model = "unknown cpu"
+    info: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+            if not line.strip():
+                break  # the first processor's block is enough
     except OSError:
+        pass
+    if "model name" in info:
+        model = f"{info['model name']} (family {info.get('cpu family', '?')} model " \
+                f"{info.get('model', '?')})"  # fmt: skip
+    else:
         import platform as _platform
 
-        model = _platform.processor() or model
+        model = _platform.processor() or "unknown cpu"
     return (f"torch {torch.__version__}, numpy {numpy.__version__}, numba {numba.__version__}, "
             f"{torch.backends.cpu.get_cpu_capability()}, {model}")  # fmt: skip
 

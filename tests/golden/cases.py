@@ -52,7 +52,7 @@ def all_cases() -> list[tuple[str, str, bool]]:
 def platform() -> str:
     """What the exact digests depend on, as one string: the library versions, torch's CPU
     capability, the CPU's model name and its family and model numbers (a VM's model name, "AMD
-    EPYC", can hide two generations whose BLAS kernels round differently)."""
+    EPYC", can hide two generations whose kernels round differently)."""
     import numba
     import numpy
     import torch

@@ -78,6 +78,27 @@ def test_the_continuous_grid_gives_each_env_its_seeds_and_budget() -> None:
             build_config(s.method, s.preset, s.overrides, s.env)
 
 
+def test_a_run_does_not_depend_on_the_callers_torch_threads(tmp_path) -> None:
+    """The model is built and trained on one thread whatever the caller set: with the caller's
+    threads, the orthogonal initialisation (a QR decomposition) rounded differently on a
+    2-thread machine and every update log of the golden runs moved in its last bits."""
+    before = torch.get_num_threads()
+    files = []
+    try:
+        for i, n in enumerate((1, 4)):
+            torch.set_num_threads(n)
+            out = tmp_path / f"run{i}"
+            train_run("Acrobot", "asr-selection", seed=0, steps=4096, out=out,
+                      checkpoint_every=1e9)  # fmt: skip
+            assert torch.get_num_threads() == n  # restored after the run
+            files.append([(out / f).read_bytes() for f in ("episodes.csv", "updates.csv")])
+    finally:
+        torch.set_num_threads(before)
+    strip = [[b"\n".join(x.rsplit(b",", 1)[0] for x in f[1].splitlines())] for f in files]
+    assert files[0][0] == files[1][0]
+    assert strip[0] == strip[1]  # updates.csv without its last column, the wall time
+
+
 @pytest.mark.parametrize("preset", ["games-small", "paper-games"])
 def test_the_games_run_asr_with_the_scaling_the_study_chose(preset: str) -> None:
     specs = expand(preset)

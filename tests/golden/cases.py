@@ -18,8 +18,10 @@ model name, family and model numbers). On a platform with records the test compa
 byte for byte; on another it compares what does not depend on rounding (the update log's columns
 and row count) and says which platform it lacks. Record a new platform's digests from a commit
 whose runs are known to be right (``cases.py`` adds them beside the others). Records under a key
-of the older form (no family and model numbers: two AMD EPYC generations shared one key, and one
-of them failed the other's digests) are kept for the structural comparison only.
+of the older form (no family and model numbers: two AMD EPYC generations shared one key, and on
+one thread the second failed 14 of the first's update digests: PPO's fast path, Freeway) are kept
+for the structural comparison only. Every run is built and trained on one torch thread
+(``train_run``'s default), whatever the process had set.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import os
 import platform
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -160,7 +160,8 @@ def train_run(
     work since the last checkpoint. A failure keeps the last good checkpoint, writes
     ``failed.json`` and raises ``TrainingError``.
 
-    ``threads``: torch's intra-op threads during the run (restored after; None leaves them).
+    ``threads``: torch's intra-op threads while the model is built or loaded and trained
+    (restored after; None leaves them).
     One thread makes a run bit-for-bit reproducible: torch's BLAS may otherwise change how it
     splits a product across threads with the machine's load, and so the rounding.
     """
@@ -180,7 +181,9 @@ def train_run(
     except BaseException:
         vec.close()
         raise
-    with lock:
+    # threads pinned from the model's construction on: its orthogonal initialisation is a QR
+    # decomposition, whose rounding depends on how many threads share it
+    with lock, _torch_threads(threads):
         resumed_from = None
         if resume and (out / "config.json").exists():
             problem = settings_mismatch(out, record)
@@ -223,9 +226,6 @@ def train_run(
         model.logger = logger
         saver = _Checkpointer(out / "checkpoint.pt", logger, checkpoint_every, checkpoint_updates)
         saver.last_step = model.num_timesteps
-        threads_before = torch.get_num_threads()
-        if threads is not None:
-            torch.set_num_threads(threads)
         try:
             model.learn(steps, callback=saver, progress=progress)
         except BaseException as e:
@@ -243,7 +243,6 @@ def train_run(
                 raise TrainingError(msg) from e
             raise
         finally:
-            torch.set_num_threads(threads_before)
             logger.close()
             vec.close()
         try:
@@ -273,6 +272,18 @@ def train_run(
                 )
             raise TrainingError(msg) from e
         return summary
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int | None) -> Iterator[None]:
+    """torch's intra-op threads set to ``threads`` inside the block (None: left as they are)."""
+    before = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def check_checkpoint_every(every: float, updates: int | None) -> None:

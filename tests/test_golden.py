@@ -8,6 +8,7 @@ another platform's record (they do not depend on rounding), with a warning namin
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -19,7 +20,8 @@ import cases  # noqa: E402
 
 ALL = cases.load()
 PLATFORM = cases.platform()
-EXACT = PLATFORM in ALL
+ONE_THREAD = os.environ.get("OMP_NUM_THREADS") == "1"  # as the records were made (make test)
+EXACT = PLATFORM in ALL and ONE_THREAD
 GOLDEN = ALL[PLATFORM] if EXACT else next(iter(ALL.values()))
 CASES = cases.all_cases()
 
@@ -28,8 +30,13 @@ def test_the_golden_set_covers_every_method_env_and_path() -> None:
     for records in ALL.values():
         assert set(records) == {cases.case_id(m, e, f) for m, e, f in CASES}
     if not EXACT:
-        warnings.warn(f"no golden records for this platform ({PLATFORM}): the runs are checked "
-                      "for their update logs' columns and lengths only", stacklevel=1)  # fmt: skip
+        why = (
+            f"no golden records for this platform ({PLATFORM})"
+            if ONE_THREAD
+            else "OMP_NUM_THREADS is not 1 (make test sets it; the records were made so)"
+        )
+        warnings.warn(f"{why}: the runs are checked for their update logs' columns and lengths "
+                      "only", stacklevel=1)  # fmt: skip
 
 
 @pytest.mark.parametrize(("method", "env", "fast"), CASES,

@@ -5,7 +5,10 @@ ones) are reduced to SHA-256 digests in ``golden.json``; ``tests/test_golden.py`
 runs and compares the digests, i.e. the files byte for byte. ``fast`` names the path: the numpy
 and closed-form kernels (``True``, the default) or torch autograd throughout (``False``).
 
-Rewrite ``golden.json`` only for a change that is meant to change what a run computes:
+The runs are made with ``OMP_NUM_THREADS=1`` (numpy's and torch's thread pools at one thread),
+as ``make test`` runs the suite; ``cases.py`` sets it for itself, and the test compares digests
+only under it. Rewrite ``golden.json`` only for a change that is meant to change what a run
+computes:
 
     .venv/bin/python tests/golden/cases.py            # both paths, all cases (~3 min)
     .venv/bin/python tests/golden/cases.py --new      # only cases without a record here
@@ -14,14 +17,10 @@ The digests are exact, so they hold for one platform: float rounding in torch's 
 kernels differs between CPUs (a vector unit of another width, another vendor's BLAS paths), and
 over 8k steps a last-bit difference can change an action. ``golden.json`` therefore keys the
 records by ``platform()`` (torch, numpy and numba versions, torch's CPU capability, the CPU's
-model name, family and model numbers). On a platform with records the test compares the digests
-byte for byte; on another it compares what does not depend on rounding (the update log's columns
-and row count) and says which platform it lacks. Record a new platform's digests from a commit
-whose runs are known to be right (``cases.py`` adds them beside the others). Records under a key
-of the older form (no family and model numbers: two AMD EPYC generations shared one key, and on
-one thread the second failed 14 of the first's update digests: PPO's fast path, Freeway) are kept
-for the structural comparison only. Every run is built and trained on one torch thread
-(``train_run``'s default), whatever the process had set.
+model name). On a platform with records the test compares the digests byte for byte; on
+another it compares what does not depend on rounding (the update log's columns and row count)
+and says which platform it lacks. Record a new platform's digests from a commit whose runs are
+known to be right (``cases.py`` adds them beside the others).
 """
 
 from __future__ import annotations
@@ -30,6 +29,7 @@ import csv
 import hashlib
 import io
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -52,29 +52,21 @@ def all_cases() -> list[tuple[str, str, bool]]:
 
 
 def platform() -> str:
-    """What the exact digests depend on, as one string: the library versions, torch's CPU
-    capability, the CPU's model name and its family and model numbers (a VM's model name, "AMD
-    EPYC", can hide two generations whose kernels round differently)."""
+    """What the exact digests depend on, as one string."""
     import numba
     import numpy
     import torch
 
-    info: dict[str, str] = {}
+    model = "unknown cpu"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            info.setdefault(key.strip(), value.strip())
-            if not line.strip():
-                break  # the first processor's block is enough
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
     except OSError:
-        pass
-    if "model name" in info:
-        model = f"{info['model name']} (family {info.get('cpu family', '?')} model " \
-                f"{info.get('model', '?')})"  # fmt: skip
-    else:
         import platform as _platform
 
-        model = _platform.processor() or "unknown cpu"
+        model = _platform.processor() or model
     return (f"torch {torch.__version__}, numpy {numpy.__version__}, numba {numba.__version__}, "
             f"{torch.backends.cpu.get_cpu_capability()}, {model}")  # fmt: skip
 
@@ -124,6 +116,9 @@ def run_case(method: str, env: str, fast: bool, root: Path) -> dict[str, Any]:
 
 
 def main(argv: list[str]) -> None:
+    # as ``make test`` runs them: one BLAS / OpenMP thread (read when numpy and torch load, and
+    # neither has been imported yet here); numpy's products round differently on two
+    os.environ["OMP_NUM_THREADS"] = "1"
     only_new = "--new" in argv  # only the cases this platform has no record of
     argv = [a for a in argv if a != "--new"]
     paths = [True, False] if not argv else [a == "fast" for a in argv]

@@ -119,12 +119,13 @@ def floor(env: str, k: Kernels) -> dict[str, Any]:
     """The kernel floor of one TRPO ``zoo`` run on ``env``, in seconds, by part."""
     from asrl.algos import METHODS
     from asrl.envs import make
+    from asrl.experiments.spec import ZOO_BUDGETS
 
     cfg = METHODS["trpo"].config("zoo", {}, env)
     vec = make(env, num_envs=cfg.num_envs)
     obs_dim = int(np.prod(vec.single_observation_space.shape))
     actions = int(vec.single_action_space.n)
-    steps = _common_budget(env)
+    steps = ZOO_BUDGETS[env]
     per_env = cfg.steps_per_env(cfg.num_envs)
     batch = per_env * cfg.num_envs
     updates = math.ceil(steps / batch)
@@ -147,12 +148,6 @@ def floor(env: str, k: Kernels) -> dict[str, Any]:
             "updates": updates, "critic_steps_per_update": critic_steps, "critic_minibatch": mb,
             "cg_iters": cfg.cg_iters, "parts_s": parts, "floor_s": sum(parts.values()),
             "asrl_env_steps_s": vector_steps * env_step}  # fmt: skip
-
-
-def _common_budget(env: str) -> int:
-    import vs_zoo
-
-    return int(vs_zoo.BUDGETS[env])
 
 
 def first_reset_s(env: str) -> float:

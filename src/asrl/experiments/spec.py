@@ -81,6 +81,9 @@ class Preset:
     """Per-env seeds replacing ``seeds`` (fewer where a run costs more)."""
 
 
+ASR_WITH_SNR = {m: {"advantage_norm": "snr"} for m in ASR_METHODS}
+"""The column scaling the scaling study chose (``benchmarks/results/scaling_study``), as the
+sweep presets that follow it set it."""
 CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
 GAME_THRESHOLDS = {"Catcher": 250.0, "Freeway": 20.0}
 """The games' (ours: neither PLE nor ALE defines one). Catcher: a 10,000-frame episode drops
@@ -109,14 +112,14 @@ PRESETS: dict[str, Preset] = {
         "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M; "
         "ASR with the `snr` column scaling",
         env_options={"Catcher": {"obs": "pixels", "frame_stack": 4}, "Freeway": {"obs": "pixels"}},
-        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+        method_overrides=ASR_WITH_SNR,
     ),
     "games-small": Preset(
         ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
         "the video games on state / RAM observations, 1M steps; ASR with the `snr` column "
         "scaling",
         env_options={"Catcher": {"obs": "state"}, "Freeway": {"obs": "ram"}},
-        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+        method_overrides=ASR_WITH_SNR,
     ),
     "zoo-classic": Preset(
         ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 100_000,
@@ -126,7 +129,7 @@ PRESETS: dict[str, Preset] = {
         "and the potentials' scales the study chose",
         config_preset="zoo", thresholds=CLASSIC_THRESHOLDS, env_steps=ZOO_BUDGETS,
         method_config_presets={"acer": "paper"},
-        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+        method_overrides=ASR_WITH_SNR,
         env_options={e: {"scale": s} for e, s in ZOO_STUDY_SCALES.items()},
     ),
     "zoo-continuous": Preset(
@@ -138,7 +141,7 @@ PRESETS: dict[str, Preset] = {
         config_preset="zoo", thresholds=THRESHOLDS,
         env_steps={"MountainCarContinuous": 100_000, "Hopper": 1_000_000},
         env_seeds={"Hopper": (0, 1, 2)},
-        method_overrides={m: {"advantage_norm": "snr"} for m in ASR_METHODS},
+        method_overrides=ASR_WITH_SNR,
     ),
     "quick": Preset(
         ("MountainCar",), ("asr-shrinking", "lsrh", "trpo"), (0, 1), 1_000_000,

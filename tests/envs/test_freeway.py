@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 from asrl.envs import make
 from asrl.envs.core import ScalarView
-from asrl.envs.freeway import chicken_height
+from asrl.envs.freeway import INT32_MAX, chicken_height, pool_seed
 
 NOOP, UP, DOWN = 0, 1, 2
 
@@ -67,6 +67,23 @@ def test_seeded_reset_repeats() -> None:
         return np.stack(out)
 
     np.testing.assert_array_equal(run(), run())
+
+
+def test_seeds_beyond_int32_are_folded_and_the_rest_kept() -> None:
+    # a run's env seed is a uint32 from numpy's SeedSequence; envpool asserts it below 2**31 - 1
+    # (runs with seeds 2 and 4 failed on their first reset before this)
+    assert [pool_seed(s) for s in (0, 4, INT32_MAX - 1)] == [0, 4, INT32_MAX - 1]
+    big = 3166742020
+
+    def first_steps(seed: int) -> np.ndarray:
+        env = make("Freeway", num_envs=2, obs="ram")
+        out = [env.reset(seed=seed)[0]] + [env.step([UP, UP])[0] for _ in range(5)]
+        env.close()
+        return np.stack(out)
+
+    np.testing.assert_array_equal(first_steps(big), first_steps(big - INT32_MAX))
+    with pytest.raises(ValueError, match="non-negative"):
+        pool_seed(-1)
 
 
 @pytest.mark.parametrize("obs", ["pixels", "ram"])

@@ -31,7 +31,18 @@ from asrl.envs.core import MultiRewardVecEnv, episode_info
 from asrl.envs.shaping import check_scale, check_time_limit
 
 HEIGHT_RAM, HEIGHT_MIN, HEIGHT_MAX = 14, 6.0, 177.0
+#: envpool takes seeds in [-INT32_MAX, INT32_MAX); ours (numpy's SeedSequence) span [0, 2**32)
+INT32_MAX = 2**31 - 1
 ACTIONS = ("noop", "up", "down")
+
+
+def pool_seed(seed: int) -> int:
+    """envpool's seed for ours: ``seed`` itself below ``INT32_MAX`` (so runs made before this
+    mapping keep their episodes), folded into ``[0, INT32_MAX)`` above it."""
+    seed = int(seed)
+    if seed < 0:
+        raise ValueError(f"Freeway: a seed must be non-negative, got {seed}")
+    return seed % INT32_MAX
 
 
 def chicken_height(ram: np.ndarray) -> np.ndarray:
@@ -117,7 +128,7 @@ class FreewayVecEnv(MultiRewardVecEnv):
             if self._pool is not None:
                 self._pool.close()
             self._pool = envpool.make("Freeway-v5", env_type="gymnasium", num_envs=self.num_envs,
-                                      seed=int(seed), **self._kw)  # fmt: skip
+                                      seed=pool_seed(seed), **self._kw)  # fmt: skip
             self._pool_seed = int(seed)
         obs, info = self._pool.reset()
         self._pixels = np.asarray(obs)

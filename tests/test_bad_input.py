@@ -4,6 +4,7 @@ status, no traceback, and nothing already written is changed."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from asrl import TRPO, TRPOConfig
+from asrl import TRPO, A2CConfig, ACERConfig, EnsembleConfig, PPOConfig, TRPOConfig
 from asrl.cli import main
 from asrl.experiments.runner import train_run
 
@@ -59,6 +60,11 @@ def _copy_run(src: Path, dst: Path) -> Path:
 
 
 TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "1024", "--no-progress"]
+PPO = ["train", "--env", "CartPole", "--method", "ppo", "--steps", "2048", "--no-progress"]
+A2C = ["train", "--env", "CartPole", "--method", "a2c", "--steps", "2048", "--no-progress"]
+ACER = ["train", "--env", "CartPole", "--method", "acer", "--steps", "2048", "--no-progress"]
+ASR = ["train", "--env", "CartPole", "--method", "asr-shrinking", "--steps", "1024",
+       "--no-progress"]  # fmt: skip
 SWEEP = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps", "1024",
          "--no-progress"]  # fmt: skip
 
@@ -108,6 +114,66 @@ CLI_CASES = [
      "max_kl must be a finite number"),
     ("lam-nan", [*TRAIN, "--set", "lam=nan", "--out", "{out}"], None, 2, "lam must be a finite"),
     ("max-kl-negative", [*TRAIN, "--set", "max_kl=-1", "--out", "{out}"], None, 2, "max_kl"),
+    ("kl-factor-zero", [*TRAIN, "--set", "line_search_kl_factor=0", "--out", "{out}"], None, 2,
+     "TRPOConfig.line_search_kl_factor must be > 0, got 0.0"),
+    ("kl-factor-negative", [*TRAIN, "--set", "line_search_kl_factor=-1.5", "--out", "{out}"],
+     None, 2, "line_search_kl_factor must be > 0, got -1.5"),
+    ("kl-factor-inf", [*TRAIN, "--set", "line_search_kl_factor=inf", "--out", "{out}"], None, 2,
+     "line_search_kl_factor must be a finite number, got inf"),
+    ("asr-kl-factor-zero", [*ASR, "--set", "line_search_kl_factor=0", "--out", "{out}"], None, 2,
+     "ASRConfig.line_search_kl_factor must be > 0, got 0.0"),
+    ("trpo-ent-coef-negative", [*TRAIN, "--set", "ent_coef=-0.01", "--out", "{out}"], None, 2,
+     "TRPOConfig.ent_coef must be >= 0, got -0.01"),
+    ("cg-damping-negative", [*TRAIN, "--set", "cg_damping=-1", "--out", "{out}"], None, 2,
+     "TRPOConfig.cg_damping must be >= 0, got -1.0"),
+    ("lam-above-one", [*TRAIN, "--set", "lam=1.5", "--out", "{out}"], None, 2,
+     "TRPOConfig.lam must be in [0, 1], got 1.5"),
+    ("reward-weights-nan", [*TRAIN, "--set", "reward_weights=-1,nan,0", "--out", "{out}"], None,
+     2, "TRPOConfig.reward_weights must hold finite numbers only, got (-1.0, nan, 0.0)"),
+    ("reward-weights-inf", [*TRAIN, "--set", "reward_weights=1,inf,0", "--out", "{out}"], None,
+     2, "reward_weights must hold finite numbers only"),
+    ("reward-weights-negative", [*TRAIN, "--set", "reward_weights=1,-1,0", "--out", "{out}"],
+     None, 2, "reward_weights must be one finite weight >= 0 per reward column, not all 0"),
+    ("reward-weights-zero", [*TRAIN, "--set", "reward_weights=0,0,0", "--out", "{out}"], None, 2,
+     "reward_weights must be one finite weight >= 0 per reward column, not all 0"),
+    ("activation-unknown", [*TRAIN, "--set", "activation=gelu", "--out", "{out}"], None, 2,
+     "TRPOConfig.activation must be one of relu, tanh, got 'gelu'"),
+    ("ppo-lam-above-one", [*PPO, "--set", "lam=1.5", "--out", "{out}"], None, 2,
+     "PPOConfig.lam must be in [0, 1], got 1.5"),
+    ("ppo-lam-negative", [*PPO, "--set", "lam=-0.1", "--out", "{out}"], None, 2,
+     "PPOConfig.lam must be in [0, 1], got -0.1"),
+    ("ppo-max-grad-norm-negative", [*PPO, "--set", "max_grad_norm=-0.5", "--out", "{out}"], None,
+     2, "PPOConfig.max_grad_norm must be > 0, got -0.5"),
+    ("ppo-max-grad-norm-zero", [*PPO, "--set", "max_grad_norm=0", "--out", "{out}"], None, 2,
+     "PPOConfig.max_grad_norm must be > 0, got 0.0"),
+    ("ppo-adam-eps-zero", [*PPO, "--set", "adam_eps=0", "--out", "{out}"], None, 2,
+     "PPOConfig.adam_eps must be > 0, got 0.0"),
+    ("ppo-adam-eps-negative", [*PPO, "--set", "adam_eps=-1e-5", "--out", "{out}"], None, 2,
+     "PPOConfig.adam_eps must be > 0, got -1e-05"),
+    ("ppo-vf-coef-negative", [*PPO, "--set", "vf_coef=-0.5", "--out", "{out}"], None, 2,
+     "PPOConfig.vf_coef must be >= 0, got -0.5"),
+    ("ppo-ent-coef-negative", [*PPO, "--set", "ent_coef=-0.01", "--out", "{out}"], None, 2,
+     "PPOConfig.ent_coef must be >= 0, got -0.01"),
+    ("a2c-alpha-above-one", [*A2C, "--set", "alpha=1.5", "--out", "{out}"], None, 2,
+     "A2CConfig.alpha must be in (0, 1), got 1.5"),
+    ("a2c-alpha-one", [*A2C, "--set", "alpha=1", "--out", "{out}"], None, 2,
+     "A2CConfig.alpha must be in (0, 1), got 1.0"),
+    ("a2c-max-grad-norm-negative", [*A2C, "--set", "max_grad_norm=-0.5", "--out", "{out}"], None,
+     2, "A2CConfig.max_grad_norm must be > 0, got -0.5"),
+    ("a2c-max-grad-norm-zero", [*A2C, "--set", "max_grad_norm=0", "--out", "{out}"], None, 2,
+     "A2CConfig.max_grad_norm must be > 0, got 0.0"),
+    ("a2c-vf-coef-negative", [*A2C, "--set", "vf_coef=-0.5", "--out", "{out}"], None, 2,
+     "A2CConfig.vf_coef must be >= 0, got -0.5"),
+    ("a2c-ent-coef-negative", [*A2C, "--set", "ent_coef=-0.01", "--out", "{out}"], None, 2,
+     "A2CConfig.ent_coef must be >= 0, got -0.01"),
+    ("acer-alpha-above-one", [*ACER, "--set", "alpha=1.5", "--out", "{out}"], None, 2,
+     "ACERConfig.alpha must be in (0, 1), got 1.5"),
+    ("acer-q-coef-negative", [*ACER, "--set", "q_coef=-0.5", "--out", "{out}"], None, 2,
+     "ACERConfig.q_coef must be >= 0, got -0.5"),
+    ("acer-ent-coef-negative", [*ACER, "--set", "ent_coef=-0.01", "--out", "{out}"], None, 2,
+     "ACERConfig.ent_coef must be >= 0, got -0.01"),
+    ("acer-replay-ratio-negative", [*ACER, "--set", "replay_ratio=-1", "--out", "{out}"], None, 2,
+     "ACERConfig.replay_ratio must be >= 0, got -1.0"),
     ("unknown-field", [*TRAIN, "--set", "nosuch=1", "--out", "{out}"], None, 2,
      "unknown option 'nosuch'"),
     ("set-no-value", [*TRAIN, "--set", "max_kl", "--out", "{out}"], None, 2,
@@ -248,6 +314,46 @@ def test_report_skips_a_damaged_run_and_names_it(tmp_path, done_run, capsys) -> 
 
 
 # --------------------------------------------------------------------------- Python API
+# (id, config class, fields, the message's fragment): values the CLI's --set cannot give
+CONFIG_CASES = [
+    ("epochs-fraction", PPOConfig, {"epochs": 2.5}, "PPOConfig.epochs must be an integer, got 2.5"),
+    ("batch-size-float", TRPOConfig, {"batch_size": 1024.0},
+     "TRPOConfig.batch_size must be an integer, got 1024.0"),
+    ("n-steps-bool", A2CConfig, {"n_steps": True},
+     "A2CConfig.n_steps must be an integer, got True"),
+    ("lr-string", PPOConfig, {"lr": "3e-4"}, "PPOConfig.lr must be a number, got '3e-4'"),
+    ("lr-none", A2CConfig, {"lr": None}, "A2CConfig.lr must be a number, got None"),
+    ("max-grad-norm-none", PPOConfig, {"max_grad_norm": None},
+     "PPOConfig.max_grad_norm must be a number, got None"),
+    ("kl-factor-nan", TRPOConfig, {"line_search_kl_factor": float("nan")},
+     "line_search_kl_factor must be a finite number, got nan"),
+    ("ensemble-kl-factor-zero", EnsembleConfig, {"line_search_kl_factor": 0.0},
+     "EnsembleConfig.line_search_kl_factor must be > 0, got 0.0"),
+    ("reward-weights-list-nan", TRPOConfig, {"reward_weights": [1.0, float("nan")]},
+     "reward_weights must hold finite numbers only, got [1.0, nan]"),
+    ("reward-weights-empty", TRPOConfig, {"reward_weights": ()},
+     "reward_weights must be one finite weight >= 0 per reward column, not all 0, e.g. (1.0, "
+     "0.0), got ()"),
+    ("reward-weights-bools", TRPOConfig, {"reward_weights": (True, False)},
+     "reward_weights must be one finite weight >= 0"),
+    ("reward-weights-strings", TRPOConfig, {"reward_weights": ("1", "0")},
+     "reward_weights must be one finite weight >= 0"),
+    ("acer-alpha-one", ACERConfig, {"alpha": 1.0}, "ACERConfig.alpha must be in (0, 1), got 1.0"),
+    ("acer-replay-start-negative", ACERConfig, {"replay_start": -1},
+     "ACERConfig.replay_start must be >= 0, got -1"),
+    ("ppo-minibatch-of-one", PPOConfig, {"batch_size": 4, "minibatches": 4},
+     "at least 2 samples (advantages are standardised per minibatch), got batch_size 4 / "
+     "minibatches 4"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CONFIG_CASES, ids=[c[0] for c in CONFIG_CASES])
+def test_config_bad_values(case) -> None:  # noqa: ANN001
+    _, cls, fields, fragment = case
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        cls(**fields)
+
+
 def test_api_bad_input(tmp_path) -> None:
     model = TRPO("CartPole", TRPOConfig(batch_size=64, num_envs=2), seed=0)
     with pytest.raises(ValueError, match=r"predict: an observation of shape \(3,\); this model "

@@ -69,6 +69,23 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
         (["--env", "CartPole", "--method", "trpo", "--bogus"], "unrecognized arguments: --bogus"),
         (["--env", "CartPole", "--method", "trpo", "--device", "gpu"], "unknown device 'gpu'"),
         (["--env", "CartPole", "--method", "trpo", "--preset", "x"], "invalid choice: 'x'"),
+        (["--env", "CartPole", "--method", "trpo", "--device", "mps"],
+         "unsupported device 'mps'; valid: cpu, cuda, cuda:N, auto"),
+        (["--env", "CartPole", "--method", "trpo", "--device", "meta"], "unsupported device"),
+        (["--env", "CartPole", "--method", "trpo", "--device", "cpu:3"], "unsupported device"),
+        (["--env", "CartPole", "--method", "trpo", "--set", "hidden=64.5"],
+         "option 'hidden' needs a value of type int, got 64.5"),
+        (["--env", "CartPole", "--method", "trpo", "--env-opt", "scale=abc"],
+         "CartPole: scale must be a number, got 'abc'"),
+        (["--env", "Hopper", "--method", "trpo", "--env-opt", "scale=abc"],
+         "Hopper-v5: scale must be a number, got 'abc'"),
+        (["--env", "Hopper", "--method", "trpo", "--env-opt", "reward_terms=no"],
+         "Hopper: reward_terms must be true or false, got 'no'"),
+        (["--env", "CartPole", "--method", "trpo", "--seed", "-1"],
+         "--seed must be a non-negative integer, got -1"),
+        # refused by the model, after the folder was locked: the folder goes again
+        (["--env", "CartPole", "--method", "trpo", "--num-envs", "7"],
+         "batch_size 1024 is not a multiple of num_envs 7"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, args, expected) -> None:
@@ -172,4 +189,87 @@ def test_sweep_gpus_per_run_without_ray_is_an_error_and_writes_nothing(tmp_path,
               "--no-progress"])  # fmt: skip
     assert e.value.code == 2
     assert "needs the ray backend" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_an_empty_out_is_refused(capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main([*TRAIN, "--out", ""])
+    assert e.value.code == 2 and "--out must name a folder" in capsys.readouterr().err
+
+
+def test_steps_rounded_up_to_whole_rollouts_are_said(tmp_path, capsys) -> None:
+    main(["train", "--env", "CartPole", "--method", "trpo", "--steps", "1500", "--no-progress",
+          "--out", str(tmp_path / "r")])  # fmt: skip
+    assert "(--steps 1500 rounded up to whole rollouts: 2048 steps)" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def mountaincar_runs(tmp_path_factory):  # noqa: ANN201
+    """A finished discrete MountainCar run and a continuous MountainCarContinuous one."""
+    root = tmp_path_factory.mktemp("runs")
+    for env in ("MountainCar", "MountainCarContinuous"):
+        main(["train", "--env", env, "--method", "trpo", "--steps", "1024", "--no-progress",
+              "--out", str(root / env)])  # fmt: skip
+    return root
+
+
+def _eval_error(capsys, *args: str) -> str:  # noqa: ANN001
+    with pytest.raises(SystemExit) as e:
+        main(["eval", *args])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_eval_bad_input_is_one_line(mountaincar_runs, tmp_path, capsys) -> None:  # noqa: ANN001
+    import shutil
+
+    import torch
+
+    run = tmp_path / "run"
+    shutil.copytree(mountaincar_runs / "MountainCar", run)
+    # a checkpoint of another env with the same reward names
+    shutil.copy(mountaincar_runs / "MountainCarContinuous" / "checkpoint.pt", run)
+    err = _eval_error(capsys, str(run), "--episodes", "1")
+    assert "saved on 'MountainCarContinuous') does not fit the env 'MountainCar'" in err
+    shutil.copy(mountaincar_runs / "MountainCar" / "checkpoint.pt", run)
+    # a hand-damaged config.json
+    good = json.loads((run / "config.json").read_text())
+    for key, value, fragment in (
+        ("env_options", "abc", "env_options must be a mapping"),
+        ("config", [1], "config must be a mapping"),
+        ("num_envs", "many", "num_envs must be a positive integer"),
+    ):
+        (run / "config.json").write_text(json.dumps({**good, key: value}))
+        assert f"config.json: {fragment}" in _eval_error(capsys, str(run), "--episodes", "1")
+    (run / "config.json").write_text(json.dumps(good))
+    # GIF paths are checked before anything is played
+    for gif, fragment in (
+        (tmp_path, "a folder"),
+        (tmp_path / "a.txt", "must end in .gif"),
+        (tmp_path / "a.png", "must end in .gif"),
+    ):
+        assert fragment in _eval_error(capsys, str(run), "--gif", str(gif))
+    assert not (tmp_path / "a.png").exists()
+    assert "unsupported device" in _eval_error(capsys, str(run), "--device", "mps")
+    # a run trained on a GPU plays on the CPU
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
+    ckpt["config"]["device"] = "cuda"
+    torch.save(ckpt, run / "checkpoint.pt")
+    assert main(["eval", str(run), "--episodes", "1"]) == 0
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["--methods", "acer"], "MountainCar/acer/seed0: unknown preset 'shaping' for ACERConfig"),
+    (["--methods", "trpo", "--device", "cuda"], "device 'cuda' was asked for but torch sees no"),
+    (["--methods", "trpo", "--seeds", "-1"], "--seeds must be a non-negative integer, got -1"),
+])  # fmt: skip
+def test_a_sweep_that_cannot_run_is_refused_before_it_starts(tmp_path, capsys, args,
+                                                             fragment) -> None:  # fmt: skip
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", "--preset", "quick", "--envs", "MountainCar", "--steps", "1024",
+              "--no-progress", "--out", str(tmp_path / "s"), *args])  # fmt: skip
+    assert e.value.code == 2 and fragment in capsys.readouterr().err
     assert not (tmp_path / "s").exists()

@@ -79,7 +79,7 @@ def _to_type(key: str, value: Any, hint: Any) -> Any:
     try:
         if origin is tuple:
             items = value if isinstance(value, tuple) else (value,)
-            return tuple(args[0](v) for v in items)
+            return tuple(_to_type(key, v, args[0]) for v in items)
         if hint is bool:
             if not isinstance(value, bool):
                 raise ValueError
@@ -93,6 +93,16 @@ def _to_type(key: str, value: Any, hint: Any) -> Any:
     except (TypeError, ValueError):
         pass
     _fail(f"option {key!r} needs a value of type {getattr(hint, '__name__', hint)}, got {value!r}")
+
+
+def _check_seed(seed: int, flag: str = "--seed") -> None:
+    if seed < 0:
+        _fail(f"{flag} must be a non-negative integer, got {seed}")
+
+
+def _check_out(out: str) -> None:
+    if not out.strip():
+        _fail("--out must name a folder, got an empty string")
 
 
 def _cmd_envs(_: argparse.Namespace) -> int:
@@ -118,6 +128,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
               "(or a Gymnasium / MO-Gymnasium id such as CartPole-v1)")  # fmt: skip
     if args.steps <= 0:
         _fail(f"--steps must be positive, got {args.steps}")
+    _check_seed(args.seed)
+    _check_out(args.out)
     cls = METHODS[args.method].config_cls
     overrides = _coerce(cls, _pairs(args.set, "--set"))
     if args.num_envs is not None:
@@ -137,10 +149,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         return 1
     except (ValueError, TypeError, ImportError, RunExistsError, FolderBusyError, OSError) as e:
         _fail(str(e))
+    ret = (f"last-20 mean return {summary['last20_return']:.1f}" if summary["episodes"]
+           else "no episode ended within the budget")  # fmt: skip
     print(
         f"{args.method} on {args.env}: {summary['steps']} steps, {summary['episodes']} episodes, "
-        f"last-20 mean return {summary['last20_return']:.1f}, {summary['wall_time_s']:.1f} s"
+        f"{ret}, {summary['wall_time_s']:.1f} s"
     )
+    if summary["steps"] > args.steps:
+        print(f"(--steps {args.steps} rounded up to whole rollouts: {summary['steps']} steps)")
     print(
         f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)"
     )
@@ -152,6 +168,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from asrl.experiments.spec import PRESETS, expand
     from asrl.experiments.sweep import run_sweep
 
+    for seed in args.seeds or ():
+        _check_seed(seed, "--seeds")
+    if args.out is not None:
+        _check_out(args.out)
     try:
         specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps)
     except ValueError as e:
@@ -161,7 +181,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         specs = [dataclasses.replace(s, overrides={**s.overrides, "device": device})
                  for s in specs]  # fmt: skip
     out = args.out or f"runs/{args.preset}"
-    print(f"sweep {args.preset}: {len(specs)} runs ({PRESETS[args.preset].description}) -> {out}")
+    whole = not (args.envs or args.methods or args.seeds or args.steps)
+    about = f" ({PRESETS[args.preset].description})" if whole else " (a part of the preset)"
+    print(f"sweep {args.preset}: {len(specs)} runs{about} -> {out}")
     try:
         res = run_sweep(specs, out, backend=args.backend, workers=args.workers,
                         ray_address=args.ray_address, dashboard=args.dashboard,
@@ -193,16 +215,24 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from asrl.experiments.evaluate import evaluate, record_gif
+    from asrl.experiments.evaluate import check_gif_path, evaluate, record_gif
 
     deterministic = not args.stochastic
-    if args.gif and Path(args.gif).exists() and not args.force:
-        _fail(f"{args.gif} already exists; choose another --gif path or pass --force to replace it")
+    _check_seed(args.seed)
+    if args.gif is not None:
+        if Path(args.gif).is_file() and not args.force:
+            _fail(f"{args.gif} already exists; choose another --gif path or pass --force to "
+                  "replace it")  # fmt: skip
+        try:
+            check_gif_path(args.gif)
+        except ValueError as e:
+            _fail(str(e))
     try:
         res = evaluate(args.run_dir, args.episodes, seed=args.seed, deterministic=deterministic,
-                       allow_import=args.allow_import)  # fmt: skip
+                       allow_import=args.allow_import, device=args.device)  # fmt: skip
         frames = record_gif(args.run_dir, args.gif, seed=args.seed, deterministic=deterministic,
-                            allow_import=args.allow_import) if args.gif else None  # fmt: skip
+                            allow_import=args.allow_import,
+                            device=args.device) if args.gif else None  # fmt: skip
     except (FileNotFoundError, ValueError, ImportError, OSError) as e:
         _fail(str(e))
     policy = "deterministic" if deterministic else "stochastic"
@@ -274,7 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--episodes", type=int, default=10)
     v.add_argument("--seed", type=int, default=12345, help="seed of the evaluation envs")
     v.add_argument("--stochastic", action="store_true", help="sample actions (default: argmax)")
-    v.add_argument("--gif", default=None, metavar="PATH", help="record one episode here")
+    v.add_argument("--gif", default=None, metavar="PATH",
+                   help="record one episode here (a .gif file)")  # fmt: skip
+    v.add_argument("--device", default="cpu",
+                   help="play on this device (cpu, cuda, cuda:N, auto; default cpu)")  # fmt: skip
     v.add_argument("--force", action="store_true", help="replace an existing --gif file")
     v.add_argument("--allow-import", action="store_true",
                    help="let the run folder's env id import a module (module:Env)")  # fmt: skip

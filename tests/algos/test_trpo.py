@@ -208,3 +208,42 @@ def test_integer_observations_on_the_torch_sampling_path() -> None:
     model = TRPO(env, TRPOConfig(batch_size=64, num_envs=4, activation="relu"), seed=0)
     model.learn(128)
     assert model.num_timesteps == 128
+
+
+def test_a_resume_that_cannot_restore_the_envs_starts_new_episodes(tmp_path) -> None:
+    """A Gymnasium id's envs cannot be saved: a resumed run resets them, with a seed drawn
+    from the run's env seed and the step (the run's first seed replayed its first episodes),
+    and the reward scaler's running returns start at 0 with those episodes."""
+    config = TRPOConfig(batch_size=256, normalize_reward=True)
+    model = TRPO(make("CartPole-v1", num_envs=4), config, seed=0)
+    model.learn(512)
+    model.save(tmp_path / "m.pt")
+    assert np.abs(model.reward_scaler.returns).sum() > 0
+
+    def resumed() -> tuple[list, np.ndarray, TRPO]:
+        loaded = TRPO.load(tmp_path / "m.pt", env=make("CartPole-v1", num_envs=4))
+        assert np.all(loaded.reward_scaler.returns == 0)
+        seeds: list = []
+        reset = loaded.env.reset
+
+        def spy(*, seed=None, options=None):  # noqa: ANN001, ANN202
+            seeds.append(seed)
+            return reset(seed=seed, options=options)
+
+        loaded.env.reset = spy  # type: ignore[method-assign]
+        loaded.learn(768)
+        return seeds, torch.nn.utils.parameters_to_vector(loaded.actor.parameters()), loaded
+
+    seeds, params, loaded = resumed()
+    assert len(seeds) == 1 and seeds[0] not in (None, model._env_seed)
+    again, params_again, _ = resumed()
+    assert again == seeds and torch.equal(params, params_again)  # still reproducible
+    assert loaded.num_timesteps == 768
+    # an env that can be put back is, and no reset happens
+    env = make("CartPole", num_envs=4)
+    built_in = TRPO(env, config, seed=0)
+    built_in.learn(256)
+    built_in.save(tmp_path / "b.pt")
+    back = TRPO.load(tmp_path / "b.pt")
+    assert back._obs is not None
+    np.testing.assert_array_equal(back.reward_scaler.returns, built_in.reward_scaler.returns)

@@ -426,3 +426,25 @@ def test_mo_id_without_mo_gymnasium(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "mo_gymnasium", None)
     with pytest.raises(ImportError, match=r"pip install 'asrl\[mo\]'"):
         make("mo-mountaincar-v0")
+
+
+def test_an_env_drawing_from_the_global_rngs_repeats_under_its_seed() -> None:
+    """MO-Gymnasium's minecart mines ore with numpy's global RNG (scipy's ``rvs``): a seeded
+    reset seeds the global generators too, so the same seed gives the same episode even when
+    something else drew from them in between (before, three builds gave three endings)."""
+    import random
+
+    def run(noise: int) -> np.ndarray:
+        np.random.seed(noise)  # noqa: NPY002 (whatever the caller did with the globals)
+        random.seed(noise)
+        np.random.random(noise)  # noqa: NPY002
+        env = make("minecart-v0", num_envs=2)
+        out = [env.reset(seed=123)[0]]
+        for t in range(150):
+            out.append(env.step([t % 6, (t // 3) % 6])[0])
+        env.close()
+        return np.stack(out)
+
+    first = run(1)
+    np.testing.assert_array_equal(first, run(2))
+    np.testing.assert_array_equal(first, run(3))

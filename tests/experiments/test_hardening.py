@@ -233,3 +233,17 @@ def test_a_checkpoint_from_before_new_config_fields_still_resumes(tmp_path) -> N
     torch.save(ckpt, out / "checkpoint.pt")
     summary = train_run("CartPole", "trpo", 0, 2048, out, resume=True)
     assert summary["steps"] == 2048 and summary["resumed_from_step"] == 2048
+
+
+def test_a_run_saved_on_a_gpu_resumes_on_the_device_asked_for(tmp_path) -> None:
+    """The resume's device, not the checkpoint's: a run begun on a GPU node goes on on a CPU
+    one (the saved device 'cuda' was used, and failed, on this CPU-only machine)."""
+    import torch
+
+    out = _unfinished_run(tmp_path)
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    ckpt["config"]["device"] = "cuda"
+    torch.save(ckpt, out / "checkpoint.pt")
+    summary = train_run("CartPole", "trpo", 0, 2048, out, resume=True,
+                        overrides={"device": "cpu"})  # fmt: skip
+    assert summary["resumed_from_step"] == 2048

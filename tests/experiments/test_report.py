@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from asrl.cli import main
-from asrl.experiments.report import load_runs, summary_json, write_report
+from asrl.experiments.report import load_runs, load_runs_checked, summary_json, write_report
 
 NAMES = ("original", "height", "speed", "position")
 
@@ -166,6 +166,152 @@ def test_report_errors_name_the_problem(tmp_path, capsys) -> None:
         main(["report", str(tmp_path / "nope")])
     assert e.value.code == 2
     assert "no sweep folder at" in capsys.readouterr().err
+
+
+def _two_by_two(root: Path) -> None:
+    """MountainCar, trpo and lsrh, seeds 0 and 1: 4 finished runs of 60 episodes."""
+    for method in ("trpo", "lsrh"):
+        for seed in (0, 1):
+            _fake_run(root, "MountainCar", method, seed, np.linspace(-200, -120, 60) + seed)
+
+
+def _episodes(root: Path, run: str) -> Path:
+    return root / "MountainCar" / run / "episodes.csv"
+
+
+def _report_quietly(root: Path) -> str:
+    """The report's text; any Python warning (numpy's included) fails the test."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return write_report(root).read_text()
+
+
+HEADER = "step,episode,return,length\n"
+DAMAGE = {  # what is written over lsrh/seed1/episodes.csv, and what the warning says of it
+    "a wrong header": ("garbage,,,\n", "its header 'garbage,,,' has no step or return column"),
+    "an empty file": ("", "empty, not even a header line"),
+    "a missing file": (None, "missing"),
+    "a short row": (HEADER + "200,0,-200.0,200\n400,1\n", "line 3 has 2 fields, its header 4"),
+    "a long row": (HEADER + "200,0,-200.0,200,7\n", "line 2 has 5 fields, its header 4"),
+    "a return that is no number": (HEADER + "200,0,-200.0,200\n400,1,x,200\n",
+                                   "line 3: return 'x' is not a number"),
+    "a step that is no integer": (HEADER + "200.5,0,-200.0,200\n",
+                                  "line 2: step '200.5' is not an integer"),
+    "a nan return": (HEADER + "200,0,-200.0,200\n400,1,nan,200\n",
+                     "line 3: return 'nan' is not finite"),
+    "an inf return": (HEADER + "200,0,inf,200\n", "line 2: return 'inf' is not finite"),
+    "steps that go backwards": (HEADER + "400,0,1e300,200\n200,1,-200.0,200\n",
+                                "line 3: step 200 goes back from 400"),
+    "a negative step": (HEADER + "-200,0,-200.0,200\n", "line 2: step -200 is below 0"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_run_the_report_cannot_read_is_named_counted_and_left_out(
+    damage: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _two_by_two(tmp_path)
+    content, why = DAMAGE[damage]
+    path = _episodes(tmp_path, "lsrh/seed1")
+    if content is None:
+        path.unlink()
+    else:
+        path.write_text(content)
+    text = _report_quietly(tmp_path)
+    err = capsys.readouterr().err
+    assert f"skipped a damaged run: {path}: {why}\n" in err, err
+    assert "3 runs: 3 finished, 0 unfinished, 0 failed, and 1 damaged run that could not be " \
+        "read (left out; named below)." in text  # fmt: skip
+    assert f"1 damaged run(s) skipped: `MountainCar/lsrh/seed1/episodes.csv` ({why})" in text
+    assert text.count("| lsrh | 1 |") == 1 and text.count("| trpo | 2 |") == 1
+    with pytest.warns(UserWarning, match=f"skipped a damaged run: .*seed1/episodes.csv: {why}"):
+        assert [r.seed for r in load_runs(tmp_path) if r.method == "lsrh"] == [0]
+
+
+def test_damaged_updates_and_done_files_are_named_too(tmp_path, capsys) -> None:
+    _two_by_two(tmp_path)
+    (tmp_path / "MountainCar/lsrh/seed1/updates.csv").write_text("x,y\n1,2\n")
+    (tmp_path / "MountainCar/trpo/seed1/done.json").write_text('{"wall_time_s": [1]}')
+    text = _report_quietly(tmp_path)
+    err = capsys.readouterr().err
+    assert "seed1/updates.csv: its header 'x,y' has no step column" in err
+    assert "seed1/done.json: wall_time_s is [1], not a number" in err
+    assert "2 runs: 2 finished, 0 unfinished, 0 failed, and 2 damaged runs that could not" in text
+
+
+def test_an_unfinished_runs_last_line_cut_short_is_dropped_but_a_finished_runs_is_damage(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A crash mid-write cuts the last line of a run that is still going (no line end); in a
+    finished run's file, which was closed whole, the same line is damage."""
+    _two_by_two(tmp_path)
+    for run in ("lsrh/seed1", "trpo/seed1"):
+        with open(_episodes(tmp_path, run), "a") as f:
+            f.write("12200,60,-1")
+    (tmp_path / "MountainCar/lsrh/seed1/done.json").unlink()
+    (_episodes(tmp_path, "lsrh/seed0")).unlink()  # still going, no episodes.csv yet: no damage
+    (tmp_path / "MountainCar/lsrh/seed0/done.json").unlink()
+    runs = {(r.method, r.seed): r for r in load_runs_checked(tmp_path)[0]}
+    assert runs[("lsrh", 1)].status == "unfinished" and runs[("lsrh", 1)].returns.size == 60
+    assert runs[("lsrh", 0)].status == "unfinished" and runs[("lsrh", 0)].returns.size == 0
+    text = _report_quietly(tmp_path)
+    assert "trpo/seed1/episodes.csv: line 62 has 3 fields, its header 4" in capsys.readouterr().err
+    assert "3 runs: 1 finished, 2 unfinished, 0 failed, and 1 damaged run" in text
+
+
+def test_a_finished_run_in_which_no_episode_ended_is_not_reported_as_not_run(tmp_path) -> None:
+    """The budget ran out before the first episode ended: a header-only ``episodes.csv`` (and,
+    before the first update, an empty ``updates.csv``) beside a ``done.json``."""
+    _two_by_two(tmp_path)
+    for seed in (0, 1):
+        _episodes(tmp_path, f"lsrh/seed{seed}").write_text(HEADER)
+    (tmp_path / "MountainCar/lsrh/seed0/updates.csv").write_text("")
+    text = _report_quietly(tmp_path)
+    assert "4 runs: 4 finished (2 of them with no episode ended within the budget), 0 " in text
+    assert "| trpo | 2 |" in text and "| lsrh |" not in text
+    note = "finished, but no episode ended within the budget: MountainCar/lsrh seeds 0, 1"
+    assert f"F{note[1:]} (left out of the table and figures)." in text
+    claims = {cells[1].strip()[:3]: cells for line in text.splitlines()
+              if line.startswith("| (") and (cells := line.split("|"))}  # fmt: skip
+    for view in (2, 4):  # no lsrh curve to compare with trpo's, in either view
+        assert claims["(a)"][view].strip() == "**inconclusive (no episode ended)**"
+        assert claims["(a)"][view + 1].strip() == note
+    assert "(a) finished, but no episode ended within the budget;" in text
+    assert "no such runs" not in claims["(a)"][3] and "not run" not in claims["(a)"][2]
+    # no run of the env has an episode: the env says why it has no table
+    for seed in (0, 1):
+        _episodes(tmp_path, f"trpo/seed{seed}").write_text(HEADER)
+    text = _report_quietly(tmp_path)
+    assert "No finished runs." not in text
+    assert ("Finished, but no episode ended within the budget: MountainCar/lsrh seeds 0, 1; "
+            "MountainCar/trpo seeds 0, 1 (left out") in text  # fmt: skip
+
+
+def test_huge_numbers_are_printed_in_a_bounded_format(tmp_path) -> None:
+    from asrl.experiments.report.claims import fmt
+
+    assert fmt(-123456.78) == "-123456.8" and fmt(1e300) == "1e+300" and fmt(-3.2e7) == "-3.2e+07"
+    assert fmt(float("nan")) == "–" and fmt(None) == "–" and fmt(float("inf")) == "inf"
+    _two_by_two(tmp_path)
+    path = _episodes(tmp_path, "lsrh/seed1")
+    lines = path.read_text().splitlines(keepends=True)
+    step, episode, _, length = lines[1].split(",")
+    lines[1] = f"{step},{episode},1e300,{length}"  # finite, in order: a run, if an odd one
+    path.write_text("".join(lines))
+    text = _report_quietly(tmp_path)
+    row = next(line for line in text.splitlines() if line.startswith("| lsrh |"))
+    assert "e+29" in row and max(len(cell) for cell in row.split("|")) < 40, row
+    assert max(len(line) for line in text.splitlines()) < 1000
+
+
+def test_a_wall_time_missing_from_every_run_is_a_dash(tmp_path) -> None:
+    _two_by_two(tmp_path)
+    for seed in (0, 1):
+        (tmp_path / f"MountainCar/lsrh/seed{seed}/done.json").write_text("{}")
+    row = next(x for x in _report_quietly(tmp_path).splitlines() if x.startswith("| lsrh |"))
+    assert row.endswith("| – |"), row
 
 
 def test_sweep_report_and_eval_from_the_command_line(tmp_path, capsys) -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from threadpoolctl import threadpool_limits
 
 from asrl.experiments.runner import TrainingError, train_run
 from asrl.experiments.spec import PAPER_METHODS, PRESETS, RunSpec, expand
@@ -97,6 +98,34 @@ def test_a_run_does_not_depend_on_the_callers_torch_threads(tmp_path) -> None:
     strip = [[b"\n".join(x.rsplit(b",", 1)[0] for x in f[1].splitlines())] for f in files]
     assert files[0][0] == files[1][0]
     assert strip[0] == strip[1]  # updates.csv without its last column, the wall time
+
+
+def test_a_run_does_not_depend_on_the_callers_blas_threads(tmp_path) -> None:
+    """numpy's OpenBLAS is pinned to one thread too (``asrl train`` and ``train_run`` from
+    Python ran with the caller's ``OMP_NUM_THREADS``, the sweep's workers with one: the same
+    spec gave other update logs). Unpinned (``threads=None``), two BLAS threads do move them."""
+
+    def run(name: str, blas: int, threads: int | None) -> list[bytes]:
+        out = tmp_path / name
+        with threadpool_limits(blas, user_api="blas"):
+            train_run("CartPole", "ppo", seed=0, steps=2048, out=out, checkpoint_every=1e9,
+                      threads=threads, overrides={"num_envs": 4})  # fmt: skip
+            assert threadpool_info_blas() == blas  # the caller's pool restored
+        updates = (out / "updates.csv").read_bytes().splitlines()
+        return [(out / "episodes.csv").read_bytes(),
+                b"\n".join(x.rsplit(b",", 1)[0] for x in updates)]  # fmt: skip
+
+    one = run("one", 1, None)
+    assert run("two_unpinned", 2, None) != one
+    assert run("two_pinned", 2, 1) == one
+
+
+def threadpool_info_blas() -> int:
+    """Threads of numpy's own BLAS (scipy, loaded by numba, has another)."""
+    from threadpoolctl import threadpool_info
+
+    (n,) = [i["num_threads"] for i in threadpool_info() if "numpy" in i["filepath"]]
+    return int(n)
 
 
 @pytest.mark.parametrize("preset", ["games-small", "paper-games"])
@@ -219,13 +248,21 @@ def _specs(steps: int = 4096) -> list[RunSpec]:
 
 
 def test_local_sweep_records_a_failure_and_goes_on(tmp_path) -> None:
-    bad = RunSpec("CartPole", "trpo", 5, 2048, overrides={"max_kl": -1.0})
+    # an env option the run's env refuses (configs are checked before the sweep starts)
+    bad = RunSpec("CartPole", "trpo", 5, 2048, env_options={"scale": float("nan")})
     res = run_sweep([*_specs(2048), bad], tmp_path, workers=2, progress=False)
     assert sorted(res.done) == ["CartPole/trpo/seed0", "MountainCar/lsrh/seed1"]
-    assert list(res.failed) == ["CartPole/trpo/seed5"] and "max_kl" in res.failed[bad.name]
-    assert "max_kl" in json.loads((bad.run_dir(tmp_path) / "failed.json").read_text())["error"]
+    assert list(res.failed) == ["CartPole/trpo/seed5"] and "scale" in res.failed[bad.name]
+    assert "scale" in json.loads((bad.run_dir(tmp_path) / "failed.json").read_text())["error"]
     again = run_sweep(_specs(2048), tmp_path, workers=2, progress=False)
     assert sorted(again.skipped) == sorted(res.done) and not again.done
+
+
+def test_a_config_that_cannot_be_built_stops_the_sweep_before_it_starts(tmp_path) -> None:
+    bad = RunSpec("CartPole", "trpo", 5, 2048, overrides={"max_kl": -1.0})
+    with pytest.raises(ValueError, match="CartPole/trpo/seed5: TRPOConfig.max_kl must be > 0"):
+        run_sweep([*_specs(2048), bad], tmp_path / "s", workers=2, progress=False)
+    assert not (tmp_path / "s").exists()
 
 
 def test_ray_sweep_writes_the_same_files_as_the_local_one(tmp_path) -> None:

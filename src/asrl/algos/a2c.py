@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.config import AlgoConfig
+from asrl.algos.config import AlgoConfig, check_range
 from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.distributions import Distribution
 from asrl.fast.a2c import a2c_step
@@ -58,9 +58,10 @@ class A2CConfig(AlgoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("n_steps", "num_envs", "lr", "alpha", "eps"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"A2CConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        check_range(self, "> 0", "n_steps", "lr", "eps", "max_grad_norm")
+        check_range(self, ">= 0", "vf_coef", "ent_coef")
+        # RMSprop's square average alpha s + (1 - alpha) g^2: stays 0 at 1, goes negative above
+        check_range(self, "in (0, 1)", "alpha")
 
 
 def policy_loss(

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from asrl.algos.base import Algorithm
-from asrl.algos.config import AlgoConfig
+from asrl.algos.config import AlgoConfig, check_range
 from asrl.nets import Actor, QNet
 from asrl.replay import Trajectories, TrajectoryBuffer
 from asrl.rollout import Rollout
@@ -85,14 +85,11 @@ class ACERConfig(AlgoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("n_steps", "num_envs", "lr", "alpha", "eps", "buffer_size", "c", "delta",
-                     "max_grad_norm"):  # fmt: skip
-            if not getattr(self, name) > 0:
-                raise ValueError(f"ACERConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if not self.replay_ratio >= 0 or not self.replay_start >= 0:
-            raise ValueError("ACERConfig.replay_ratio and replay_start must be >= 0")
-        if not 0 <= self.polyak < 1:
-            raise ValueError(f"ACERConfig.polyak must be in [0, 1), got {self.polyak!r}")
+        check_range(self, "> 0", "n_steps", "lr", "eps", "buffer_size", "c", "delta",
+                    "max_grad_norm")  # fmt: skip
+        check_range(self, ">= 0", "replay_ratio", "replay_start", "q_coef", "ent_coef")
+        check_range(self, "in (0, 1)", "alpha")  # RMSprop's decay, as A2CConfig.alpha
+        check_range(self, "in [0, 1)", "polyak")
         if self.buffer_size < self.n_steps * self.num_envs:
             raise ValueError(
                 f"ACERConfig.buffer_size {self.buffer_size} holds less than one segment of "

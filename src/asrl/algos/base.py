@@ -52,8 +52,14 @@ def resolve_device(device: str) -> torch.device:
         dev = torch.device(device)
     except (RuntimeError, TypeError) as e:
         raise ValueError(f"unknown device {device!r}; valid: cpu, cuda, cuda:N, auto") from e
+    # other torch device types (mps, meta, xpu, ...) are not supported; the cpu is cpu or cpu:0
+    if dev.type not in ("cpu", "cuda") or (dev.type == "cpu" and dev.index not in (None, 0)):
+        raise ValueError(f"unsupported device {device!r}; valid: cpu, cuda, cuda:N, auto")
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device {device!r} was asked for but torch sees "
+                         f"{torch.cuda.device_count()} CUDA device(s)")  # fmt: skip
     return dev
 
 
@@ -173,6 +179,15 @@ class Algorithm:
         PPO's clip range)."""
         return float(value * (self._progress_left(roll) if decay else 1.0))
 
+    def _reset_seed(self) -> int:
+        """The seed of the envs' first reset in ``learn``: the run's env seed at step 0; after a
+        resume that could not restore the envs (their state is not savable), one drawn from it
+        and the step, so the fresh episodes do not replay the run's first ones."""
+        if self.num_timesteps == 0:
+            return self._env_seed
+        seq = np.random.SeedSequence([self._env_seed, self.num_timesteps])
+        return int(seq.generate_state(1)[0])
+
     # -- the loop -----------------------------------------------------------------------------
     def learn(
         self: Self,
@@ -183,7 +198,7 @@ class Algorithm:
         """Train until ``total_steps`` env steps (counted over all envs) have been taken."""
         self.learn_total_steps = total_steps
         if self._obs is None:
-            self._obs, _ = self.env.reset(seed=self._env_seed)
+            self._obs, _ = self.env.reset(seed=self._reset_seed())
             if self.obs_norm is not None:  # VecNormalize counts the reset observations too
                 self.obs_norm.update(self._obs)
         bar = _progress_bar(total_steps, self.num_timesteps) if progress else None

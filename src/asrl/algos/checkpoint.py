@@ -129,7 +129,14 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
     state = dict(data["state"])
     modules, optims = model._modules(), model._optimizers()
     for key, module in modules.items():
-        module.load_state_dict(state[key])
+        try:
+            module.load_state_dict(state[key])
+        except RuntimeError as e:  # missing / unexpected keys, other shapes
+            first = str(e).strip().splitlines()[-1].strip()
+            raise ValueError(
+                f"the checkpoint's {key} network (saved on {data.get('env_name')!r}) does not "
+                f"fit the env {model.env.name!r} (other observations or actions): {first}"
+            ) from None
     current = optim_format(model)
     same_format = data.get("optim_format", current) == current
     for key, optim in optims.items():
@@ -153,7 +160,10 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
     if "predict" in rng:
         model.predict_rng.bit_generator.state = rng["predict"]
     set_env_state = getattr(model.env, "set_state", None)
-    if restore_env and data.get("env_state") is not None and set_env_state is not None:
+    # an env that cannot be put back (envpool, Gymnasium ids) starts fresh episodes on resume
+    env_restored = (restore_env and data.get("env_state") is not None
+                    and set_env_state is not None)  # fmt: skip
+    if env_restored and set_env_state is not None:
         set_env_state(_to_numpy(data["env_state"]))
         model._obs = data["obs"].numpy()
     model._load_extra_state(data.get("extra") or {})
@@ -165,7 +175,7 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
             raise ValueError(f"the checkpoint has no {key} normalisation statistics, but "
                              f"the config asks for them")  # fmt: skip
         if isinstance(part, ReturnScaler):  # the envs' running returns: only to go on
-            part.load_state_dict(norm[key], returns=restore_env)
+            part.load_state_dict(norm[key], returns=env_restored)
         else:
             part.load_state_dict(norm[key])
 

@@ -5,13 +5,39 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
 from asrl.algos.zoo import zoo_fields
+from asrl.nets import ACTIVATIONS
 from asrl.normalize import NormalizationConfig
 
 C = TypeVar("C", bound="AlgoConfig")
+
+RULES: dict[str, Callable[[Any], bool]] = {
+    "> 0": lambda v: v > 0,
+    ">= 0": lambda v: v >= 0,
+    "in [0, 1]": lambda v: 0 <= v <= 1,
+    "in (0, 1)": lambda v: 0 < v < 1,
+    "in [0, 1)": lambda v: 0 <= v < 1,
+}
+"""The range rules of ``check_range``, by the words its error uses."""
+
+
+def check_range(config: Any, rule: str, *names: str) -> None:
+    """A ValueError naming the first field of ``names`` whose value breaks ``rule`` (a key of
+    ``RULES``), its value and the rule, e.g. ``PPOConfig.lam must be in [0, 1], got 1.5``."""
+    for name in names:
+        value = getattr(config, name)
+        if not RULES[rule](value):
+            raise ValueError(f"{type(config).__name__}.{name} must be {rule}, got {value!r}")
+
+
+def is_number(value: Any) -> bool:
+    """A real number, not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -51,7 +77,8 @@ class AlgoConfig(NormalizationConfig):
         raise NotImplementedError
 
     def __post_init__(self) -> None:
-        """Checks every config shares: finite numbers, a network that can be built."""
+        """Checks every config shares: integers where a field is one, finite numbers (in tuples
+        too), a network that can be built."""
         super().__post_init__()
         name = type(self).__name__
         if (
@@ -60,12 +87,25 @@ class AlgoConfig(NormalizationConfig):
             or self.num_envs <= 0
         ):
             raise ValueError(f"{name}.num_envs must be a positive integer, got {self.num_envs!r}")
-        if not 0 <= self.gamma <= 1:
-            raise ValueError(f"{name}.gamma must be in [0, 1], got {self.gamma!r}")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, float) and not math.isfinite(value):
+            if f.type in ("int", int) and (
+                isinstance(value, bool) or not isinstance(value, numbers.Integral)
+            ):
+                raise ValueError(f"{name}.{f.name} must be an integer, got {value!r}")
+            if f.type in ("float", float) and not is_number(value):
+                raise ValueError(f"{name}.{f.name} must be a number, got {value!r}")
+            if is_number(value) and not math.isfinite(value):
                 raise ValueError(f"{name}.{f.name} must be a finite number, got {value!r}")
+            if isinstance(value, tuple | list) and not all(
+                math.isfinite(v) for v in value if is_number(v)
+            ):
+                raise ValueError(f"{name}.{f.name} must hold finite numbers only, got {value!r}")
+        if not 0 <= self.gamma <= 1:
+            raise ValueError(f"{name}.gamma must be in [0, 1], got {self.gamma!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"{name}.activation must be one of {', '.join(sorted(ACTIVATIONS))}, "
+                             f"got {self.activation!r}")  # fmt: skip
         hidden = getattr(self, "hidden", None)
         if hidden is not None and (
             not isinstance(hidden, tuple) or not hidden

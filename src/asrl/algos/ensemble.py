@@ -56,8 +56,9 @@ class EnsembleConfig(TrustRegionConfig):
         super().__post_init__()
         if self.vote not in VOTES:
             raise ValueError(f"unknown vote {self.vote!r}; valid: {', '.join(VOTES)}")
-        if not self.temperature > 0 or not self.ratio_cap > 0:
-            raise ValueError("temperature and ratio_cap must be > 0")
+        for name in ("temperature", "ratio_cap"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"EnsembleConfig.{name} must be > 0, got {getattr(self, name)}")
 
 
 def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -> torch.Tensor:

@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl.algos.config import AlgoConfig, split_batch
+from asrl.algos.config import AlgoConfig, check_range, split_batch
 from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.fast.mlp import NumpyAdam
 from asrl.fast.ppo import ppo_epochs
@@ -75,16 +75,19 @@ class PPOConfig(AlgoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("batch_size", "num_envs", "lr", "epochs", "minibatches", "clip"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"PPOConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        # clip: no upper bound, as it is also the value clip range (in units of the returns)
+        check_range(self, "> 0", "batch_size", "lr", "adam_eps", "epochs", "minibatches", "clip",
+                    "max_grad_norm")  # fmt: skip
+        check_range(self, ">= 0", "vf_coef", "ent_coef")
+        check_range(self, "in [0, 1]", "lam")
         if self.batch_size % self.minibatches:
             raise ValueError(
                 f"batch_size {self.batch_size} is not a multiple of minibatches {self.minibatches}"
             )
         if self.batch_size // self.minibatches < 2:
             raise ValueError("a PPO minibatch needs at least 2 samples (advantages are "
-                             "standardised per minibatch)")  # fmt: skip
+                             f"standardised per minibatch), got batch_size {self.batch_size} / "
+                             f"minibatches {self.minibatches}")  # fmt: skip
 
 
 def clipped_surrogate_loss(

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from asrl.algos.config import AlgoConfig, split_batch
+from asrl.algos.config import AlgoConfig, check_range, is_number, split_batch
 
 TRPO_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -58,7 +58,8 @@ class TrustRegionConfig(AlgoConfig):
     line_search_backtracks: int = 10
     """Halvings of the step before giving up (Baselines: 10)."""
     line_search_kl_factor: float = 1.5
-    """Accept a step whose KL is at most this times max_kl (Baselines: 1.5)."""
+    """Accept a step whose KL is at most this times max_kl (Baselines: 1.5; sb3-contrib: 1);
+    any factor > 0 (below 1, backtracking until the KL is inside a smaller region)."""
     line_search_shrink: float = 0.5
     """Factor of each backtrack (Baselines: halving; sb3-contrib: 0.8)."""
     ent_coef: float = 0.0
@@ -79,18 +80,12 @@ class TrustRegionConfig(AlgoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        positive = ("batch_size", "num_envs", "max_kl", "cg_iters", "vf_stepsize", "vf_batch",
-                    "fvp_subsample", "line_search_backtracks")  # fmt: skip
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"TRPOConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 <= self.gamma <= 1 or not 0 <= self.lam <= 1:
-            raise ValueError(f"gamma and lam must be in [0, 1], got {self.gamma}, {self.lam}")
-        if self.vf_iters < 0 or self.cg_damping < 0:
-            raise ValueError("vf_iters and cg_damping must be >= 0")
-        if not 0 < self.line_search_shrink < 1 or not self.vf_eps > 0:
-            raise ValueError(f"line_search_shrink must be in (0, 1) and vf_eps > 0, got "
-                             f"{self.line_search_shrink}, {self.vf_eps}")  # fmt: skip
+        check_range(self, "> 0", "batch_size", "max_kl", "cg_iters", "fvp_subsample",
+                    "line_search_backtracks", "line_search_kl_factor", "vf_stepsize", "vf_eps",
+                    "vf_batch")  # fmt: skip
+        check_range(self, ">= 0", "cg_damping", "ent_coef", "vf_iters")
+        check_range(self, "in [0, 1]", "lam")
+        check_range(self, "in (0, 1)", "line_search_shrink")
 
 
 @dataclass(frozen=True)
@@ -98,4 +93,15 @@ class TRPOConfig(TrustRegionConfig):
     """TRPO's hyperparameters (``TrustRegionConfig``) and the fixed weights of its reward."""
 
     reward_weights: tuple[float, ...] | None = None
-    """Fixed scalarisation of the K reward columns; None = the original reward only."""
+    """Fixed scalarisation of the K reward columns, a non-negative mix (finite weights >= 0, not
+    all 0); None = the original reward only."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        w = self.reward_weights
+        mix = isinstance(w, tuple | list) and all(is_number(x) and x >= 0 for x in w)
+        if w is not None and (not mix or not sum(w) > 0):
+            raise ValueError(
+                f"{type(self).__name__}.reward_weights must be one finite weight >= 0 per reward "
+                f"column, not all 0, e.g. (1.0, 0.0), got {w!r}"
+            )

@@ -19,6 +19,7 @@ name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (ea
 from __future__ import annotations
 
 import importlib
+import random
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -32,6 +33,7 @@ from asrl.envs.reward_sources import ShapedScalarReward, VectorReward
 from asrl.envs.shaping import (
     Potential,
     PotentialFn,
+    check_scale,
     check_time_limit,
     potentials_from_mapping,
 )
@@ -193,6 +195,12 @@ def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any]) 
     return int(shape[0]) if len(shape) == 1 else None
 
 
+def seed_global_rngs(seed: int) -> None:
+    """Seed Python's ``random`` and numpy's legacy global RNG (for envs that draw from them)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 (the legacy global RNG is the point)
+
+
 class ExternalVecEnv(MultiRewardVecEnv):
     """``num_envs`` Gymnasium envs stepped in a Python loop, with a reward vector.
 
@@ -203,8 +211,11 @@ class ExternalVecEnv(MultiRewardVecEnv):
     objectives as the columns (``info["episode"]["r"]`` is then the return of column 0).
 
     ``reset(seed=s)`` resets env ``i`` with seed ``s + i``; ``make(seed=...)`` is the seed of the
-    first reset. Autoresets are unseeded (each env's own RNG continues). Step infos of the envs
-    are batched with ``_key`` masks; for rows that ended, the step's info is in
+    first reset. Autoresets are unseeded (each env's own RNG continues). Some envs draw from
+    Python's ``random`` or numpy's global RNG instead of their own ``np_random`` (MO-Gymnasium's
+    ``minecart-v0`` and ``four-room-v0``), so a seeded reset also seeds those two global
+    generators from ``s``: the same seed then gives the same run for them too. Step infos of
+    the envs are batched with ``_key`` masks; for rows that ended, the step's info is in
     ``info["final_info"]`` and the reset's info at the top level (as Gymnasium's vector envs).
 
     Args:
@@ -308,11 +319,10 @@ class ExternalVecEnv(MultiRewardVecEnv):
                 raise ValueError(
                     f"{self.name}: unknown potential(s) in scale: {unknown}; valid: {names}"
                 )
-            values = [float(v) for v in scale.values()]
+            for key, value in scale.items():
+                check_scale(f"{self.name} ({key})", value)
         else:
-            values = [float(scale)]
-        if not all(np.isfinite(values)):
-            raise ValueError(f"{self.name}: scale must be finite, got {scale!r}")
+            check_scale(self.name, scale)
         return potentials_from_mapping(potentials or {}, scale)
 
     # -- helpers -----------------------------------------------------------------------------
@@ -366,6 +376,8 @@ class ExternalVecEnv(MultiRewardVecEnv):
         n = self.num_envs
         items: list[Any] = []
         infos: dict[str, Any] = {}
+        if seed is not None:
+            seed_global_rngs(int(seed))
         for i, env in enumerate(self.envs):
             o, env_info = env.reset(seed=None if seed is None else int(seed) + i, options=options)
             items.append(o)

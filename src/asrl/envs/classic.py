@@ -50,6 +50,7 @@ from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
 from asrl.envs.shaping import (
     Potential,
     PotentialFn,
+    check_scale,
     check_time_limit,
     potentials_from_mapping,
     shaped_rewards,
@@ -169,11 +170,9 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
                     f"{spec.name}: unknown potential(s) in scale: {sorted(unknown)}; "
                     f"valid: {list(names)}"
                 )
-            scales = [float(scale.get(n, 1.0)) for n in names]
+            scales = [check_scale(f"{spec.name} ({n})", scale.get(n, 1.0)) for n in names]
         else:
-            scales = [float(scale)] * len(names)
-        if not all(np.isfinite(scales)):
-            raise ValueError(f"{spec.name}: scale must be finite, got {scale!r}")
+            scales = [check_scale(spec.name, scale)] * len(names)
         action_space = (spaces.Box(-1.0, 1.0, (1,), np.float32) if spec.continuous
                         else spaces.Discrete(spec.num_actions))  # fmt: skip
         super().__init__(

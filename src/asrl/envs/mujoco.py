@@ -137,6 +137,8 @@ def make_mujoco(
         import mujoco  # noqa: F401
     except ImportError:
         raise ImportError(f"{name} needs MuJoCo: pip install 'asrl[mujoco]'") from None
+    if not isinstance(reward_terms, bool):
+        raise ValueError(f"{name}: reward_terms must be true or false, got {reward_terms!r}")
     if reward_terms:
         if potentials is not None or scale is not None:
             raise ValueError(f"{name}: reward_terms=True takes the env's own terms as the "

@@ -58,7 +58,9 @@ def check_time_limit(name: str, value: object) -> int | None:
 
 def check_scale(name: str, value: object) -> float:
     """A single potential's ``scale``: None (1) or a finite number."""
-    scale = 1.0 if value is None else float(value)  # type: ignore[arg-type]
+    if isinstance(value, bool) or not (value is None or isinstance(value, int | float | np.number)):
+        raise ValueError(f"{name}: scale must be a number, got {value!r}")
+    scale = 1.0 if value is None else float(value)
     if not np.isfinite(scale):
         raise ValueError(f"{name}: scale must be finite, got {scale!r}")
     return scale
@@ -77,7 +79,8 @@ def potentials_from_mapping(
             raise TypeError(f"potential {name!r} is not callable: {fn!r}")
         if name == "original":
             raise ValueError("'original' is reserved for column 0 (the unshaped reward)")
-        s = scale.get(name, 1.0) if isinstance(scale, Mapping) else float(scale)
+        given = scale.get(name, 1.0) if isinstance(scale, Mapping) else scale
+        s = check_scale(f"potential {name!r}", given)
         if isinstance(fn, Potential):
             out.append(Potential(name, fn.fn, fn.scale * s))
         else:

@@ -5,6 +5,7 @@ state copied in)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -17,12 +18,14 @@ from asrl.envs import make
 
 
 def load_run_model(
-    run_dir: str | os.PathLike[str], num_envs: int, seed: int, allow_import: bool = False
-) -> tuple[Any, Any]:
+    run_dir: str | os.PathLike[str], num_envs: int, seed: int, allow_import: bool = False,
+    device: str = "cpu",
+) -> tuple[Any, Any]:  # fmt: skip
     """The trained model of a run folder and a fresh env of ``num_envs`` copies to play it on.
 
     An env id of the form ``module:Env`` makes Gymnasium import ``module``: code chosen by
-    whoever wrote the folder, so it is refused unless ``allow_import``.
+    whoever wrote the folder, so it is refused unless ``allow_import``. The model is put on
+    ``device`` whatever it was trained on (a run trained on a GPU plays on a CPU).
     """
     d = Path(run_dir)
     if not (d / "config.json").is_file():
@@ -42,23 +45,38 @@ def load_run_model(
     method = cfg.get("method")
     if method not in METHODS:
         raise ValueError(f"{d}/config.json: unknown method {method!r}")
-    config_gamma = float(cfg.get("config", {}).get("gamma", 0.99))
+    config = cfg.get("config", {})
     options = cfg.get("env_options", {})
-    train_env = make(cfg["env"], num_envs=int(cfg.get("num_envs", 16)), gamma=config_gamma,
-                     **options)  # fmt: skip
-    model = METHODS[method].cls.load(d / "checkpoint.pt", env=train_env, restore_env=False)
+    for key, value, kind in (("config", config, dict), ("env_options", options, dict)):
+        if not isinstance(value, kind):
+            raise ValueError(f"{d}/config.json: {key} must be a mapping, got {value!r}")
+    config_gamma = _number(d, "config.gamma", config.get("gamma", 0.99), float)
+    n_train = _number(d, "num_envs", cfg.get("num_envs", 16), int)
+    train_env = make(cfg["env"], num_envs=n_train, gamma=config_gamma, **options)
+    model = METHODS[method].cls.load(d / "checkpoint.pt", env=train_env, device=device,
+                                     restore_env=False)  # fmt: skip
     train_env.close()
     return model, make(cfg["env"], num_envs=num_envs, seed=seed, gamma=config_gamma, **options)
+
+
+def _number(d: Path, key: str, value: Any, kind: type) -> Any:
+    """A config.json number (an int where ``kind`` is int), else an error naming the field."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (kind is int and (value != int(value) or value < 1)):
+        what = "a positive integer" if kind is int else "a finite number"
+        raise ValueError(f"{d}/config.json: {key} must be {what}, got {value!r}")
+    return kind(value)
 
 
 def evaluate(
     run_dir: str | os.PathLike[str], episodes: int = 10, seed: int = 12345,
     deterministic: bool = True, max_steps: int = 1_000_000, allow_import: bool = False,
+    device: str = "cpu",
 ) -> dict[str, Any]:  # fmt: skip
     """Play ``episodes`` episodes (one per env copy, from seeded resets); original returns."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    model, env = load_run_model(run_dir, episodes, seed, allow_import)
+    model, env = load_run_model(run_dir, episodes, seed, allow_import, device)
     obs, _ = env.reset(seed=seed)
     returns = np.full(episodes, np.nan)
     lengths = np.zeros(episodes, dtype=np.int64)
@@ -80,10 +98,20 @@ def evaluate(
             "lengths": lengths[ended].tolist()}  # fmt: skip
 
 
+def check_gif_path(path: str | os.PathLike[str]) -> Path:
+    """A path ending in ``.gif`` that is not a folder."""
+    p = Path(path)
+    if str(path).endswith(("/", os.sep)) or p.is_dir():
+        raise ValueError(f"--gif {path}: a folder; give a file name ending in .gif")
+    if p.suffix.lower() != ".gif":
+        raise ValueError(f"--gif {path}: the file name must end in .gif")
+    return p
+
+
 def record_gif(
     run_dir: str | os.PathLike[str], path: str | os.PathLike[str], seed: int = 12345,
     deterministic: bool = True, fps: int = 30, max_frames: int = 2000,
-    allow_import: bool = False,
+    allow_import: bool = False, device: str = "cpu",
 ) -> int:  # fmt: skip
     """Record one episode as an animated GIF; returns the number of frames.
 
@@ -92,7 +120,8 @@ def record_gif(
     """
     from PIL import Image
 
-    model, env = load_run_model(run_dir, 1, seed, allow_import)
+    check_gif_path(path)
+    model, env = load_run_model(run_dir, 1, seed, allow_import, device)
     render = _renderer(env)
     obs, _ = env.reset(seed=seed)
     frames = []
@@ -117,7 +146,8 @@ def _renderer(env: Any) -> Callable[[], np.ndarray]:
         return lambda: np.asarray(frame_fn(0))
     spec = getattr(env, "spec", None)
     if spec is None or not hasattr(env, "state") or not hasattr(spec, "gym_id"):
-        raise ValueError(f"{env.name}: no renderer for GIFs (built-in envs only)")
+        raise ValueError(f"{env.name}: no GIF renderer for this env (GIFs are drawn for the "
+                         "classic-control envs, Catcher and Freeway)")  # fmt: skip
     import gymnasium as gym
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen, no display

@@ -23,13 +23,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from asrl.algos import METHODS
 from asrl.algos.base import resolve_device
 from asrl.algos.checkpoint import config_from_dict
 from asrl.algos.checkpoint import read as load_checkpoint
 from asrl.envs import make
-from asrl.experiments.lock import FolderLock
+from asrl.experiments.lock import LOCK_NAME, FolderLock
 from asrl.experiments.spec import RunSpec
 from asrl.logger import Logger, cut_csv
 
@@ -160,10 +161,11 @@ def train_run(
     work since the last checkpoint. A failure keeps the last good checkpoint, writes
     ``failed.json`` and raises ``TrainingError``.
 
-    ``threads``: torch's intra-op threads while the model is built or loaded and trained
-    (restored after; None leaves them).
-    One thread makes a run bit-for-bit reproducible: torch's BLAS may otherwise change how it
-    splits a product across threads with the machine's load, and so the rounding.
+    ``threads``: torch's intra-op threads and the BLAS / OpenMP pools numpy and torch load
+    (``threadpoolctl``) while the model is built or loaded and trained (restored after; None
+    leaves them). One thread makes a run bit-for-bit reproducible, whatever the caller's
+    ``OMP_NUM_THREADS``: a BLAS splits a product differently over more threads (and, for torch,
+    with the machine's load), and so rounds it differently.
     """
     if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
@@ -176,6 +178,7 @@ def train_run(
     cls = METHODS[method].cls
     out = Path(out)
     record = _run_record(env, method, seed, steps, preset, overrides, env_options)
+    created = not out.exists()
     try:
         lock = FolderLock(out, "run folder").acquire()  # one writer; before reading anything
     except BaseException:
@@ -183,7 +186,7 @@ def train_run(
         raise
     # threads pinned from the model's construction on: its orthogonal initialisation is a QR
     # decomposition, whose rounding depends on how many threads share it
-    with lock, _torch_threads(threads):
+    with _removed_if_left_empty(out, created), lock, pinned_threads(threads):
         resumed_from = None
         if resume and (out / "config.json").exists():
             problem = settings_mismatch(out, record)
@@ -198,7 +201,7 @@ def train_run(
             if problem:
                 vec.close()
                 raise RunExistsError(problem)
-            model = cls.load(out / "checkpoint.pt", env=vec)
+            model = cls.load(out / "checkpoint.pt", env=vec, device=config.device)
             cut_csv(out / "episodes.csv", model.logger.num_episodes)
             cut_csv(out / "updates.csv", model.num_updates)
             (out / "failed.json").unlink(missing_ok=True)
@@ -275,13 +278,32 @@ def train_run(
 
 
 @contextlib.contextmanager
-def _torch_threads(threads: int | None) -> Iterator[None]:
-    """torch's intra-op threads set to ``threads`` inside the block (None: left as they are)."""
-    before = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(threads)
+def _removed_if_left_empty(folder: Path, created: bool) -> Iterator[None]:
+    """On an error, a folder this run created and left holding only its lock file is removed
+    (a config the model refused leaves nothing behind); anything else is kept."""
     try:
         yield
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                if {p.name for p in folder.iterdir()} <= {LOCK_NAME}:
+                    (folder / LOCK_NAME).unlink(missing_ok=True)
+                    folder.rmdir()
+        raise
+
+
+@contextlib.contextmanager
+def pinned_threads(threads: int | None) -> Iterator[None]:
+    """torch's intra-op threads and every BLAS / OpenMP thread pool of the process (numpy's
+    OpenBLAS, torch's OpenMP) set to ``threads`` inside the block (None: left as they are)."""
+    if threads is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    try:
+        with threadpool_limits(limits=threads):
+            torch.set_num_threads(threads)
+            yield
     finally:
         torch.set_num_threads(before)
 

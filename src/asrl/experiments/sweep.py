@@ -27,10 +27,12 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from asrl.algos.base import resolve_device
 from asrl.experiments.lock import FolderLock
 from asrl.experiments.runner import (
     RESULT_FILES,
     TrainingError,
+    build_config,
     check_checkpoint_every,
     run_spec,
     settings_mismatch,
@@ -86,6 +88,7 @@ def run_sweep(
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("the sweep holds the same env/method/seed twice")
+    check_specs(specs, backend)
     root = Path(out)
     with FolderLock(root, "sweep folder"):  # one sweep per folder; runs lock their own folders
         return _sweep_locked(specs, root, backend, workers, ray_address, dashboard, progress,
@@ -102,6 +105,24 @@ def check_gpus_per_run(gpus: float, backend: str) -> None:
                          f"got {gpus}")  # fmt: skip
     if gpus and backend != "ray":
         raise ValueError("gpus per run is a Ray resource: it needs the ray backend")
+
+
+def check_specs(specs: Sequence[RunSpec], backend: str) -> None:
+    """Every spec can run: a non-negative seed, and a config that builds (a preset the method
+    has not got, an override it does not take); on the local backend, a device this machine has
+    (on Ray the nodes may have what the driver lacks). Errors name the run, before any starts."""
+    built: dict[str, Any] = {}
+    for s in specs:
+        if isinstance(s.seed, bool) or not isinstance(s.seed, int) or s.seed < 0:
+            raise ValueError(f"{s.name}: a seed must be a non-negative integer, got {s.seed!r}")
+        key = repr((s.method, s.preset, sorted(s.overrides.items()), s.env))
+        if key not in built:
+            try:
+                built[key] = build_config(s.method, s.preset, s.overrides, s.env)
+                if backend == "local":
+                    resolve_device(built[key].device)
+            except ValueError as e:
+                raise ValueError(f"{s.name}: {e}") from None
 
 
 def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: int | None,

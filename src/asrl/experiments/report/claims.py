@@ -70,11 +70,25 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
 def _auc_steps(r: Run) -> float:
     budget = int(r.budget) if r.budget else int(r.steps[-1])
     grid = np.linspace(budget / 100, budget, 100)
-    return float(np.nanmean(last_n_on_grid(r.steps, r.returns, grid)))
+    return nanmean(last_n_on_grid(r.steps, r.returns, grid))
+
+
+def nanmean(x: np.ndarray) -> float:
+    """The mean of the values that are not nan; nan (and no numpy warning) if there are none."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[~np.isnan(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+BIG = 1e6
+"""From this magnitude on, ``fmt`` prints 3 significant digits and an exponent."""
 
 
 def fmt(x: float | None, digits: int = 1) -> str:
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+    """``x`` with ``digits`` decimals, ``1.23e+300`` when huge, ``–`` when missing or nan."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{x:.{digits}f}" if abs(x) < BIG else f"{x:.3g}"
 
 
 def ci(point: float, lo: float, hi: float) -> str:
@@ -121,9 +135,36 @@ def _view_runs(runs: list[Run], view: str) -> list[Run]:
     return out
 
 
+NOT_RUN = "inconclusive (not run)"
+NO_EPISODES = "inconclusive (no episode ended)"
+"""The verdict on a claim whose runs all finished without an episode ending within the budget."""
+
+
+def without_episodes(runs: list[Run]) -> str:
+    """The finished runs in which no episode ended within the budget, by env and method
+    (``"MountainCar/lsrh seeds 0, 1; MountainCar/trpo seed 0"``); empty if none."""
+    seeds: dict[str, list[int]] = defaultdict(list)
+    for r in runs:
+        if r.status == "done" and not r.returns.size:
+            seeds[f"{r.env}/{r.method}"].append(r.seed)
+    return "; ".join(f"{k} seed{'s' if len(v) > 1 else ''} {', '.join(map(str, sorted(v)))}"
+                     for k, v in sorted(seeds.items()))  # fmt: skip
+
+
+def _claim(name: str, verdicts: list[str], rows: list[str], none: str, runs: list[Run]) -> Claim:
+    """A claim from its per-env verdicts and evidence ``rows`` (``none`` if there are none);
+    ``runs``, those it bears on, are named where no episode of theirs ended: they are left out,
+    and a claim that has nothing else is ``NO_EPISODES`` rather than not run."""
+    empty = without_episodes(runs)
+    if not empty:
+        return Claim(name, _combine(verdicts), "; ".join(rows) or none)
+    note = f"finished, but no episode ended within the budget: {empty}"
+    return Claim(name, _combine(verdicts) if verdicts else NO_EPISODES, "; ".join([*rows, note]))
+
+
 def _combine(verdicts: list[str]) -> str:
     if not verdicts:
-        return "inconclusive (not run)"
+        return NOT_RUN
     if all(v == "holds" for v in verdicts):
         return "holds"
     if any(v == "does not" for v in verdicts):
@@ -160,8 +201,9 @@ def claims(
             d = _diff_ci(_metric(cand, view), _metric(single, view))
             verdicts.append(_verdict(d[1], d[2]))
             rows.append(f"{env}: {what} {cand.method} − {single.method} = {ci(*d)}")
-    out.append(Claim("(a) ASR and LSRH learn faster than the single-reward methods on classic "
-                     "control", _combine(verdicts), "; ".join(rows) or "no such runs"))  # fmt: skip
+    bears_on = _runs_of(runs, CLASSIC, (*SINGLE_REWARD_METHODS, *ASR_METHODS, "lsrh"))
+    out.append(_claim("(a) ASR and LSRH learn faster than the single-reward methods on classic "
+                      "control", verdicts, rows, "no such runs", bears_on))  # fmt: skip
     # (b) ASR learns faster and more stably than LSRH
     rows, verdicts = [], []
     for env in (*CLASSIC, *GAMES):
@@ -179,8 +221,9 @@ def claims(
         verdicts.append(_combine([faster, stabler]))
         rows.append(f"{env}: AUC {asr.method} − lsrh = {ci(*d)}; sd over seeds of AUC, "
                     f"{asr.method} − lsrh = {ci(*sd)}")  # fmt: skip
-    out.append(Claim("(b) ASR learns faster and more stably than LSRH", _combine(verdicts),
-                     "; ".join(rows) or "no such runs"))  # fmt: skip
+    bears_on = _runs_of(runs, (*CLASSIC, *GAMES), (*ASR_METHODS, "lsrh"))
+    out.append(_claim("(b) ASR learns faster and more stably than LSRH", verdicts, rows,
+                      "no such runs", bears_on))  # fmt: skip
     # (c) ASR is best on Catcher and Freeway
     rows, verdicts = [], []
     for env in GAMES:
@@ -194,31 +237,40 @@ def claims(
         verdicts.append(_verdict(d[1], d[2]))
         rows.append(f"{env}: {what} {asr.method} − {rival.method} (best other) = {ci(*d)}")
     games = [g for e in GAMES if (g := game_label([r for r in runs if r.env == e]))]
-    out.append(Claim("(c) ASR is best on Catcher and Freeway"
-                     + (f" ({'; '.join(games)})" if games else ""), _combine(verdicts),
-                     "; ".join(rows) or "Catcher and Freeway were not run"))  # fmt: skip
+    out.append(_claim("(c) ASR is best on Catcher and Freeway"
+                      + (f" ({'; '.join(games)})" if games else ""), verdicts, rows,
+                      "Catcher and Freeway were not run", _runs_of(runs, GAMES)))  # fmt: skip
     # (d) ASR gives the original reward a below-average weight early in training
     early, ks = [], []
     for r in _view_runs(runs, view):
         if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
             w = share(r)
             n = max(1, int(EARLY_FRACTION * w.size))
-            early.append(float(np.nanmean(w[:n])))
+            early.append(nanmean(w[:n]))
             ks.append(len(r.weights))
+    verdicts, rows = [], []
     if early:
         # each run's early share against its own average 1/K (envs differ in K)
         excess = np.array(early) - 1.0 / np.array(ks)
         m = bootstrap_ci([excess], np.mean)
-        v = _verdict(-m[2], -m[1])
+        verdicts.append(_verdict(-m[2], -m[1]))
         avg = ", ".join(f"1/{k} = {1 / k:.3f}" for k in sorted(set(ks)))
-        ev = (f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "
-              f"updates minus the average share ({avg}), {len(early)} ASR runs: "
-              f"{m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}]")  # fmt: skip
-    else:
-        v, ev = "inconclusive (not run)", "no ASR runs"
-    out.append(Claim("(d) ASR gives the original reward a below-average weight early in "
-                     "training", v, ev))  # fmt: skip
+        rows.append(f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "
+                    f"updates minus the average share ({avg}), {len(early)} ASR runs: "
+                    f"{m[0]:.3f} [{m[1]:.3f}, {m[2]:.3f}]")  # fmt: skip
+    # the paper's view ranks runs by their return, so a run without episodes is left out of it
+    out.append(_claim("(d) ASR gives the original reward a below-average weight early in "
+                      "training", verdicts, rows, "no ASR runs",
+                      _runs_of(runs, methods=ASR_METHODS) if view == "paper" else []))  # fmt: skip
     return out
+
+
+def _runs_of(
+    runs: list[Run], envs: tuple[str, ...] | None = None, methods: tuple[str, ...] | None = None
+) -> list[Run]:
+    """The runs of those envs and methods (None: all)."""
+    return [r for r in runs if (envs is None or r.env in envs)
+            and (methods is None or r.method in methods)]  # fmt: skip
 
 
 def game_label(runs: list[Run]) -> str:
@@ -232,8 +284,9 @@ def game_label(runs: list[Run]) -> str:
 
 
 def support(paper: str, all_seeds: str) -> str:
-    if "not run" in paper and "not run" in all_seeds:
-        return "not run"
+    if paper in (NOT_RUN, NO_EPISODES) and all_seeds in (NOT_RUN, NO_EPISODES):
+        return "not run" if paper == all_seeds == NOT_RUN else (
+            "finished, but no episode ended within the budget")  # fmt: skip
     views = [name for name, v in (("the paper's view", paper), ("the all-seeds view", all_seeds))
              if v == "holds"]  # fmt: skip
     if len(views) == 2:

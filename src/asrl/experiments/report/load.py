@@ -37,7 +37,10 @@ GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
 
 def load_runs(root: str | Path) -> list[Run]:
     """Every readable run folder under ``root`` (``<env>/<method>/seed<k>`` with a
-    ``config.json``); a damaged one is skipped with a warning naming its file."""
+    ``config.json``); a damaged one is skipped with a warning naming its file. Damaged: a JSON
+    file that does not parse; a finished run's CSV missing or empty; a CSV whose header lacks a
+    column the report reads, or with a row that does not parse; a non-finite return; a ``step``
+    column that goes backwards."""
     runs, damaged = load_runs_checked(root)
     for path, why in damaged:
         warnings.warn(f"skipped a damaged run: {path}: {why}", stacklevel=2)
@@ -89,35 +92,99 @@ def _load_run(cfg_path: Path) -> Run:
                   reward_names=tuple(cfg.get("reward_names", ())),
                   budget=int(cfg.get("steps", 0)),
                   obs=str(options.get("obs", GAME_OBS_DEFAULTS.get(env, ""))))  # fmt: skip
-    except (KeyError, TypeError, ValueError) as e:
+    except (AttributeError, KeyError, TypeError, ValueError) as e:
         raise _Damaged(cfg_path, f"missing or bad field {e}") from None
     if (d / "done.json").exists():
         run.status = "done"
-        run.wall_s = float(_json_object(d / "done.json").get("wall_time_s", "nan"))
+        wall = _json_object(d / "done.json").get("wall_time_s", "nan")
+        try:
+            run.wall_s = float(wall)
+        except (TypeError, ValueError):
+            raise _Damaged(d / "done.json", f"wall_time_s is {wall!r}, not a number") from None
     elif (d / "failed.json").exists():
         run.status = "failed"
         try:
             run.error = str(_json_object(d / "failed.json").get("error", ""))
         except _Damaged:
             run.error = "failed.json unreadable"
-    for name in ("episodes.csv", "updates.csv"):
-        try:
-            rows = _read_csv(d / name)
-            if name == "episodes.csv":
-                run.steps = np.array([int(r["step"]) for r in rows], dtype=np.int64)
-                run.returns = np.array([float(r["return"]) for r in rows])
-            elif rows:
-                run.weight_steps = np.array([int(r["step"]) for r in rows])
-                for key in rows[0]:
-                    if key.startswith("weight/"):
-                        run.weights[key[7:]] = np.array([float(r[key] or "nan") for r in rows])
-        except (OSError, KeyError, ValueError, TypeError) as e:
-            raise _Damaged(d / name, f"unreadable rows ({type(e).__name__}: {e})") from None
+    finished = run.status == "done"
+    path = d / "episodes.csv"
+    rows = _read_csv(path, ("step", "return"), finished)
+    run.steps = _steps(path, rows)
+    run.returns = np.array(_column(path, rows, "return", float))
+    bad = np.flatnonzero(~np.isfinite(run.returns))
+    if bad.size:
+        raise _Damaged(path, f"line {bad[0] + 2}: return {rows[bad[0]]['return']!r} is not finite")
+    path = d / "updates.csv"
+    rows = _read_csv(path, ("step",), finished, may_be_empty=True)  # empty: no update yet
+    if rows:
+        run.weight_steps = _steps(path, rows)
+        for key in rows[0]:
+            if key.startswith("weight/"):
+                run.weights[key[7:]] = np.array(_column(path, rows, key, float, blank=True))
     return run
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    if not path.exists():
+def _read_csv(
+    path: Path, columns: tuple[str, ...], finished: bool, may_be_empty: bool = False
+) -> list[dict[str, str]]:
+    """The rows of ``path`` under its header, which must name ``columns``; every row must have
+    the header's fields. A missing or empty file is no rows for a run that did not finish (it
+    may not have written any yet) and damage for a finished one (unless ``may_be_empty``); the
+    last line of a run that did not finish, when a crash cut it short (no line end), is dropped."""
+    try:
+        lines = path.read_text().splitlines(keepends=True)
+    except FileNotFoundError:
+        if finished:
+            raise _Damaged(path, "missing") from None
         return []
-    with open(path, newline="") as f:
-        return [row for row in csv.DictReader(f) if None not in row.values()]
+    except (OSError, UnicodeDecodeError) as e:
+        raise _Damaged(path, f"not readable ({e})") from None
+    if not finished and lines and not lines[-1].endswith(("\n", "\r")):
+        lines.pop()
+    if not lines:
+        if finished and not may_be_empty:
+            raise _Damaged(path, "empty, not even a header line")
+        return []
+    try:
+        header, *rows = csv.reader(lines)
+    except csv.Error as e:
+        raise _Damaged(path, f"not readable CSV ({e})") from None
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise _Damaged(
+            path, f"its header {','.join(header)!r} has no {' or '.join(missing)} column"
+        )
+    out = []
+    for i, row in enumerate(rows):
+        if len(row) != len(header):
+            raise _Damaged(path, f"line {i + 2} has {len(row)} fields, its header {len(header)}")
+        out.append(dict(zip(header, row, strict=True)))
+    return out
+
+
+def _column(
+    path: Path, rows: list[dict[str, str]], key: str, kind: type[int] | type[float],
+    blank: bool = False,
+) -> list[Any]:  # fmt: skip
+    """Column ``key`` of ``rows`` as ``kind`` (``blank``: an empty cell is nan)."""
+    out = []
+    for i, row in enumerate(rows):
+        cell = row[key] or ("nan" if blank else "")
+        try:
+            out.append(kind(cell))
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise _Damaged(path, f"line {i + 2}: {key} {row[key]!r} is not {what}") from None
+    return out
+
+
+def _steps(path: Path, rows: list[dict[str, str]]) -> np.ndarray:
+    """The ``step`` column, which must not go backwards (nor start below 0)."""
+    steps = np.array(_column(path, rows, "step", int), dtype=np.int64)
+    back = np.flatnonzero(np.diff(steps, prepend=0) < 0)
+    if back.size:
+        i = back[0]
+        what = f"goes back from {steps[i - 1]}" if i else "is below 0"
+        raise _Damaged(path, f"line {i + 2}: step {steps[i]} {what}")
+    return steps

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +16,13 @@ from asrl.experiments.report.claims import (
     claims,
     fmt,
     game_label,
+    nanmean,
     summarise_env,
     support,
+    without_episodes,
 )
 from asrl.experiments.report.figures import plot_curves, plot_weights
-from asrl.experiments.report.load import load_runs, load_runs_checked
+from asrl.experiments.report.load import Run, load_runs, load_runs_checked
 from asrl.experiments.spec import THRESHOLDS
 from asrl.experiments.stats import bootstrap_ci, iqm, standard_error
 
@@ -60,9 +61,21 @@ def env_table(stats: dict[str, MethodStats], threshold: float | None) -> list[st
         lines.append(
             f"| {m} | {len(s.seeds)} | {_mean_se(s.final)} | {ci(*q)} | {_mean_se(s.auc)} "
             f"| {_mean_se(s.auc_episodes)} "
-            f"| {steps_to} | {fmt(float(np.nanmean(s.wall_s)))} |"
+            f"| {steps_to} | {fmt(nanmean(s.wall_s))} |"
         )
     return lines
+
+
+def run_counts(runs: list[Run], damaged: int) -> str:
+    """The report's first line: the runs by state, and the damaged ones that were left out."""
+    n = {s: sum(r.status == s for r in runs) for s in ("done", "unfinished", "failed")}
+    empty = sum(r.status == "done" and not r.returns.size for r in runs)
+    done = f"{n['done']} finished" + (
+        f" ({empty} of them with no episode ended within the budget)" if empty else "")  # fmt: skip
+    bad = (f", and {damaged} damaged run{'s' if damaged > 1 else ''} that could not be read "
+           "(left out; named below)") if damaged else ""  # fmt: skip
+    return (f"{len(runs)} runs: {done}, {n['unfinished']} unfinished, {n['failed']} failed{bad}. "
+            "Only finished runs enter the tables and figures.")  # fmt: skip
 
 
 def write_report(root: str | Path) -> Path:
@@ -71,16 +84,19 @@ def write_report(root: str | Path) -> Path:
     runs, damaged = load_runs_checked(root)
     for path, why in damaged:
         sys.stderr.write(f"asrl: warning: skipped a damaged run: {path}: {why}\n")
+    with np.errstate(over="ignore"):  # a huge return's spread is inf, and the table says so
+        lines = _report_lines(root, runs, damaged)
+    path = root / "report.md"
+    tmp = path.with_name("report.md.tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+    return path
+
+
+def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) -> list[str]:
+    """``report.md``'s lines (writing the figures beside it)."""
     envs = sorted({r.env for r in runs}, key=lambda e: (*env_names(), e).index(e))
-    lines = [f"# Report: {root.name}", ""]
-    counts: dict[str, int] = defaultdict(int)
-    for r in runs:
-        counts[r.status] += 1
-    lines += [
-        f"{len(runs)} runs: {counts['done']} finished, {counts['unfinished']} unfinished, "
-        f"{counts['failed']} failed. Only finished runs enter the tables and figures.",
-        "",
-    ]
+    lines = [f"# Report: {root.name}", "", run_counts(runs, len(damaged)), ""]
     if damaged:
         lines += [
             f"{len(damaged)} damaged run(s) skipped: "
@@ -94,11 +110,15 @@ def write_report(root: str | Path) -> Path:
         per_env[env] = stats
         label = game_label(env_runs) if env in GAMES else ""
         lines += [f"## {env}" + (f" ({label.split(': ', 1)[1]})" if label else ""), ""]
+        empty = without_episodes(env_runs)
+        if empty:
+            empty = (f"Finished, but no episode ended within the budget: {empty} (left out of "
+                     "the table and figures).")  # fmt: skip
         if not stats:
-            lines += ["No finished runs.", ""]
+            lines += [empty or "No finished runs.", ""]
             continue
         threshold = THRESHOLDS.get(env)
-        lines += env_table(stats, threshold) + [""]
+        lines += env_table(stats, threshold) + [""] + ([empty, ""] if empty else [])
         fig = root / f"curves_{env}.png"
         plot_curves(env, stats, fig)
         lines += [f"Learning curves over the first {n} episodes: ![curves]({fig.name})", ""]
@@ -132,11 +152,7 @@ def write_report(root: str | Path) -> Path:
         lines += [f"- {r.env}/{r.method}/seed{r.seed}: {r.error}" for r in failed]
         lines.append("")
     lines += ["## Definitions", "", DEFINITIONS, ""]
-    path = root / "report.md"
-    tmp = path.with_name("report.md.tmp")
-    tmp.write_text("\n".join(lines))
-    tmp.replace(path)
-    return path
+    return lines
 
 
 def summary_json(root: str | Path) -> dict[str, Any]:

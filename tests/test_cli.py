@@ -273,3 +273,24 @@ def test_a_sweep_that_cannot_run_is_refused_before_it_starts(tmp_path, capsys, a
               "--no-progress", "--out", str(tmp_path / "s"), *args])  # fmt: skip
     assert e.value.code == 2 and fragment in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_a_stochastic_evaluation_is_set_by_its_seed(tmp_path) -> None:
+    """``--seed`` seeds the action noise too (it came from the checkpoint's stream, the same for
+    every seed)."""
+    from asrl.experiments.evaluate import evaluate
+
+    main(["train", "--env", "CartPole", "--method", "trpo", "--steps", "1024", "--no-progress",
+          "--out", str(tmp_path / "r")])  # fmt: skip
+
+    def returns(seed: int) -> list[float]:
+        return evaluate(tmp_path / "r", episodes=4, seed=seed, deterministic=False)["returns"]
+
+    import numpy as np
+    import torch
+
+    before = returns(3)
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    ckpt["rng"]["predict"] = np.random.default_rng(99).bit_generator.state
+    torch.save(ckpt, tmp_path / "r" / "checkpoint.pt")
+    assert returns(3) == before  # the checkpoint's acting stream plays no part

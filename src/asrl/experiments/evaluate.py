@@ -73,10 +73,12 @@ def evaluate(
     deterministic: bool = True, max_steps: int = 1_000_000, allow_import: bool = False,
     device: str = "cpu",
 ) -> dict[str, Any]:  # fmt: skip
-    """Play ``episodes`` episodes (one per env copy, from seeded resets); original returns."""
+    """Play ``episodes`` episodes (one per env copy, from seeded resets); original returns.
+    ``seed`` seeds the envs and, for a stochastic policy, its action noise."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     model, env = load_run_model(run_dir, episodes, seed, allow_import, device)
+    model.predict_rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     returns = np.full(episodes, np.nan)
     lengths = np.zeros(episodes, dtype=np.int64)
@@ -122,6 +124,7 @@ def record_gif(
 
     check_gif_path(path)
     model, env = load_run_model(run_dir, 1, seed, allow_import, device)
+    model.predict_rng = np.random.default_rng(seed)
     render = _renderer(env)
     obs, _ = env.reset(seed=seed)
     frames = []

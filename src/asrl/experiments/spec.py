@@ -181,8 +181,9 @@ def expand(
     have = available_envs()
     missing_e = [e for e in envs if e not in have]
     if missing_e:
-        raise ValueError(f"preset {preset!r}: env(s) {missing_e} are not available in this "
-                         f"version; available envs: {', '.join(have)}")  # fmt: skip
+        raise ValueError(f"preset {preset!r}: env(s) {missing_e} are not built-in envs (a sweep "
+                         f"takes built-in names; a Gymnasium id runs with `asrl train`); "
+                         f"available envs: {', '.join(have)}")  # fmt: skip
     if given_seeds is not None and len(set(given_seeds)) != len(given_seeds):
         raise ValueError(f"repeated seeds in {list(given_seeds)}")
     return [

@@ -22,3 +22,32 @@ def test_readme_python_examples_run(capsys) -> None:
     for code in blocks:
         exec(compile(code, str(README), "exec"), {"__name__": "readme"})
     assert "('original', 'upright')" in capsys.readouterr().out
+
+
+def _shell_commands() -> list[tuple[int, str]]:
+    """(line, command) of every ``asrl ...`` line in the README's non-Python code blocks."""
+    found, fence = [], None
+    for n, line in enumerate(README.read_text().splitlines(), 1):
+        if line.startswith("```"):
+            fence = line[3:].strip() if fence is None else None
+            continue
+        command = line.split(" #")[0].strip()
+        if fence not in (None, "python") and re.match(r"asrl\s", command):
+            found.append((n, command))
+    return found
+
+
+def test_readme_shell_commands_parse(capsys) -> None:
+    import shlex
+
+    from asrl.cli import build_parser
+
+    commands = _shell_commands()
+    assert len(commands) >= 10
+    bad = []
+    for n, command in commands:
+        try:
+            build_parser().parse_args(shlex.split(command)[1:])
+        except SystemExit:
+            bad.append(f"line {n}: {command}: {capsys.readouterr().err.strip()}")
+    assert not bad, "\n".join(bad)

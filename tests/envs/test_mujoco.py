@@ -70,6 +70,14 @@ def test_errors_name_the_problem() -> None:
         make("Hopper", reward_terms=True, scale=2.0)
     with pytest.raises(ValueError, match="unknown option"):
         make("Hopper", obs="pixels")
+    # the built-in potentials' indices hold only with the x position left out of the observation
+    with pytest.raises(ValueError, match="exclude_current_positions_from_observation=False"):
+        make("Hopper", env_kwargs={"exclude_current_positions_from_observation": False})
+    with_x = {"exclude_current_positions_from_observation": False}
+    env = make("Hopper", reward_terms=True, env_kwargs=with_x)  # no potentials: fine
+    assert env.single_observation_space.shape == (12,)
+    env = make("Hopper", potentials={"z": lambda obs: obs[:, 1]}, env_kwargs=with_x)
+    assert env.reward_names == ("original", "z")
 
 
 @pytest.mark.parametrize("options", [{"scale": 2.0}, {"reward_terms": True}])

@@ -152,6 +152,15 @@ def make_mujoco(
             env_kwargs=env_kwargs,
         )
     else:
+        if potentials is None and env_kwargs and not env_kwargs.get(
+            "exclude_current_positions_from_observation", True
+        ):
+            raise ValueError(
+                f"{name}: the built-in potentials read the torso height, angle and speed at "
+                "the observation's default layout, which "
+                "exclude_current_positions_from_observation=False shifts by one; pass your own "
+                "potentials for that layout, or reward_terms=True"
+            )
         pots = potentials if potentials is not None else spec.potentials
         env = ExternalVecEnv(
             spec.gym_id,

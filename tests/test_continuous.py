@@ -258,3 +258,19 @@ def test_asr_on_a_continuous_mo_gymnasium_id() -> None:
     model = ASR(env, ASRConfig(batch_size=256, num_envs=2, vf_batch=64), seed=0).learn(512)
     weights = [v for k, v in model.logger.update_rows[-1].items() if k.startswith("weight/")]
     assert model.num_updates == 2 and len(weights) == 2 and min(weights) >= 0
+
+
+def test_paper_on_a_continuous_env_is_baselines_mujoco_setting() -> None:
+    """trpo_mpi/defaults.py mujoco() and ppo2/defaults.py mujoco(), inside run.py's VecNormalize
+    (observations and rewards); trpo_mpi's own observation normaliser clips at 5."""
+    trpo = METHODS["trpo"].config("paper", {}, "Hopper")
+    assert (trpo.hidden, trpo.batch_size, trpo.max_kl, trpo.cg_iters, trpo.cg_damping) == (
+        (32, 32), 1024, 0.01, 10, 0.1)  # fmt: skip
+    assert (trpo.gamma, trpo.lam, trpo.vf_iters, trpo.vf_stepsize) == (0.99, 0.98, 5, 1e-3)
+    assert trpo.normalize_obs and trpo.normalize_reward and trpo.norm_obs_clip == 5.0
+    ppo = METHODS["ppo"].config("paper", {}, "MountainCarContinuous")
+    assert (ppo.batch_size, ppo.minibatches, ppo.epochs, ppo.lam, ppo.lr) == (
+        2048, 32, 10, 0.95, 3e-4)  # fmt: skip
+    assert ppo.normalize_obs and ppo.normalize_reward and ppo.norm_obs_clip == 10.0
+    classic = METHODS["trpo"].config("paper", {}, "CartPole")  # Baselines' classic defaults
+    assert not classic.normalize_obs and not classic.normalize_reward and classic.max_kl == 0.001

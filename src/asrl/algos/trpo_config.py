@@ -22,12 +22,18 @@ TRPO_PRESETS: dict[str, dict[str, Any]] = {
 TRPO_MUJOCO: dict[str, Any] = {
     "hidden": (32, 32), "batch_size": 1024, "max_kl": 0.01, "cg_iters": 10, "cg_damping": 0.1,
     "gamma": 0.99, "lam": 0.98, "vf_iters": 5, "vf_stepsize": 1e-3, "normalize_obs": True,
+    "normalize_reward": True, "norm_obs_clip": 5.0,
 }  # fmt: skip
 """Baselines ``trpo_mpi/defaults.py: mujoco()``: ``mlp(num_hidden=32, num_layers=2)``,
 ``timesteps_per_batch`` 1024, ``max_kl`` 0.01, ``cg_iters`` 10, ``cg_damping`` 0.1, ``gamma``
-0.99, ``lam`` 0.98, ``vf_iters`` 5, ``vf_stepsize`` 1e-3, ``normalize_observations`` (the rest,
-critic minibatch 64 and Fisher products on every 5th sample, are ``trpo_mpi.learn``'s, as in
-``paper``). The ``paper`` preset on the continuous-action envs."""
+0.99, ``lam`` 0.98, ``vf_iters`` 5, ``vf_stepsize`` 1e-3 (the rest, critic minibatch 64 and
+Fisher products on every 5th sample, are ``trpo_mpi.learn``'s, as in ``paper``). The
+normalisation is two layers there: ``run.py`` wraps every MuJoCo env in ``VecNormalize``
+(observations clipped at 10 standard deviations, rewards scaled by the discounted return's std),
+and ``normalize_observations`` normalises the policy's input once more and clips it at 5. Here
+one observation normaliser (of the raw observations, so the second layer's statistics, which
+see already normalised inputs, are taken as mean 0, std 1) clipped at 5, and the reward scaler.
+The ``paper`` preset on the continuous-action envs."""
 
 
 @dataclass(frozen=True)

@@ -152,8 +152,10 @@ def make_mujoco(
             env_kwargs=env_kwargs,
         )
     else:
-        if potentials is None and env_kwargs and not env_kwargs.get(
-            "exclude_current_positions_from_observation", True
+        if (
+            potentials is None
+            and env_kwargs
+            and not env_kwargs.get("exclude_current_positions_from_observation", True)
         ):
             raise ValueError(
                 f"{name}: the built-in potentials read the torso height, angle and speed at "

@@ -107,8 +107,8 @@ def test_game_results_are_labelled_with_their_observations_and_budget(tmp_path) 
     assert "## Catcher (state observations, 1M steps)" in text
     assert "## Freeway (ram observations, 1M steps)" in text
     # the games' thresholds (250 and 20): ASR-selection's level 40 reaches both, TRPO's 0 neither
-    assert "| steps to 250 (median; reached) |" in text
-    assert "| steps to 20 (median; reached) |" in text
+    assert "| steps to 250 (median where reached; reached) |" in text
+    assert "| steps to 20 (median where reached; reached) |" in text
     catcher = text.split("## Catcher")[1].split("## Freeway")[0]
     freeway = text.split("## Freeway")[1].split("## The paper")[0]
     assert "| never (0/3) |" in next(x for x in catcher.splitlines() if x.startswith("| trpo |"))
@@ -125,7 +125,7 @@ def test_an_env_without_a_threshold_has_no_steps_to_it(tmp_path) -> None:
         _fake_run(tmp_path, "Hopper", "trpo", seed, np.linspace(0, 3000, 100))
     text = write_report(tmp_path).read_text()
     row = next(line for line in text.splitlines() if line.startswith("| trpo |"))
-    assert "| steps to – (median; reached) |" in text
+    assert "| steps to – (median where reached; reached) |" in text
     assert "never" not in row and row.split("|")[7].strip() == "–", row
 
 
@@ -350,3 +350,23 @@ def test_eval_plays_the_policy_and_the_gif_is_one_episode(tmp_path) -> None:
     one = evaluate(run, episodes=1, seed=7)
     frames = record_gif(run, tmp_path / "a.gif", seed=7)
     assert frames == one["lengths"][0]  # one frame per step of the same seeded episode
+
+
+def test_claim_d_resamples_within_each_env_and_method(tmp_path) -> None:
+    """Three maxgrad runs 0.2 below the average share and three selection runs 0.2 above: every
+    replicate that keeps each method's three runs has mean excess 0, so the interval is a point;
+    resampled as one pool of six it would be wide (about +-0.13)."""
+    import re
+
+    from asrl.experiments.report.claims import claims, summarise_env
+
+    ramp = np.linspace(-200, -100, 300)
+    for seed in range(3):
+        _fake_run(tmp_path, "MountainCar", "asr-maxgrad", seed, ramp, share=0.05)
+        _fake_run(tmp_path, "MountainCar", "asr-selection", seed, ramp, share=0.45)
+    runs = load_runs(tmp_path)
+    per_env = {"MountainCar": summarise_env(runs)[1]}
+    d = claims(per_env, runs, "all")[-1]
+    assert d.name.startswith("(d)")
+    point, lo, hi = map(float, re.search(r"(\S+) \[(\S+), (\S+)\]$", d.evidence).groups())
+    assert abs(point) < 1e-3 and hi - lo < 1e-3

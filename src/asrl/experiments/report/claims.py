@@ -242,17 +242,20 @@ def claims(
                       "Catcher and Freeway were not run", _runs_of(runs, GAMES)))  # fmt: skip
     # (d) ASR gives the original reward a below-average weight early in training
     early, ks = [], []
+    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
     for r in _view_runs(runs, view):
         if r.method in ASR_METHODS and r.status == "done" and "original" in r.weights:
             w = share(r)
             n = max(1, int(EARLY_FRACTION * w.size))
             early.append(nanmean(w[:n]))
             ks.append(len(r.weights))
+            # each run's early share against its own average 1/K (envs differ in K)
+            groups[(r.env, r.method)].append(early[-1] - 1.0 / ks[-1])
     verdicts, rows = [], []
     if early:
-        # each run's early share against its own average 1/K (envs differ in K)
-        excess = np.array(early) - 1.0 / np.array(ks)
-        m = bootstrap_ci([excess], np.mean)
+        # resampled within each env and method, as every other interval is within its method
+        m = bootstrap_ci([np.array(g) for g in groups.values()],
+                         lambda *g: float(np.concatenate(g).mean()))  # fmt: skip
         verdicts.append(_verdict(-m[2], -m[1]))
         avg = ", ".join(f"1/{k} = {1 / k:.3f}" for k in sorted(set(ks)))
         rows.append(f"mean share of the original reward over the first {EARLY_FRACTION:.0%} of "

@@ -32,11 +32,17 @@ DEFINITIONS = """\
 - final return: the mean of a run's last 20 episodes; AUC (episodes): the mean return over the
   first N episodes, as the paper's figures; AUC (steps): the mean, over 100 evenly spaced points
   of the run's budget, of the last-20 mean return at that step (higher = learns faster; the
-  claims use it); steps to threshold: the first step at which the last-20 mean reaches the env's
-  threshold;
+  claims use it; grid points before a run's first episode ends are left out of its mean, and
+  until 20 episodes have ended the mean is over those that have); steps to threshold: the first
+  step at which the last-20 mean reaches the env's threshold, its median over the seeds that
+  reach it, so read with the count beside it ("846k (1/5)" is one seed's step: the other four
+  never reached the threshold);
 - ASR's weights are compared as shares w_original / sum(w) (reward shrinking's weights have unit
   2-norm, not unit sum), against the average share 1/K;
-- intervals: 95% percentile bootstrap over seeds, stratified by method (2000 replicates)."""
+- intervals: 95% percentile bootstrap over seeds, stratified by method (2000 replicates; for
+  (d), by env and method). With 5 seeds a side they are too narrow: simulated with two equal
+  methods, 5.7% of the differences' intervals lie above 0, not 2.5%. In the paper's view, 2
+  seeds a side, an interval is only the range the two allow, not a 95% one."""
 """The definitions the report states at its end."""
 
 
@@ -47,7 +53,8 @@ def _mean_se(x: np.ndarray) -> str:
 def env_table(stats: dict[str, MethodStats], threshold: float | None) -> list[str]:
     head = ("| method | seeds | final return (mean ± se) | IQM final [95% CI] "
             "| AUC steps (mean ± se) | AUC episodes (mean ± se) "
-            f"| steps to {'–' if threshold is None else f'{threshold:g}'} (median; reached) "
+            f"| steps to {'–' if threshold is None else f'{threshold:g}'} "
+            "(median where reached; reached) "
             "| wall s / run |")  # fmt: skip
     lines = [head, "|" + "---|" * 8]
     for m, s in stats.items():
@@ -129,9 +136,11 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
               "Each claim under two views. *Paper's view*: as the paper's figures, the 2 best "
               "of the seeds ranked by mean return over the entire run, compared on the mean "
               "return over the first N episodes (with 2 seeds a side the interval is only the "
-              "range the two allow). *All seeds*: every seed, compared on the area under the "
-              "learning curve over the step budget.", "",
-              "| claim | paper's view | evidence (95% bootstrap CI) | all seeds "
+              "range the two allow, not a 95% one; and two seeds say nothing of the spread, so "
+              "(b) is tested there on \"faster\" only). *All seeds*: every seed, compared on "
+              "the area under the learning curve over the step budget (intervals: 95% "
+              "bootstrap).", "",
+              "| claim | paper's view | evidence (interval) | all seeds "
               "| evidence (95% bootstrap CI) |", "|---|---|---|---|---|"]  # fmt: skip
     both = {view: claims(per_env, runs, view) for view in VIEWS}
     for cp, ca in zip(both["paper"], both["all"], strict=True):
@@ -143,8 +152,12 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
     lines += ["", "A verdict *holds* when the interval lies above 0 (below, for a spread or for "
               "the weight against 1/K), *does not* when it lies entirely on the other side, and "
               "is *inconclusive* otherwise. \"ASR\" is the best of the three ASR strategies in "
-              "that env by the view's measure (choosing the best inflates its edge a little), "
-              "the single-reward rival the best of those run (TRPO, PPO, A2C, ACER).",
+              "that env by the view's measure; the rival is, in (a), the best single-reward "
+              "method run (TRPO, PPO, A2C, ACER), in (b) LSRH, in (c) the best of every other "
+              "method run. Both are chosen on the same runs the interval is computed from, and "
+              "the choice is not corrected for: simulated with equal methods and 5 seeds each, the "
+              "best of three strategies against a fixed rival, as in (b), *holds* in 12% of "
+              "cases (one fixed pair: 5.7%; nominal: 2.5%).",
               ""]  # fmt: skip
     failed = [r for r in runs if r.status == "failed"]
     if failed:

@@ -41,8 +41,9 @@ DEFINITIONS = """\
   2-norm, not unit sum), against the average share 1/K;
 - intervals: 95% percentile bootstrap over seeds, stratified by method (2000 replicates; for
   (d), by env and method). With 5 seeds a side they are too narrow: simulated with two equal
-  methods, 5.7% of the differences' intervals lie above 0, not 2.5%. In the paper's view, 2
-  seeds a side, an interval is only the range the two allow, not a 95% one."""
+  methods, 6.3% of the differences' intervals lie above 0, not 2.5%
+  (`benchmarks/bootstrap_calibration.py`). In the paper's view, 2 seeds a side, an interval
+  is only the range the two allow, not a 95% one."""
 """The definitions the report states at its end."""
 
 
@@ -155,9 +156,10 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
               "that env by the view's measure; the rival is, in (a), the best single-reward "
               "method run (TRPO, PPO, A2C, ACER), in (b) LSRH, in (c) the best of every other "
               "method run. Both are chosen on the same runs the interval is computed from, and "
-              "the choice is not corrected for: simulated with equal methods and 5 seeds each, the "
-              "best of three strategies against a fixed rival, as in (b), *holds* in 12% of "
-              "cases (one fixed pair: 5.7%; nominal: 2.5%).",
+              "the choice is not corrected for: simulated with equal methods and 5 seeds each "
+              "(`benchmarks/bootstrap_calibration.py`), the best of three strategies against a "
+              "fixed rival, as in (b), *holds* in 14% of cases (one fixed pair: 6%; the best of "
+              "three against the best of eight, as (c) on Catcher: 0.4%; nominal: 2.5%).",
               ""]  # fmt: skip
     failed = [r for r in runs if r.status == "failed"]
     if failed:

@@ -41,7 +41,7 @@ import statistics
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -302,7 +302,9 @@ def main() -> None:
 
     with ThreadPoolExecutor(args.workers) as pool:
         futures = {pool.submit(run_child, *job, budgets[job[2]]): job for job in todo}
-        for fut, job in futures.items():
+        # save each run as it ends, so a stop loses only the runs still going
+        for fut in as_completed(futures):
+            job = futures[fut]
             res = fut.result()
             runs[key(*job)] = res
             print(

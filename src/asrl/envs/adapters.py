@@ -132,12 +132,12 @@ def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int
     for key, value in env_info.items():
         if key in _RESERVED_INFO:
             continue
+        array = infos.get(key)
         if isinstance(value, dict):
-            sub = infos.get(key, {})
-            _add_info(sub, value, i, n)
-            array: Any = sub
+            if array is None:
+                array = {}
+            _add_info(array, value, i, n)
         else:
-            array = infos.get(key)
             if array is None:
                 if type(value) in (int, float, bool) or isinstance(value, np.number):
                     array = np.zeros(n, dtype=type(value))
@@ -146,11 +146,12 @@ def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int
                 else:
                     array = np.full(n, None, dtype=object)
             array[i] = value
-        mask = infos.get(f"_{key}")
+        infos[key] = array
+        mask_key = "_" + key
+        mask = infos.get(mask_key)
         if mask is None:
-            mask = np.zeros(n, dtype=bool)
+            infos[mask_key] = mask = np.zeros(n, dtype=bool)
         mask[i] = True
-        infos[key], infos[f"_{key}"] = array, mask
 
 
 def _env_attr(env: gym.Env, attr: str) -> Any:
@@ -327,9 +328,14 @@ class ExternalVecEnv(MultiRewardVecEnv):
 
     # -- helpers -----------------------------------------------------------------------------
     def _batch_obs(self, items: list[Any]) -> Any:
-        """A freshly allocated batch of single observations."""
-        out: Any = create_empty_array(self.single_observation_space, self.num_envs)
-        return concatenate(self.single_observation_space, items, out)
+        """A freshly allocated batch of single observations (what Gymnasium's ``concatenate``
+        gives; for a Box, without its dispatch, as this runs twice an env step)."""
+        space = self.single_observation_space
+        if type(space) is spaces.Box:
+            out = np.empty((self.num_envs, *space.shape), dtype=space.dtype)
+            return np.stack(items, axis=0, out=out)
+        out: Any = create_empty_array(space, self.num_envs)
+        return concatenate(space, items, out)
 
     def _split_actions(self, actions: Any) -> list[Any]:
         space = self.single_action_space

@@ -43,8 +43,14 @@ from asrl.envs.adapters import ExternalVecEnv
 MUJOCO_OPTIONS = ("scale", "potentials", "reward_terms", "max_episode_steps", "env_kwargs")
 
 
+# The potentials run every env step: ufuncs (``np.minimum(np.maximum(x, lo), hi)``, the same
+# values as ``np.clip``) cost a fraction of ``np.clip``'s dispatch on these small batches.
+def _clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def _height(low: float, span: float) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda obs: np.clip((obs[:, 0] - low) / span, 0.0, 1.0)
+    return lambda obs: _clip((obs[:, 0] - low) / span, 0.0, 1.0)
 
 
 def _upright(limit: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -52,7 +58,7 @@ def _upright(limit: float) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _speed(column: int, limit: float) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda obs: (np.clip(obs[:, column], -limit, limit) + limit) / (2 * limit)
+    return lambda obs: (_clip(obs[:, column], -limit, limit) + limit) / (2 * limit)
 
 
 @dataclass(frozen=True)

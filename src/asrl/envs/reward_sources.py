@@ -26,9 +26,10 @@ class ShapedScalarReward:
 
     def _eval(self, obs: Any) -> np.ndarray:
         """Phi of a batch of observations: ``(len(obs), P)``."""
-        if not self.potentials:
-            return np.zeros((len(obs), 0))
-        return np.stack([p(obs) for p in self.potentials], axis=1)
+        out = np.empty((len(obs), len(self.potentials)))
+        for j, p in enumerate(self.potentials):
+            out[:, j] = p(obs)
+        return out
 
     def start(self, obs: Any) -> None:
         """At reset: the potentials of the first observations."""

@@ -42,7 +42,7 @@ class Potential:
                 f"potential {self.name!r} returned shape {values.shape} for a batch of "
                 f"{len(features)} observations; it must return one float per observation"
             )
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():  # the method: this runs every env step
             raise ValueError(f"potential {self.name!r} returned a non-finite value: {values}")
         return values * self.scale
 

@@ -332,8 +332,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
         gives; for a Box, without its dispatch, as this runs twice an env step)."""
         space = self.single_observation_space
         if type(space) is spaces.Box:
-            out = np.empty((self.num_envs, *space.shape), dtype=space.dtype)
-            return np.stack(items, axis=0, out=out)
+            return np.stack(items, axis=0, out=np.empty((self.num_envs, *space.shape), space.dtype))
         out: Any = create_empty_array(space, self.num_envs)
         return concatenate(space, items, out)
 

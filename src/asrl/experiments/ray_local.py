@@ -137,7 +137,8 @@ def start_local_ray(num_cpus: int, dashboard: bool, init: dict[str, Any]) -> Loc
     os.environ.update({MARKER_VAR: marker, SCRATCH_VAR: temp_dir, "RAY_AUTH_MODE": "token",
                        "RAY_AUTH_TOKEN": uuid.uuid4().hex + uuid.uuid4().hex})  # fmt: skip
     try:
-        kwargs = dict(init, num_cpus=num_cpus, include_dashboard=dashboard, _temp_dir=temp_dir)
+        kwargs: dict[str, Any] = dict(init, num_cpus=num_cpus, include_dashboard=dashboard,
+                                      _temp_dir=temp_dir)  # fmt: skip
         if dashboard:
             kwargs["dashboard_host"] = "127.0.0.1"
         ray.init(**kwargs)

@@ -42,6 +42,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -171,6 +172,9 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
 # --------------------------------------------------------------------------- parent
 def run_child(lib: str, algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
     cmd = [sys.executable, __file__, "--child", lib, algo, env, str(seed), str(steps)]
+    # the machine's speed varies between sessions, so a comparison needs both libraries' runs
+    # side by side in time: each run records when it started and ended
+    started = _utc_now()
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{lib} {algo} {env} seed {seed} failed:\n{proc.stderr[-2000:]}")
@@ -181,8 +185,13 @@ def run_child(lib: str, algo: str, env: str, seed: int, steps: int) -> dict[str,
     rets = [r for _, r in res["episodes"]]
     res["final_last20"] = statistics.fmean(rets[-LAST_N:]) if rets else None
     res["num_episodes"] = len(rets)
+    res["started"], res["ended"] = started, _utc_now()
     del res["episodes"]
     return res
+
+
+def _utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def key(lib: str, algo: str, env: str, seed: int) -> str:

@@ -21,7 +21,12 @@ an asrl run could gain on that sb3 run if everything but the env step cost nothi
 two side by side (``--workers 2``) and this script runs alone, so the floors here are if anything
 lower than under the runs' load and the bounds generous.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/mujoco_bound.py [--steps 20000]
+This machine's speed differs between sessions (the physics step took 65-70 µs in some, 151 µs in
+another), so a block's floors must be timed in the session its runs ran in: ``--algos`` names the
+blocks run in this session, and only their rows are recomputed; every row keeps the floors it was
+divided by, the date they were timed and when its runs started.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/mujoco_bound.py [--algos ppo] [--steps 20000]
 
 Run it alone on the machine.
 """
@@ -122,10 +127,38 @@ def per_step_us(runs: dict[str, Any], lib: str, algo: str, env: str) -> float | 
     return _common.median(xs) if xs else None
 
 
+def started_span(runs: dict[str, Any], algo: str, env: str) -> list[str] | None:
+    """When the block's first and last runs started (both libraries), where the runs say."""
+    ts = sorted(r["started"] for k, r in runs.items() if k.split("/")[1:3] == [algo, env]
+                and "started" in r)  # fmt: skip
+    return [ts[0], ts[-1]] if ts else None
+
+
+def bound_row(runs: dict[str, Any], algo: str, env: str, floors: dict[str, float],
+              date: str) -> dict[str, Any]:  # fmt: skip
+    ours, theirs = (per_step_us(runs, lib, algo, env) for lib in ("asrl", "sb3"))
+    return {"algo": algo, "env": env,
+            "sb3_seeds": sum(k.startswith(f"sb3/{algo}/{env}/") for k in runs),
+            "asrl_us": ours, "sb3_us": theirs,
+            **{f"sb3_over_{k}": (theirs / v if theirs else None) for k, v in floors.items()},
+            "sb3_over_asrl": (theirs / ours if theirs and ours else None),
+            "floors_us": floors, "floors_date": date,
+            "runs_started": started_span(runs, algo, env)}  # fmt: skip
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument(
+        "--algos", nargs="+", default=["trpo", "ppo"], choices=["trpo", "ppo"],
+        help="the blocks whose runs ran in this session: only their rows are recomputed, the "
+        "others' rows (and the floors they were divided by) stay as --out has them",
+    )  # fmt: skip
     p.add_argument("--runs", default=str(_common.RESULTS_DIR / "vs_zoo_mujoco.json"))
     p.add_argument("--out", default=str(_common.RESULTS_DIR / "mujoco_bound.json"))
     args = p.parse_args()
@@ -138,33 +171,34 @@ def main() -> None:
                         "gymnasium": time_gymnasium(gym_id, args.steps, args.repeats),
                         "asrl_env": time_asrl_env(name, args.steps, args.repeats)}  # fmt: skip
         print(f"# {name}: " + ", ".join(f"{k} {v:.1f} µs" for k, v in floors[name].items()))
-    runs_path = Path(args.runs)
+    runs_path, out = Path(args.runs), Path(args.out)
     runs = json.loads(runs_path.read_text())["runs"] if runs_path.exists() else {}
+    # the machine's speed differs between sessions by up to ~2.7x, so a block's floors are
+    # the ones timed in the session its runs ran in; other blocks keep theirs
+    kept = json.loads(out.read_text()).get("rows", []) if out.exists() else []
+    kept = {(r["algo"], r["env"]): r for r in kept if r["algo"] not in args.algos}
     rows, table = [], []
     for algo in ("trpo", "ppo"):
         for name in ENVS:
-            ours, theirs = (per_step_us(runs, lib, algo, name) for lib in ("asrl", "sb3"))
-            f = floors[name]
-            n = sum(k.startswith(f"sb3/{algo}/{name}/") for k in runs)
-            row = {"algo": algo, "env": name, "sb3_seeds": n, "asrl_us": ours, "sb3_us": theirs,
-                   **{f"sb3_over_{k}": (theirs / v if theirs else None) for k, v in f.items()},
-                   "sb3_over_asrl": (theirs / ours if theirs and ours else None)}  # fmt: skip
+            row = kept.get((algo, name))
+            if row is None:
+                row = bound_row(runs, algo, name, floors[name], info["date"])
             rows.append(row)
-
-            def fmt(x: float | None, spec: str) -> str:
-                return "-" if x is None else format(x, spec)
-
-            table.append([algo, name, n, fmt(ours, ".0f"), fmt(theirs, ".0f"),
-                          fmt(row["sb3_over_asrl"], ".2f") + "x",
-                          fmt(row["sb3_over_asrl_env"], ".2f") + "x",
-                          fmt(row["sb3_over_gymnasium"], ".2f") + "x",
-                          fmt(row["sb3_over_physics"], ".2f") + "x"])  # fmt: skip
+            span = " to ".join(t[:16] for t in row["runs_started"] or []) or "-"
+            table.append([algo, name, row["sb3_seeds"], _fmt(row["asrl_us"], ".0f"),
+                          _fmt(row["sb3_us"], ".0f"), _fmt(row["sb3_over_asrl"], ".2f") + "x",
+                          _fmt(row["sb3_over_asrl_env"], ".2f") + "x",
+                          _fmt(row["sb3_over_gymnasium"], ".2f") + "x",
+                          _fmt(row["sb3_over_physics"], ".2f") + "x",
+                          row["floors_date"][:16],
+                          span])  # fmt: skip
     print(_common.table(["algo", "env", "sb3 seeds", "asrl µs/step", "sb3 µs/step",
                          "sb3/asrl", "sb3/asrl-env floor", "sb3/gymnasium floor",
-                         "sb3/physics floor"], table))  # fmt: skip
-    _common.write_json(args.out, {**info, "steps": args.steps, "repeats": args.repeats,
-                                  "floors_us": floors, "runs": str(runs_path.name),
-                                  "rows": rows})  # fmt: skip
+                         "sb3/physics floor", "floors timed", "runs started"],
+                        table))  # fmt: skip
+    _common.write_json(out, {**info, "steps": args.steps, "repeats": args.repeats,
+                             "floors_us": floors, "runs": str(runs_path.name),
+                             "rows": rows})  # fmt: skip
 
 
 if __name__ == "__main__":

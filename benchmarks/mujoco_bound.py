@@ -21,8 +21,8 @@ an asrl run could gain on that sb3 run if everything but the env step cost nothi
 two side by side (``--workers 2``) and this script runs alone, so the floors here are if anything
 lower than under the runs' load and the bounds generous.
 
-This machine's speed differs between sessions (the physics step took 65-70 µs in some, 151 µs in
-another), so a block's floors must be timed in the session its runs ran in: ``--algos`` names the
+This machine's speed differs between sessions (Hopper's physics step took 65-90 µs in some, 151 µs
+in another), so a block's floors must be timed in the session its runs ran in: ``--algos`` names the
 blocks run in this session, and only their rows are recomputed; every row keeps the floors it was
 divided by, the date they were timed and when its runs started.
 
@@ -173,7 +173,7 @@ def main() -> None:
         print(f"# {name}: " + ", ".join(f"{k} {v:.1f} µs" for k, v in floors[name].items()))
     runs_path, out = Path(args.runs), Path(args.out)
     runs = json.loads(runs_path.read_text())["runs"] if runs_path.exists() else {}
-    # the machine's speed differs between sessions by up to ~2.7x, so a block's floors are
+    # the machine's speed differs between sessions by 2-4x, so a block's floors are
     # the ones timed in the session its runs ran in; other blocks keep theirs
     kept = json.loads(out.read_text()).get("rows", []) if out.exists() else []
     kept = {(r["algo"], r["env"]): r for r in kept if r["algo"] not in args.algos}

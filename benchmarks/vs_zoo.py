@@ -23,7 +23,10 @@ n_envs * L, the convention ours uses (``Logger``).
 
 Printed: per (algo, env) the median steps to threshold and the seeds that reached it, the median
 final return and wall time, and the ratios ours / sb3. Written: ``benchmarks/results/vs_zoo.json``,
-updated after every run; a rerun skips the runs already there (``--fresh`` to start over).
+updated after every run; a rerun skips the runs already there (``--fresh`` to start over). Each
+run records when it started and ended (UTC): this machine's speed differs between sessions by
+2-4x, so walls compare only within one (algo, env) block run in one session, both libraries
+and all its seeds (``--algos`` and ``--envs`` pick a block; delete its runs to redo it).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py                   # all, 5 seeds
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --algos trpo --seeds 0 1

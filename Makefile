@@ -4,6 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 # torch is pinned here (the CPU build); pyproject keeps the range torch>=2.3.
 TORCH_PIN := torch==2.13.0
+# The suite runs on this many pytest workers (pytest-xdist), each test on one thread: on a
+# 2-core machine 2 workers take the suite from ~15 to ~9.5 minutes.
+TEST_WORKERS ?= 2
 
 .PHONY: demo test lint bench clean
 
@@ -29,7 +32,7 @@ demo: $(VENV)/.core
 	$(BIN)/asrl report runs/quick
 
 test: $(VENV)/.dev
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS)
 
 lint: $(VENV)/.dev
 	$(BIN)/ruff format --check src tests benchmarks

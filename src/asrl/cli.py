@@ -1,13 +1,16 @@
-"""Command line: ``asrl train | sweep | report | eval | envs``.
+"""Command line: ``asrl train | sweep | report | eval | envs | methods``.
 
 Bad input (unknown env, method, option or value) prints one line naming the problem and the
-valid choices, and exits with status 2.
+valid choices, and exits with status 2. SIGINT / SIGTERM during ``train`` or ``sweep`` keep the
+work (a checkpoint at the last completed update) and exit with status 130. Nothing heavy
+(torch, the envs) is imported before the arguments are parsed.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import types
 import typing
@@ -43,6 +46,8 @@ def _literal(text: str) -> Any:
             pass
     if "," in text:
         return tuple(_literal(t) for t in text.split(",") if t)
+    if low in ("yes", "no", "on", "off", "1", "0"):
+        return text
     return text
 
 
@@ -92,7 +97,23 @@ def _to_type(key: str, value: Any, hint: Any) -> Any:
             return str(value)
     except (TypeError, ValueError):
         pass
-    _fail(f"option {key!r} needs a value of type {getattr(hint, '__name__', hint)}, got {value!r}")
+    _fail(f"option {key!r} needs {_describe(hint)}, got {value!r}")
+
+
+def _describe(hint: Any) -> str:
+    """How to write a value of ``hint`` on the command line, for an error message."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        inner = args[0] if args else Any
+        return (f"a comma-separated list of {_describe(inner).removeprefix('a ')}s, e.g. "
+                f"--set KEY=32,32 (no brackets)")  # fmt: skip
+    if hint is bool:
+        return "a bool: true or false"
+    if hint is int:
+        return "an integer, e.g. 64"
+    if hint is float:
+        return "a number, e.g. 0.01 or 1e-3"
+    return f"a value of type {getattr(hint, '__name__', hint)}"
 
 
 def _check_seed(seed: int, flag: str = "--seed") -> None:
@@ -106,37 +127,91 @@ def _check_out(out: str) -> None:
 
 
 def _cmd_envs(_: argparse.Namespace) -> int:
-    from asrl.envs import list_envs
+    from asrl.envs.catalog import list_envs
 
     width = max(len(name) for name, _, _ in list_envs())
     for name, rewards, desc in list_envs():
         print(f"{name:<{width}}  rewards: {', '.join(rewards):<40}  {desc}")
-    print("Also: any Gymnasium id with potentials={...} (Python API), any MO-Gymnasium id.")
+    print("Also: any Gymnasium id or MODULE:ATTR (an env class or factory of yours), with "
+          "potentials from --potential NAME=MODULE:FUNCTION; any MO-Gymnasium id.")  # fmt: skip
     return 0
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
-    from asrl.algos import METHODS
-    from asrl.envs import env_names
-    from asrl.experiments.lock import FolderBusyError
-    from asrl.experiments.runner import RunExistsError, TrainingError, train_run
+def _potentials(items: Sequence[str]) -> dict[str, str]:
+    """``--potential NAME=MODULE:ATTR[*SCALE]`` -> ``{"NAME": "MODULE:ATTR[*SCALE]"}``."""
+    from asrl.envs.references import is_reference, split_scale
 
-    if args.method not in METHODS:
-        _fail(f"unknown method {args.method!r}; valid methods: {', '.join(sorted(METHODS))}")
-    if args.env not in env_names() and "-v" not in args.env:
-        _fail(f"unknown env {args.env!r}; valid envs: {', '.join(env_names())} "
-              "(or a Gymnasium / MO-Gymnasium id such as CartPole-v1)")  # fmt: skip
-    if args.steps <= 0:
-        _fail(f"--steps must be positive, got {args.steps}")
-    _check_seed(args.seed)
-    _check_out(args.out)
-    cls = METHODS[args.method].config_cls
-    overrides = _coerce(cls, _pairs(args.set, "--set"))
-    if args.num_envs is not None:
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, ref = item.partition("=")
+        name, ref = name.strip(), ref.strip()
+        if not sep or not name or not is_reference(split_scale(ref)[0] if "*" in ref else ref):
+            _fail(f"--potential must look like NAME=MODULE:FUNCTION (or NAME=MODULE:FUNCTION*SCALE), "
+                  f"e.g. --potential upright=mytask:upright; got {item!r}")  # fmt: skip
+        if name in out:
+            _fail(f"--potential {name!r} is given twice")
+        try:
+            split_scale(ref)
+        except ValueError as e:
+            _fail(f"--potential {name}: {e}")
+        out[name] = ref
+    return out
+
+
+def _env_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--env-opt`` and ``--potential`` as one mapping of env options."""
+    options = _pairs(args.env_opt, "--env-opt")
+    pots = _potentials(args.potential)
+    if pots:
+        if "potentials" in options:
+            _fail("give potentials with --potential NAME=MODULE:FUNCTION, not --env-opt")
+        options["potentials"] = pots
+    return options
+
+
+def _overrides(method: str, args: argparse.Namespace) -> dict[str, Any]:
+    from asrl.algos import METHODS
+
+    overrides = _coerce(METHODS[method].config_cls, _pairs(args.set, "--set"))
+    if getattr(args, "num_envs", None) is not None:
         overrides["num_envs"] = args.num_envs
     if args.device is not None:
         overrides["device"] = args.device
-    env_options = _pairs(args.env_opt, "--env-opt")
+    return overrides
+
+
+def _check_method(method: str) -> None:
+    from asrl.methods_info import METHOD_INFO
+
+    if method not in METHOD_INFO:
+        _fail(f"unknown method {method!r}; valid methods: {', '.join(sorted(METHOD_INFO))} "
+              "(`asrl methods` describes them)")  # fmt: skip
+
+
+def _resume_command(argv: Sequence[str]) -> str:
+    """The command line that continues an interrupted run: the same one with ``--resume``."""
+    import shlex
+
+    words = [w for w in argv if w != "--resume"]
+    return " ".join(shlex.quote(w) for w in ["asrl", *words, "--resume"])
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    _check_method(args.method)
+    if args.steps is not None and args.steps <= 0:
+        _fail(f"--steps must be positive, got {args.steps}")
+    _check_seed(args.seed)
+    _check_out(args.out)
+    overrides = _overrides(args.method, args)
+    env_options = _env_options(args)
+    from asrl.experiments.lock import FolderBusyError
+    from asrl.experiments.runner import (
+        RunExistsError,
+        RunInterrupted,
+        TrainingError,
+        train_run,
+    )
+
     try:
         summary = train_run(
             args.env, args.method, args.seed, args.steps, args.out, preset=args.preset,
@@ -144,6 +219,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
             tensorboard=args.tensorboard, force=args.force, resume=args.resume,
             checkpoint_every=args.checkpoint_every,
         )  # fmt: skip
+    except RunInterrupted as e:
+        print(f"interrupted at step {e.step}; continue with: {_resume_command(args.argv)}",
+              file=sys.stderr, flush=True)  # fmt: skip
+        return 130
     except TrainingError as e:
         sys.stderr.write(f"asrl: error: {e}\n")
         return 1
@@ -155,7 +234,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"{args.method} on {args.env}: {summary['steps']} steps, {summary['episodes']} episodes, "
         f"{ret}, {summary['wall_time_s']:.1f} s"
     )
-    if summary["steps"] > args.steps:
+    if args.steps is not None and summary["steps"] > args.steps:
         print(f"(--steps {args.steps} rounded up to whole rollouts: {summary['steps']} steps)")
     print(
         f"results in {args.out} (config.json, episodes.csv, updates.csv, checkpoint.pt, done.json)"
@@ -164,32 +243,51 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from asrl.experiments.lock import FolderBusyError
-    from asrl.experiments.spec import PRESETS, expand
-    from asrl.experiments.sweep import run_sweep
-
     for seed in args.seeds or ():
         _check_seed(seed, "--seeds")
     if args.out is not None:
         _check_out(args.out)
+    for m in args.methods or ():
+        _check_method(m)
+    if args.preset is None and not (args.envs and args.methods):
+        _fail("without --preset, name the grid: --envs ENV [ENV ...] --methods METHOD [...] "
+              "(and optionally --seeds, --steps); or give --preset (quick, zoo-classic, ...)")  # fmt: skip
+    env_options = _env_options(args)
+    from asrl.experiments.lock import FolderBusyError
+    from asrl.experiments.spec import PRESETS, expand
+    from asrl.experiments.sweep import SweepInterrupted, run_sweep
+
     try:
         specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps)
+        specs = [dataclasses.replace(
+            s, overrides={**s.overrides, **_overrides(s.method, args)},
+            env_options={**s.env_options, **env_options}) for s in specs]  # fmt: skip
+        if args.preset is None:
+            from asrl.experiments.spec import with_defaults
+
+            specs = [with_defaults(s, given_steps=args.steps) for s in specs]
     except ValueError as e:
         _fail(str(e))
-    device = args.device or ("cuda" if args.gpus_per_run else None)
-    if device is not None:  # a config field (a resume may change it), so not a run setting
-        specs = [dataclasses.replace(s, overrides={**s.overrides, "device": device})
+    if args.gpus_per_run and args.device is None:  # a config field, so not a run setting
+        specs = [dataclasses.replace(s, overrides={**s.overrides, "device": "cuda"})
                  for s in specs]  # fmt: skip
-    out = args.out or f"runs/{args.preset}"
-    whole = not (args.envs or args.methods or args.seeds or args.steps)
-    about = f" ({PRESETS[args.preset].description})" if whole else " (a part of the preset)"
-    print(f"sweep {args.preset}: {len(specs)} runs{about} -> {out}")
+    name = args.preset or "grid"
+    out = args.out or f"runs/{name}"
+    whole = args.preset and not (args.envs or args.methods or args.seeds or args.steps)
+    about = (f" ({PRESETS[args.preset].description})" if whole
+             else " (a part of the preset)" if args.preset else " (each run's defaults as in "
+             "`asrl train`)")  # fmt: skip
+    print(f"sweep {name}: {len(specs)} runs{about} -> {out}")
     try:
         res = run_sweep(specs, out, backend=args.backend, workers=args.workers,
                         ray_address=args.ray_address, dashboard=args.dashboard,
                         progress=not args.no_progress,
                         checkpoint_every=args.checkpoint_every,
                         gpus_per_run=args.gpus_per_run)  # fmt: skip
+    except SweepInterrupted as e:
+        print(f"interrupted: {e.summary()}; continue with: {_resume_command(args.argv)[:-9]}",
+              file=sys.stderr, flush=True)  # fmt: skip
+        return 130
     except (ValueError, ImportError, FolderBusyError, OSError) as e:
         _fail(str(e))
     except RuntimeError as e:  # e.g. a Ray instance that could not be made loopback-only
@@ -197,10 +295,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 1
     print(f"{len(res.done)} runs finished, {len(res.skipped)} already done, "
           f"{len(res.failed)} failed, in {res.wall_s:.0f} s")  # fmt: skip
-    for name, err in res.failed.items():
-        print(f"  failed: {name}: {err.splitlines()[0] if err else ''}")
+    for run, err in res.failed.items():
+        print(f"  failed: {run}: {err.splitlines()[0] if err else ''}")
     print(f"results in {out}; `asrl report {out}` writes the report")
     return 1 if res.failed else 0
+
+
+def _cmd_methods(_: argparse.Namespace) -> int:
+    from asrl.methods_info import METHOD_INFO
+
+    width = max(len(n) for n in METHOD_INFO)
+    print(f"{'method':<{width}}  {'actions':<20}  {'rewards':<10}  about")
+    for m in METHOD_INFO.values():
+        rewards = "several" if m.multi_reward else "original"
+        print(f"{m.name:<{width}}  {m.actions:<20}  {rewards:<10}  {m.about}")
+    print("Methods that weigh several rewards need potentials: a built-in env's, or yours "
+          "(--potential NAME=MODULE:FUNCTION).")  # fmt: skip
+    return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -245,56 +356,80 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+_DEFAULT = " (default: %(default)s)"
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options ``train`` and ``sweep`` share: config, env options, potentials, device."""
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field, e.g. --set max_kl=0.01 --set hidden=32,32 "
+                        "(repeatable)")  # fmt: skip
+    p.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="env option, e.g. --env-opt scale=100 (repeatable)")  # fmt: skip
+    p.add_argument("--potential", action="append", default=[],
+                   metavar="NAME=MODULE:FUNCTION[*SCALE]",
+                   help="a potential of your own: a function of a batch of observations (N, ...) "
+                        "-> (N,), imported from the working directory or sys.path; replaces "
+                        "the env's built-in ones (repeatable)")  # fmt: skip
+    p.add_argument("--device", default=None,
+                   help="cpu, cuda, cuda:N or auto (default: the config's, cpu)")  # fmt: skip
+    p.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
+                   help="seconds between checkpoints" + _DEFAULT)  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from asrl import __version__
+
     p = _Parser(prog="asrl", description="Reinforcement learning with several rewards at once.")
+    p.add_argument("--version", action="version", version=f"asrl {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     t = sub.add_parser("train", help="train one method on one env")
-    t.add_argument("--env", required=True, help="env name (see `asrl envs`)")
-    t.add_argument("--method", required=True, help="method name, e.g. trpo, lsrh")
-    t.add_argument("--steps", type=int, default=100_000, help="env steps over all envs")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--env", required=True,
+                   help="a built-in env (`asrl envs`), a Gymnasium id (Pendulum-v1) or "
+                        "MODULE:ATTR (an env class or factory of yours)")  # fmt: skip
+    t.add_argument("--method", required=True,
+                   help="trpo, ppo, a2c, acer, lsrh, asr-selection, asr-shrinking, asr-maxgrad, "
+                        "ensemble-linear|majority|rank (`asrl methods`)")  # fmt: skip
+    t.add_argument("--steps", type=int, default=None,
+                   help="env steps over all envs (default: the env's budget: the zoo's where it "
+                        "has one, else 100000)")  # fmt: skip
+    t.add_argument("--seed", type=int, default=0, help="seed of the run" + _DEFAULT)
     t.add_argument("--out", required=True, help="results folder")
-    t.add_argument("--preset", default="paper", choices=("paper", "tuned", "shaping", "zoo"),
-                   help="config preset (zoo: rl-baselines3-zoo's entry for the env)")  # fmt: skip
-    t.add_argument("--num-envs", type=int, default=None)
-    t.add_argument("--device", default=None, help="cpu (default), cuda or auto")
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set max_kl=0.01")  # fmt: skip
-    t.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
-                   help="env option, e.g. --env-opt scale=100")  # fmt: skip
-    t.add_argument("--checkpoint-every", type=float, default=30.0, metavar="SECONDS",
-                   help="seconds between checkpoints (default 30)")  # fmt: skip
+    t.add_argument("--preset", default=None, choices=("paper", "tuned", "shaping", "zoo"),
+                   help="config preset (default: the strongest measured for the env: zoo where "
+                        "it has an entry, ASR with snr and the study's potential scales; paper: "
+                        "the paper's settings)")  # fmt: skip
+    t.add_argument("--num-envs", type=int, default=None,
+                   help="envs stepped together (default: the config's)")  # fmt: skip
+    _add_run_options(t)
     t.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--force", action="store_true", help="replace results already in --out")
     t.add_argument("--resume", action="store_true",
-                   help="continue an unfinished run in --out from its checkpoint")  # fmt: skip
+                   help="continue a run in --out from its checkpoint (an interrupted one, or a "
+                        "finished one given a larger --steps)")  # fmt: skip
     t.set_defaults(func=_cmd_train)
-    s = sub.add_parser("sweep", help="run a grid of runs (a preset), locally or on Ray")
-    s.add_argument(
-        "--preset",
-        required=True,
-        help="paper-classic, zoo-classic, zoo-continuous, paper-games, games-small, quick",
-    )
-    s.add_argument("--envs", nargs="+", default=None, help="only these envs")
-    s.add_argument("--methods", nargs="+", default=None, help="only these methods")
-    s.add_argument("--seeds", nargs="+", type=int, default=None, help="these seeds")
-    s.add_argument("--steps", type=int, default=None, help="env steps per run")
-    s.add_argument("--out", default=None, help="sweep folder (default runs/<preset>)")
-    s.add_argument("--backend", default="local", choices=("local", "ray"))
+    s = sub.add_parser("sweep", help="run a grid of runs (a preset or your own), locally or on Ray")
+    s.add_argument("--preset", default=None,
+                   help="paper-classic, zoo-classic, zoo-continuous, paper-games, games-small, "
+                        "quick (default: none; the grid of --envs x --methods x --seeds, each "
+                        "run with `asrl train`'s defaults)")  # fmt: skip
+    s.add_argument("--envs", nargs="+", default=None,
+                   help="these envs (built-in names, Gymnasium ids, MODULE:ATTR)")  # fmt: skip
+    s.add_argument("--methods", nargs="+", default=None, help="these methods")
+    s.add_argument("--seeds", nargs="+", type=int, default=None,
+                   help="these seeds (default: the preset's; without one, 0 1 2 3 4)")  # fmt: skip
+    s.add_argument("--steps", type=int, default=None,
+                   help="env steps per run (default: the preset's, or each env's budget)")  # fmt: skip
+    s.add_argument("--out", default=None, help="sweep folder (default: runs/<preset> or runs/grid)")
+    s.add_argument("--backend", default="local", choices=("local", "ray"), help=_DEFAULT[1:])
     s.add_argument("--gpus-per-run", type=float, default=0.0, metavar="F",
                    help="Ray's num_gpus per run: 0.25 puts four runs on each GPU (ray backend; "
                         "the runs then default to --device cuda)")  # fmt: skip
-    s.add_argument(
-        "--device",
-        default=None,
-        help="every run's device (cpu, cuda, cuda:N, auto; default: the config's)",
-    )
     s.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
     s.add_argument("--ray-address", default=None, help="an existing Ray cluster to use")
     s.add_argument("--dashboard", action="store_true", help="start Ray's dashboard (127.0.0.1)")
-    s.add_argument("--checkpoint-every", type=float, default=30.0, help="seconds between saves")
-    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_run_options(s)
     s.set_defaults(func=_cmd_sweep)
     r = sub.add_parser("report", help="report.md and figures for a sweep folder")
     r.add_argument("sweep_dir", help="a sweep folder, e.g. runs/quick")
@@ -314,12 +449,23 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_cmd_eval)
     e = sub.add_parser("envs", help="list the built-in envs and their rewards")
     e.set_defaults(func=_cmd_envs)
+    m = sub.add_parser("methods", help="list the methods and the action spaces each takes")
+    m.set_defaults(func=_cmd_methods)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    words = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(words)
+    args.argv = words
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())  # MODULE:ATTR from the working directory, as python -m
+    try:
+        return int(args.func(args))
+    except BrokenPipeError:  # `asrl ... | head -1`: the reader left; end quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

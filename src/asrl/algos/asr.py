@@ -17,7 +17,6 @@ leave the policy unchanged; they are counted in ``updates.csv`` (``asr/degenerat
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -165,13 +164,10 @@ class ASR(SeparateCritic):
 
     config_cls: ClassVar[type] = ASRConfig
     method: ClassVar[str] = "asr"
+    multi_reward: ClassVar[bool] = True
     config: ASRConfig
 
     def _build(self) -> None:
-        if self.env.num_rewards == 1:
-            warnings.warn(f"ASR on {self.env.name!r}, which has one reward column: with nothing "
-                          "to weigh it is TRPO; give the env potentials (potentials={...}) for "
-                          "ASR to choose between", stacklevel=3)  # fmt: skip
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
         self.num_degenerate = 0

@@ -79,25 +79,45 @@ class Algorithm:
     actor: Policy
     discrete_only: ClassVar[str] = ""
     """Why this method takes discrete actions only (empty: it takes both kinds)."""
+    multi_reward: ClassVar[bool] = False
+    """The method weighs several reward columns (LSRH, ASR, the ensembles): an env with one
+    column is an error, not a run of its single-reward parent."""
 
     def __init__(
         self,
-        env: MultiRewardVecEnv | str,
+        env: Any,
         config: AlgoConfig | None = None,
         seed: int = 0,
         logger: Logger | None = None,
+        potentials: Any = None,
+        verbose: int = 0,
+        **env_options: Any,
     ) -> None:
+        """``env``: a ``MultiRewardVecEnv``, or anything ``asrl.make_env`` takes (a name, a
+        Gymnasium id, ``"MODULE:ATTR"``, a function returning a ``gymnasium.Env``, a
+        ``gymnasium.Env``, a ``SyncVectorEnv``), made with ``config.num_envs`` envs (one for a
+        ``gymnasium.Env``), the config's gamma, ``potentials`` and the other ``env_options``
+        (``scale``, ``max_episode_steps``, ...)."""
         self.config = config if config is not None else self.config_cls()
         if not isinstance(self.config, self.config_cls):
             raise TypeError(
                 f"{type(self).__name__} needs a {self.config_cls.__name__}, got "
                 f"{type(self.config).__name__}"
             )
-        if isinstance(env, str):
+        if potentials is not None:
+            env_options["potentials"] = potentials
+        if not isinstance(env, MultiRewardVecEnv):
+            import gymnasium as gym
+
             from asrl.envs import make
 
-            env = make(env, num_envs=self.config.num_envs, gamma=self.config.gamma)
+            n = 1 if isinstance(env, gym.Env) else self.config.num_envs
+            env = make(env, num_envs=n, gamma=self.config.gamma, **env_options)
+        elif env_options:
+            raise ValueError(f"{env.name} is made already; env options {sorted(env_options)} "
+                             "apply only when the model makes the env")  # fmt: skip
         self.env = env
+        self.check_env(env)
         if env.num_rewards > 1 and not np.isclose(env.gamma, self.config.gamma):
             raise ValueError(
                 f"the env shapes its rewards with gamma={env.gamma} but the learner uses "
@@ -109,6 +129,7 @@ class Algorithm:
             raise ValueError(f"{type(self).__name__} takes discrete actions only: "
                              f"{self.discrete_only}")  # fmt: skip
         self.seed = int(seed)
+        self.verbose = int(verbose)
         self.device = resolve_device(self.config.device)
         self.logger = logger if logger is not None else Logger()
         seeds = np.random.SeedSequence(self.seed).spawn(5)
@@ -149,6 +170,17 @@ class Algorithm:
         )  # fmt: skip
         """Running std of each reward column's discounted return (None: off)."""
         self._build()
+
+    @classmethod
+    def check_env(cls, env: MultiRewardVecEnv) -> None:
+        """A ValueError if this method cannot learn on ``env`` (a multi-reward method on an env
+        with one reward column)."""
+        if cls.multi_reward and env.num_rewards == 1:
+            raise ValueError(
+                f"{cls.__name__} weighs several rewards, but {env.name} has one reward "
+                "column (original): give it potentials (CLI: --potential NAME=MODULE:FUNCTION; "
+                "Python: potentials={'name': fn}), or use a single-reward method such as trpo"
+            )
 
     # -- to implement -------------------------------------------------------------------------
     def _num_heads(self) -> int:
@@ -191,46 +223,93 @@ class Algorithm:
     # -- the loop -----------------------------------------------------------------------------
     def learn(
         self: Self,
-        total_steps: int,
-        callback: Callback | None = None,
-        progress: bool = False,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 1,
+        tb_log_name: str = "",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+        *,
+        progress: bool | None = None,
     ) -> Self:
-        """Train until ``total_steps`` env steps (counted over all envs) have been taken."""
-        self.learn_total_steps = total_steps
+        """Train for ``total_timesteps`` env steps (counted over all envs), as
+        Stable-Baselines3's ``learn``: ``reset_num_timesteps=False`` continues the count, so
+        ``num_timesteps`` grows by ``total_timesteps`` each call; True (the default) starts it
+        at 0 again (the policy, the envs and their episodes go on). The steps are taken in
+        whole rollouts (``n_steps`` x ``num_envs``), so a budget that is not a multiple of one
+        is rounded up to the next.
+
+        ``callback``: a ``asrl.callbacks.BaseCallback`` (``EvalCallback``,
+        ``CheckpointCallback``, ... or a list of them), called as SB3 calls it (``_on_step``
+        once per vector step, here after the update of the rollout those steps belong to); or
+        a function of the model, called after every update (return False to stop).
+        ``log_interval``: with ``verbose >= 1``, a line every that many updates.
+        ``progress_bar`` (or the older ``progress``): a tqdm bar that ends at the steps taken.
+        ``tb_log_name`` is accepted for SB3's signature (TensorBoard: ``asrl train
+        --tensorboard`` or a ``Logger`` with a ``TensorBoardSink``).
+        """
+        from asrl.callbacks import as_callback
+
+        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int | np.integer):
+            raise TypeError(f"total_timesteps must be an integer, got {total_timesteps!r}")
+        if total_timesteps < 0:
+            raise ValueError(f"total_timesteps must be >= 0, got {total_timesteps}")
+        if reset_num_timesteps:
+            self.num_timesteps = 0
+        start = self.num_timesteps
+        batch = self.n_steps * self.env.num_envs
+        target = start + -(-int(total_timesteps) // batch) * batch  # whole rollouts
+        self.learn_total_steps = start + int(total_timesteps)
         if self._obs is None:
             self._obs, _ = self.env.reset(seed=self._reset_seed())
             if self.obs_norm is not None:  # VecNormalize counts the reset observations too
                 self.obs_norm.update(self._obs)
-        bar = _progress_bar(total_steps, self.num_timesteps) if progress else None
+        cb = as_callback(callback)
+        cb.init_callback(self)
+        show = progress_bar if progress is None else progress
+        bar = _progress_bar(target, start) if show else None
         t0 = time.perf_counter()
         wall0 = self.wall_time
-        start = self.num_timesteps
-        while self.num_timesteps < total_steps:
-            sampler = self._sampler(self.n_steps)
-            roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
-                           self.obs_norm)  # fmt: skip
-            self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
-            self._scale_rewards(roll)
-            self.num_timesteps += roll.num_steps
-            self.logger.episodes(roll.episodes)
-            stats = self._update(roll)
-            _check_finite_stats(self.env, stats, self.num_timesteps)
-            self.num_updates += 1
-            self.wall_time = wall0 + time.perf_counter() - t0
-            stats["time/wall"] = round(self.wall_time, 4)
-            self.logger.update(self.num_timesteps, stats)
+        cb.on_training_start()
+        try:
+            while self.num_timesteps < target:
+                if not self._learn_one(cb, wall0, t0):
+                    break
+                if bar is not None:
+                    rate = (self.num_timesteps - start) / max(time.perf_counter() - t0, 1e-9)
+                    bar.update(self.num_timesteps - bar.n)
+                    bar.set_postfix({"steps/s": f"{rate:,.0f}",
+                                     "return": f"{self.logger.recent_return():.1f}"},
+                                    refresh=False)  # fmt: skip
+                if self.verbose >= 1 and log_interval > 0 and self.num_updates % log_interval == 0:
+                    print(f"step {self.num_timesteps}: updates {self.num_updates}, last-20 "
+                          f"return {self.logger.recent_return():.1f}, "
+                          f"{self.wall_time:.1f} s", flush=True)  # fmt: skip
+        finally:
             if bar is not None:
-                bar.update(roll.num_steps)
-                rate = (self.num_timesteps - start) / max(time.perf_counter() - t0, 1e-9)
-                bar.set_postfix(
-                    {"steps/s": f"{rate:,.0f}", "return": f"{self.logger.recent_return():.1f}"},
-                    refresh=False,
-                )
-            if callback is not None and callback(self) is False:
-                break
-        if bar is not None:
-            bar.close()
+                bar.close()
+        cb.on_training_end()
         return self
+
+    def _learn_one(self, cb: Any, wall0: float, t0: float) -> bool:
+        """One rollout and its update; False if the callback asks to stop."""
+        cb.on_rollout_start()
+        sampler = self._sampler(self.n_steps)
+        roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
+                       self.obs_norm)  # fmt: skip
+        self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
+        self._scale_rewards(roll)
+        before = self.num_timesteps
+        self.num_timesteps += roll.num_steps
+        self.logger.episodes(roll.episodes)
+        stats = self._update(roll)
+        _check_finite_stats(self.env, stats, self.num_timesteps)
+        self.num_updates += 1
+        self.wall_time = wall0 + time.perf_counter() - t0
+        stats["time/wall"] = round(self.wall_time, 4)
+        self.logger.update(self.num_timesteps, stats)
+        cb.on_rollout_end()
+        return bool(cb.on_update(before, self.n_steps, self.env.num_envs))
 
     def _scale_rewards(self, roll: Rollout) -> None:
         """After a rollout, its rewards scaled in place (its observations were normalised, and
@@ -304,11 +383,25 @@ class Algorithm:
         assert isinstance(self.actor, GaussianActor)
         return np.exp(self.actor.log_std.detach().cpu().numpy().astype(np.float64))
 
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Actions for a batch ``(B, *obs_shape)`` or a single observation: the most probable
-        action (categorical) or the mean (Gaussian) if ``deterministic``, else a sample (from
-        ``predict_rng``). Continuous actions are clipped to the action space's bounds, as every
-        action sent to the env is."""
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, None]:
+        """``(actions, None)`` for a batch ``(B, *obs_shape)`` or a single observation, as
+        Stable-Baselines3's ``predict`` (``state`` and ``episode_start`` are for recurrent
+        policies, which asrl has not: ignored, and the returned state is None).
+
+        ``deterministic``: the most probable action (categorical) or the mean (Gaussian); else
+        (the default, as in SB3) a sample, from ``predict_rng``, so acting never changes
+        training. Continuous actions are clipped to the action space's bounds, as every action
+        sent to the env is."""
+        return self.act(observation, deterministic=deterministic), None
+
+    def act(self, obs: Any, deterministic: bool = True) -> np.ndarray:
+        """The actions alone (``predict`` without the state; deterministic by default)."""
         obs, single = self._check_obs(obs)
         x = self.policy_input(obs[None] if single else obs)
         with torch.inference_mode():
@@ -377,7 +470,7 @@ class Algorithm:
         """Everything needed to continue exactly (``asrl.algos.checkpoint``): state dicts,
         config, counters, every RNG and, for envs that expose ``get_state`` (the built-in ones),
         the envs' state. Loadable with ``torch.load(weights_only=True)``."""
-        checkpoint.write(checkpoint.payload(self), path)
+        checkpoint.write(checkpoint.payload(self), checkpoint.with_suffix(path))
 
     @classmethod
     def load(
@@ -394,6 +487,7 @@ class Algorithm:
         own potentials must be passed again); ``device`` overrides the saved config's;
         ``restore_env=False`` keeps ``env`` as it is (to evaluate the policy on other envs).
         """
+        path = checkpoint.existing(path)
         data = checkpoint.read(path)
         if data["method"] != cls.method:
             raise ValueError(
@@ -424,6 +518,7 @@ def _check_finite_stats(env: MultiRewardVecEnv, stats: dict[str, Any], step: int
 
 
 def _progress_bar(total: int, initial: int) -> Any:
+    """A tqdm bar from ``initial`` to ``total`` steps (``learn`` ends it at ``total``)."""
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True,

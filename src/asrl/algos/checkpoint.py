@@ -70,6 +70,22 @@ def optim_format(model: Algorithm) -> str:
     return "numpy" if any(m.startswith("asrl.fast") for m in mods) else "torch"
 
 
+SUFFIX = ".pt"
+
+
+def with_suffix(path: str | os.PathLike[str]) -> Path:
+    """``path``, with ``.pt`` added when it has no suffix (as SB3's ``save`` adds ``.zip``)."""
+    p = Path(path)
+    return p if p.suffix or p.is_dir() else p.with_name(p.name + SUFFIX)
+
+
+def existing(path: str | os.PathLike[str]) -> Path:
+    """``path`` if it exists, else ``path.pt`` if that does (``load`` of what ``save`` wrote)."""
+    p = Path(path)
+    alt = with_suffix(p)
+    return alt if not p.exists() and alt.exists() else p
+
+
 def write(data: dict[str, Any], path: str | os.PathLike[str]) -> None:
     """``torch.save`` to ``path`` atomically: a crash or a full disk keeps the last good file."""
     path = Path(path)
@@ -181,16 +197,19 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
 
 
 def saved_env(path: Any, data: dict[str, Any], config: Any) -> MultiRewardVecEnv:
-    """The built-in env a checkpoint was saved with, rebuilt from its name and options."""
+    """The env a checkpoint was saved with, rebuilt from its name and options (potentials
+    recorded as ``MODULE:ATTR`` are imported again)."""
     from asrl.envs import make
 
     options = data.get("env_options")
-    if options is None or options.get("potentials"):
+    pots = None if options is None else options.get("potentials")
+    if options is None or (pots and not isinstance(pots, dict)):
         raise ValueError(
             f"{path}: the env ({data['env_name']}) cannot be rebuilt from the checkpoint "
-            "(your own potentials, or not a built-in env); pass env= to load()"
+            "(potentials given as functions without an importable name, or an env given as an "
+            "object); pass env= to load()"
         )
-    opts = {k: v for k, v in options.items() if k != "potentials"}
+    opts = {k: v for k, v in options.items() if k != "potentials" or isinstance(v, dict)}
     n = int(data.get("num_envs", config.num_envs))
     return make(data["env_name"], num_envs=n, gamma=config.gamma, **opts)
 

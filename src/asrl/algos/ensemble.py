@@ -90,6 +90,7 @@ class Ensemble(SeparateCritic):
 
     config_cls: ClassVar[type] = EnsembleConfig
     method: ClassVar[str] = "ensemble"
+    multi_reward: ClassVar[bool] = True
     config: EnsembleConfig
 
     def _build(self) -> None:

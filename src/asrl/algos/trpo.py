@@ -82,6 +82,7 @@ class LSRH(TRPO):
     """TRPO on the uniform scalarisation (1/K) sum_k r_k of the K reward columns (DESIGN sec. 5)."""
 
     method: ClassVar[str] = "lsrh"
+    multi_reward: ClassVar[bool] = True
 
     def _weights(self) -> np.ndarray:
         if self.config.reward_weights is not None:

@@ -195,6 +195,20 @@ GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot"
 """Our classic env names and the Gymnasium ids the zoo tuned them on."""
 
 
+ZOO_BUDGETS: dict[str, dict[str, int]] = {
+    "trpo": {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000,
+             "MountainCarContinuous": 50_000, "Hopper": 1_000_000, "HalfCheetah": 1_000_000,
+             "Walker2d": 1_000_000},
+}  # fmt: skip
+"""The zoo's ``n_timesteps`` per algorithm table and env (the default budget of a run)."""
+
+
+def zoo_env_name(env: object) -> object:
+    """Our name for ``env`` where it is a Gymnasium id the zoo tuned (``CartPole-v1`` ->
+    ``CartPole``), else ``env`` itself."""
+    return next((n for n, gid in GYM_IDS.items() if env in (n, gid)), env)
+
+
 def zoo_fields(algo: str | None, config_name: str, env: str | None) -> dict[str, Any]:
     """The zoo's fields for ``algo`` on ``env`` (our name or its Gymnasium id); errors name the
     envs that have an entry."""
@@ -205,7 +219,7 @@ def zoo_fields(algo: str | None, config_name: str, env: str | None) -> dict[str,
     valid = ", ".join(f"{n} ({GYM_IDS[n]})" for n in table)
     if env is None:
         raise ValueError(f"the zoo preset depends on the env; it has entries for {valid}")
-    name = next((n for n, gid in GYM_IDS.items() if env in (n, gid)), env)
+    name = zoo_env_name(env)
     if name not in table:
         raise ValueError(f"no zoo preset for env {env!r}; the zoo preset exists for {valid}")
     return dict(table[name])

@@ -19,6 +19,7 @@ name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (ea
 from __future__ import annotations
 
 import importlib
+import pickle
 import random
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -29,6 +30,7 @@ from gymnasium import spaces
 from gymnasium.vector.utils import concatenate, create_empty_array, iterate
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.envs.references import import_object, is_reference
 from asrl.envs.reward_sources import ShapedScalarReward, VectorReward
 from asrl.envs.shaping import (
     Potential,
@@ -86,19 +88,60 @@ def _import_mo(required: bool) -> bool:
 
 
 def _lookup(name: str) -> gym.error.Error | None:
-    """None if ``name`` is a registered id (importing ``module:`` first), else the error."""
+    """None if ``name`` is a registered id (importing ``module:`` first) or ``MODULE:ATTR``
+    naming an env class or factory that is not registered, else the error."""
     env_id = name
     if ":" in name:
         module, env_id = name.split(":", 1)
         try:
-            importlib.import_module(module)
-        except ImportError as e:
-            return gym.error.NameNotFound(f"module {module!r} could not be imported: {e}")
+            imported = importlib.import_module(module)
+        except Exception as e:  # noqa: BLE001 - any error in the module: one line naming it
+            return gym.error.NameNotFound(f"module {module!r} could not be imported "
+                                          f"({type(e).__name__}: {e})")  # fmt: skip
+        if env_id not in gym.registry:
+            if callable(getattr(imported, env_id, None)):
+                return None  # an unregistered class or factory (``unregistered_factory``)
+            if not any(s.id == env_id or s.id.startswith(env_id + "-") for s in gym.registry.values()):
+                return gym.error.NameNotFound(
+                    f"module {module!r} registers no env {env_id!r} and has no attribute of "
+                    "that name (an env class or a function returning a gymnasium.Env)")
     try:
         gym.spec(env_id)
     except gym.error.Error as e:
         return e
     return None
+
+
+def unregistered_factory(name: str) -> Any | None:
+    """For ``MODULE:ATTR`` naming an env class or a function returning a ``gymnasium.Env``
+    that Gymnasium has not registered, that callable; None for anything else."""
+    if not is_reference(name):
+        return None
+    module, attr = name.split(":", 1)
+    if attr in gym.registry:
+        return None
+    obj = import_object(name, "env")
+    if not callable(obj):
+        raise ValueError(f"env {name!r} is a {type(obj).__name__}; it must name a "
+                         "gymnasium.Env class or a function that returns one")  # fmt: skip
+    return obj
+
+
+def _make_one(name: str, factory: Any | None, kwargs: Mapping[str, Any]) -> gym.Env:
+    """One env: ``gymnasium.make`` for a registered id; for an unregistered factory, the
+    factory called with ``env_kwargs`` and wrapped in a ``TimeLimit`` if one is asked for."""
+    if factory is None:
+        return gym.make(name, **kwargs)
+    kw = {k: v for k, v in kwargs.items() if k not in ("max_episode_steps", "disable_env_checker")}
+    try:
+        env = factory(**kw)
+    except Exception as e:  # noqa: BLE001 - the user's constructor: one line naming it
+        raise ValueError(f"env {name!r}: calling it with {kw or 'no arguments'} failed "
+                         f"({type(e).__name__}: {e})") from None  # fmt: skip
+    if not isinstance(env, gym.Env):
+        raise ValueError(f"env {name!r} returned a {type(env).__name__}, not a gymnasium.Env")
+    limit = kwargs.get("max_episode_steps")
+    return gym.wrappers.TimeLimit(env, int(limit)) if limit else env
 
 
 class UnknownEnvError(ValueError):
@@ -177,15 +220,17 @@ def _reward_names(env: gym.Env, k: int) -> tuple[str, ...]:
     return tuple(f"r{j}" for j in range(k))
 
 
-def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any]) -> int | None:
-    """K if the env's reward is a vector (declared ``reward_space`` or a probe step), else None."""
+def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any],
+                       factory: Any | None) -> int | None:  # fmt: skip
+    """K if the env's reward is a vector (declared ``reward_space`` or a probe step), else None
+    (envs given as instances are not probed: their reward is a vector only if declared)."""
     rs = _env_attr(env, "reward_space")
     if isinstance(rs, spaces.Box) and len(rs.shape) == 1:
         return int(rs.shape[0])
-    if rs is not None:
+    if rs is not None or getattr(factory, "instances", False):
         return None
     # Nothing declared: step a throwaway copy once (no effect on the envs we return).
-    probe = gym.make(name, **{**make_kwargs, "disable_env_checker": True})
+    probe = _make_one(name, factory, {**make_kwargs, "disable_env_checker": True})
     try:
         probe.reset(seed=0)
         probe.action_space.seed(0)
@@ -244,6 +289,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
         potentials: Mapping[str, PotentialFn | Potential] | None = None,
         max_episode_steps: int | None = None,
         env_kwargs: Mapping[str, Any] | None = None,
+        factory: Any | None = None,
     ) -> None:
         self.name = name
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
@@ -259,10 +305,11 @@ class ExternalVecEnv(MultiRewardVecEnv):
         if max_episode_steps is not None:
             make_kwargs["max_episode_steps"] = max_episode_steps
 
-        first = _gym_make(name, make_kwargs)
+        factory = factory if factory is not None else unregistered_factory(name)
+        first = _gym_make(name, factory, make_kwargs)
         try:
             _check_spaces(name, first)
-            k_vec = _vector_reward_dim(first, name, make_kwargs)
+            k_vec = _vector_reward_dim(first, name, make_kwargs, factory)
             self.source: ShapedScalarReward | VectorReward
             if k_vec is not None:
                 self._check_mo_options(potentials, scale)
@@ -270,7 +317,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
                 # Gymnasium's env checker wants scalar rewards.
                 make_kwargs["disable_env_checker"] = True
                 first.close()
-                first = gym.make(name, **make_kwargs)
+                first = _make_one(name, factory, make_kwargs)
             else:
                 pots = self._make_potentials(potentials, scale)
                 if pots and first.observation_space.shape is None:
@@ -281,7 +328,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
                 self.source = ShapedScalarReward(pots, float(gamma))
             self.envs: list[gym.Env] = [first]
             for _ in range(int(num_envs) - 1):
-                self.envs.append(gym.make(name, **make_kwargs))
+                self.envs.append(_make_one(name, factory, make_kwargs))
         except BaseException:
             first.close()
             for env in getattr(self, "envs", [])[1:]:
@@ -437,11 +484,45 @@ class ExternalVecEnv(MultiRewardVecEnv):
         for env in self.envs:
             env.close()
 
+    # -- checkpoints -------------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any] | None:
+        """The envs as a pickle (their whole state, RNGs included) with the running episodes'
+        counters and potentials, so a checkpoint resumes them exactly; None for envs that do
+        not pickle, or pickle only their constructor's arguments (Gymnasium's ``EzPickle``:
+        MuJoCo, Box2D, ALE), which resume from a fresh reset."""
+        from gymnasium.utils import EzPickle
 
-def _gym_make(name: str, kwargs: Mapping[str, Any]) -> gym.Env:
-    """``gymnasium.make`` with a one-line error when the id needs a package that is missing."""
+        if any(isinstance(env.unwrapped, EzPickle) for env in self.envs):
+            return None
+        try:
+            blob = pickle.dumps({"envs": self.envs, "phi": getattr(self.source, "_phi", None),
+                                 "ep_ret": self._ep_ret, "ep_len": self._ep_len,
+                                 "needs_reset": self._needs_reset,
+                                 "first_reset": self._first_reset})  # fmt: skip
+        except Exception:  # noqa: BLE001 - any unpicklable part: no exact resume, nothing worse
+            return None
+        return {"pickle": np.frombuffer(blob, dtype=np.uint8).copy()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore what ``get_state`` returned (from this user's own checkpoint: unpickling
+        runs the envs' code, as importing their module does)."""
+        data = pickle.loads(np.asarray(state["pickle"], dtype=np.uint8).tobytes())  # noqa: S301
+        if len(data["envs"]) != self.num_envs:
+            raise ValueError(f"{self.name}: the checkpoint holds {len(data['envs'])} envs, "
+                             f"this one {self.num_envs}")  # fmt: skip
+        for env in self.envs:
+            env.close()
+        self.envs = data["envs"]
+        if data["phi"] is not None:
+            self.source._phi = data["phi"]  # type: ignore[union-attr]
+        self._ep_ret, self._ep_len = data["ep_ret"], data["ep_len"]
+        self._needs_reset, self._first_reset = data["needs_reset"], data["first_reset"]
+
+
+def _gym_make(name: str, factory: Any | None, kwargs: Mapping[str, Any]) -> gym.Env:
+    """``_make_one`` with a one-line error when the id needs a package that is missing."""
     try:
-        return gym.make(name, **kwargs)
+        return _make_one(name, factory, kwargs)
     except (gym.error.DependencyNotInstalled, ImportError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ImportError(f"{name} needs a package that is not installed: {first}") from None

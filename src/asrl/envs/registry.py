@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+from collections.abc import Mapping
 from typing import Any
 
 from asrl.envs.classic import CLASSIC_SPECS, ClassicVecEnv
@@ -46,24 +47,57 @@ def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
 
 
 def make(
-    name: str, num_envs: int = 1, seed: int | None = None, gamma: float = 0.99, **options: Any
+    name: Any, num_envs: int = 1, seed: int | None = None, gamma: float = 0.99, **options: Any
 ) -> MultiRewardVecEnv:
     """Make a multi-reward vector env.
 
     Args:
-        name: a built-in name (``asrl envs`` lists them), a Gymnasium id (``"LunarLander-v3"``;
-            pass ``potentials={"name": fn}``) or an MO-Gymnasium id (``"mo-mountaincar-v0"``,
-            its vector reward used as the K columns; needs the ``mo`` extra).
+        name: a built-in name (``asrl envs`` lists them), a Gymnasium id (``"LunarLander-v3"``),
+            ``"MODULE:ATTR"`` naming an env class or factory of your own (registered or not),
+            an MO-Gymnasium id (``"mo-mountaincar-v0"``, its vector reward used as the K
+            columns; needs the ``mo`` extra); or, from Python, a function or class that returns
+            a ``gymnasium.Env``, a ``gymnasium.Env`` (``num_envs`` 1) or a
+            ``gymnasium.vector.VectorEnv`` (``asrl.envs.gym_vector``).
         num_envs: envs stepped together.
         seed: seed of the first reset.
         gamma: the shaping's discount (the learner's gamma).
-        **options: env options, e.g. ``scale``, ``potentials``, ``max_episode_steps``.
+        **options: env options, e.g. ``scale``, ``max_episode_steps`` and ``potentials``:
+            ``{"name": fn}``, fn a function of a batch of observations ``(N, *obs_shape)`` ->
+            ``(N,)`` or a ``Potential``, or ``"MODULE:ATTR"`` / ``"MODULE:ATTR*SCALE"`` naming
+            one (recorded so, the env can be rebuilt from its ``options``). Your potentials
+            replace the built-in ones.
 
     Example:
         >>> env = make("MountainCar", num_envs=4, seed=0)
         >>> env.reward_names
         ('original', 'height', 'speed', 'position')
     """
+    from asrl.envs.references import resolve_potentials
+
+    pots = options.get("potentials")
+    named = None
+    if pots is not None:
+        if not isinstance(pots, Mapping):
+            raise ValueError(f"potentials must be a mapping name -> function or 'MODULE:ATTR', "
+                             f"got {pots!r}")  # fmt: skip
+        if pots and all(isinstance(v, str) for v in pots.values()):
+            named = dict(pots)
+        options = {**options, "potentials": resolve_potentials(pots)}
+    if not isinstance(name, str):
+        from asrl.envs.gym_vector import from_gym
+
+        env = from_gym(name, num_envs, seed, gamma, **options)
+    else:
+        env = _make_named(name, num_envs, seed, gamma, options)
+    if getattr(env, "options", None) is not None and "potentials" in env.options:
+        # what a checkpoint rebuilds the env from: the names, where the potentials have them
+        env.options["potentials"] = named if named is not None else pots is not None
+    return env
+
+
+def _make_named(
+    name: str, num_envs: int, seed: int | None, gamma: float, options: dict[str, Any]
+) -> MultiRewardVecEnv:
     if name in CLASSIC_SPECS:
         _check_options(name, options, BUILTIN_OPTIONS)
         return ClassicVecEnv(CLASSIC_SPECS[name], num_envs, seed, gamma, **options)
@@ -85,9 +119,12 @@ def make(
     from asrl.envs import adapters
 
     try:
-        return adapters.make_external(name, num_envs, seed, gamma, **options)
+        env = adapters.make_external(name, num_envs, seed, gamma, **options)
     except adapters.UnknownEnvError as e:
         raise adapters.UnknownEnvError(e.name, e.reason, env_names()) from None
+    if not env.is_multi_objective:  # rebuilt from these (``checkpoint.saved_env``)
+        env.options = {k: options.get(k) for k in adapters.EXTERNAL_OPTIONS}
+    return env
 
 
 def _check_options(name: str, options: dict[str, Any], valid: tuple[str, ...]) -> None:

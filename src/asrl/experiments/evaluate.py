@@ -15,6 +15,7 @@ import numpy as np
 
 from asrl.algos import METHODS
 from asrl.envs import make
+from asrl.envs.references import imports_needed
 
 
 def load_run_model(
@@ -23,7 +24,7 @@ def load_run_model(
 ) -> tuple[Any, Any]:  # fmt: skip
     """The trained model of a run folder and a fresh env of ``num_envs`` copies to play it on.
 
-    An env id of the form ``module:Env`` makes Gymnasium import ``module``: code chosen by
+    An env or a potential of the form ``module:attr`` imports ``module``: code chosen by
     whoever wrote the folder, so it is refused unless ``allow_import``. The model is put on
     ``device`` whatever it was trained on (a run trained on a GPU plays on a CPU).
     """
@@ -36,12 +37,6 @@ def load_run_model(
         raise ValueError(f"{d}/config.json: not readable JSON ({e})") from None
     if not isinstance(cfg, dict) or not isinstance(cfg.get("env"), str):
         raise ValueError(f"{d}/config.json: no env id in it")
-    if ":" in cfg["env"] and not allow_import:
-        raise ValueError(
-            f"{d}/config.json names the env {cfg['env']!r}, which imports the module "
-            f"{cfg['env'].split(':')[0]!r}; pass --allow-import if you trust whoever wrote "
-            "the folder"
-        )
     method = cfg.get("method")
     if method not in METHODS:
         raise ValueError(f"{d}/config.json: unknown method {method!r}")
@@ -50,6 +45,13 @@ def load_run_model(
     for key, value, kind in (("config", config, dict), ("env_options", options, dict)):
         if not isinstance(value, kind):
             raise ValueError(f"{d}/config.json: {key} must be a mapping, got {value!r}")
+    modules = imports_needed(cfg["env"], options)
+    if modules and not allow_import:
+        raise ValueError(
+            f"{d}/config.json names an env or potentials that import the module(s) "
+            f"{', '.join(repr(m) for m in modules)}; pass --allow-import if you trust whoever "
+            "wrote the folder"
+        )
     config_gamma = _number(d, "config.gamma", config.get("gamma", 0.99), float)
     n_train = _number(d, "num_envs", cfg.get("num_envs", 16), int)
     train_env = make(cfg["env"], num_envs=n_train, gamma=config_gamma, **options)
@@ -83,7 +85,7 @@ def evaluate(
     returns = np.full(episodes, np.nan)
     lengths = np.zeros(episodes, dtype=np.int64)
     for _ in range(max_steps):
-        obs, _, _, _, info = env.step(model.predict(obs, deterministic=deterministic))
+        obs, _, _, _, info = env.step(model.act(obs, deterministic=deterministic))
         if "episode" in info:
             for i in np.flatnonzero(info["_episode"] & np.isnan(returns)):
                 returns[i] = info["episode"]["r"][i]
@@ -130,7 +132,7 @@ def record_gif(
     frames = []
     for _ in range(max_frames):
         frames.append(render())
-        obs, _, term, trunc, _ = env.step(model.predict(obs, deterministic=deterministic))
+        obs, _, term, trunc, _ = env.step(model.act(obs, deterministic=deterministic))
         if term[0] or trunc[0]:
             break
     env.close()

@@ -1,4 +1,4 @@
-"""Run one (env, method, seed, steps) to a results folder (DESIGN section 6).
+"""Run one (env, method, seed, steps) to a results folder.
 
 ``<out>/config.json`` (everything needed to rerun), ``episodes.csv`` (step, episode, return,
 length; original reward), ``updates.csv`` (one row per update), ``checkpoint.pt`` (state dicts,
@@ -15,6 +15,8 @@ import json
 import math
 import os
 import platform
+import signal
+import threading
 import time
 import traceback
 from collections.abc import Iterator, Mapping
@@ -29,7 +31,10 @@ from asrl.algos import METHODS
 from asrl.algos.base import resolve_device
 from asrl.algos.checkpoint import config_from_dict
 from asrl.algos.checkpoint import read as load_checkpoint
+from asrl import __version__
 from asrl.envs import make
+from asrl.envs.references import reference_of, record_potentials, why_unnamed
+from asrl.experiments.defaults import run_defaults
 from asrl.experiments.lock import LOCK_NAME, FolderLock
 from asrl.experiments.spec import RunSpec
 from asrl.logger import Logger, cut_csv
@@ -43,6 +48,15 @@ class RunExistsError(FileExistsError):
 
 class TrainingError(RuntimeError):
     """Training failed after it started; what was written so far (and a checkpoint) is kept."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a run after its last completed update, whose checkpoint (and
+    CSVs) are written: ``--resume`` continues from ``step``."""
+
+    def __init__(self, out: Path, step: int, signal_name: str) -> None:
+        super().__init__(f"{signal_name}: {out} interrupted at step {step}")
+        self.out, self.step, self.signal_name = out, step, signal_name
 
 
 def build_config(
@@ -101,11 +115,15 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def settings_mismatch(out: Path, record: Mapping[str, Any]) -> str | None:
-    """None if ``out/config.json`` is of the run ``record`` describes, else what differs."""
+def settings_mismatch(
+    out: Path, record: Mapping[str, Any], ignore: tuple[str, ...] = ()
+) -> str | None:
+    """None if ``out/config.json`` is of the run ``record`` describes (but the ``ignore``d
+    keys), else what differs."""
     saved = _without_device(read_json(out / "config.json"))
     want = _without_device(json.loads(json.dumps(dict(record), default=str)))
-    diff = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
+    diff = {k: (saved.get(k), v) for k, v in want.items()
+            if saved.get(k) != v and k not in ignore}  # fmt: skip
     if not diff:
         return None
     parts = ", ".join(f"{k} {a!r} (asked: {b!r})" for k, (a, b) in diff.items())
@@ -135,12 +153,12 @@ def _run_record(
 
 
 def train_run(
-    env: str,
+    env: Any,
     method: str,
     seed: int,
-    steps: int,
+    steps: int | None,
     out: str | os.PathLike[str],
-    preset: str = "paper",
+    preset: str | None = None,
     overrides: Mapping[str, Any] | None = None,
     env_options: Mapping[str, Any] | None = None,
     progress: bool = False,
@@ -150,16 +168,30 @@ def train_run(
     checkpoint_every: float = 30.0,
     checkpoint_updates: int | None = None,
     threads: int | None = 1,
+    handle_signals: bool = True,
 ) -> dict[str, Any]:
     """Train and write the results folder; returns the summary also written to ``done.json``.
 
-    ``resume``: a folder with ``done.json`` is left as it is (its summary returned); one with a
-    checkpoint of the same run continues from it, its CSVs cut back to the checkpoint; an empty
-    one starts afresh. A checkpoint is written every ``checkpoint_every`` seconds (and every
-    ``checkpoint_updates`` updates, if given): CSV rows are flushed and fsynced first, then the
-    checkpoint replaces the previous one atomically, so a crash at any moment loses at most the
-    work since the last checkpoint. A failure keeps the last good checkpoint, writes
-    ``failed.json`` and raises ``TrainingError``.
+    ``env``: a built-in name, a Gymnasium id, ``"MODULE:ATTR"`` (an env class or factory of
+    your own), or a module-level class or function (recorded as ``MODULE:ATTR``). Potentials in
+    ``env_options["potentials"]`` are recorded the same way (``{"name": "MODULE:ATTR[*SCALE]"}``),
+    so ``asrl eval``, ``--resume`` and sweeps rebuild the env; a lambda or a closure is refused
+    (it could not be rebuilt). ``preset=None``: the env's defaults (``asrl.experiments.defaults``:
+    the zoo's entry where it has one, ASR with ``snr``); ``steps=None``: the env's budget.
+
+    ``resume``: a folder with ``done.json`` is left as it is (its summary returned) unless
+    ``steps`` is larger than its budget, which extends it (the only setting that may change;
+    the result equals a run of ``steps`` from the start); one with a checkpoint of the same run
+    continues from it, its CSVs cut back to the checkpoint; an empty one starts afresh. A
+    checkpoint is written every ``checkpoint_every`` seconds (and every ``checkpoint_updates``
+    updates, if given): CSV rows are flushed and fsynced first, then the checkpoint replaces
+    the previous one atomically, so a crash at any moment loses at most the work since the last
+    checkpoint. A failure keeps the last good checkpoint, writes ``failed.json`` and raises
+    ``TrainingError``.
+
+    ``handle_signals``: SIGINT / SIGTERM (in the main thread) let the update in progress finish,
+    then the checkpoint of that update is written and ``RunInterrupted`` raised; a second
+    signal abandons the update (the last checkpoint stands).
 
     ``threads``: torch's intra-op threads and the BLAS / OpenMP pools numpy and torch load
     (``threadpoolctl``) while the model is built or loaded and trained (restored after; None
@@ -167,114 +199,233 @@ def train_run(
     ``OMP_NUM_THREADS``: a BLAS splits a product differently over more threads (and, for torch,
     with the machine's load), and so rounds it differently.
     """
-    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+    env = _env_name(env)
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0):
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
     check_checkpoint_every(checkpoint_every, checkpoint_updates)
     # Set-up first: bad input raises here, before anything is written.
     overrides, env_options = dict(overrides or {}), dict(env_options or {})
+    if "potentials" in env_options:
+        env_options["potentials"] = record_potentials(env_options["potentials"], "train_run")
+    if preset is None or steps is None:
+        dflt = run_defaults(method, env, env_options)
+        if preset is None:
+            preset = dflt.preset
+            overrides = {**dflt.overrides, **overrides}
+            env_options = {**dflt.env_options, **env_options}
+        steps = dflt.steps if steps is None else steps
     config = build_config(method, preset, overrides, env)
     resolve_device(config.device)  # an unknown or absent device: an error before any file
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
-    cls = METHODS[method].cls
-    out = Path(out)
-    record = _run_record(env, method, seed, steps, preset, overrides, env_options)
-    created = not out.exists()
     try:
-        lock = FolderLock(out, "run folder").acquire()  # one writer; before reading anything
+        METHODS[method].cls.check_env(vec)
+        lock = FolderLock(Path(out), "run folder").acquire()  # one writer; before reading
     except BaseException:
         vec.close()
         raise
+    record = _run_record(env, method, seed, steps, preset, overrides, env_options)
+    return _train_locked(vec, config, record, Path(out), lock, progress=progress,
+                         tensorboard=tensorboard, force=force, resume=resume,
+                         checkpoint_every=checkpoint_every,
+                         checkpoint_updates=checkpoint_updates, threads=threads,
+                         handle_signals=handle_signals)  # fmt: skip
+
+
+def _env_name(env: Any) -> str:
+    """A run's env as the string ``config.json`` records."""
+    if isinstance(env, str):
+        return env
+    ref = reference_of(env)
+    if ref is None:
+        raise ValueError(f"train_run: the env {env!r} cannot be recorded in config.json, so the "
+                         f"run could not be evaluated or resumed: {why_unnamed(env)}; pass a "
+                         "name, a Gymnasium id, 'module:EnvClass', or a class or function "
+                         "defined at the top level of a module")  # fmt: skip
+    return ref
+
+
+def _train_locked(vec: Any, config: Any, record: dict[str, Any], out: Path, lock: Any,
+                  **kw: Any) -> dict[str, Any]:  # fmt: skip
+    created = not out.exists() or {p.name for p in out.iterdir()} <= {LOCK_NAME}
     # threads pinned from the model's construction on: its orthogonal initialisation is a QR
     # decomposition, whose rounding depends on how many threads share it
-    with _removed_if_left_empty(out, created), lock, pinned_threads(threads):
-        resumed_from = None
-        if resume and (out / "config.json").exists():
-            problem = settings_mismatch(out, record)
-            if problem:
-                vec.close()
-                raise RunExistsError(problem)
-        if resume and (out / "done.json").exists():
-            vec.close()
-            return read_json(out / "done.json")
-        if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
-            problem = _checkpoint_mismatch(out / "checkpoint.pt", config, seed, vec)
-            if problem:
-                vec.close()
-                raise RunExistsError(problem)
-            model = cls.load(out / "checkpoint.pt", env=vec, device=config.device)
-            cut_csv(out / "episodes.csv", model.logger.num_episodes)
-            cut_csv(out / "updates.csv", model.num_updates)
-            (out / "failed.json").unlink(missing_ok=True)
-            resumed_from = model.num_timesteps
-        else:
-            kept = [] if force else _results_without_checkpoint(out)
-            if resume and kept:
-                vec.close()
-                raise RunExistsError(
-                    f"{out} holds results ({', '.join(kept)}) but no checkpoint to resume from; "
-                    "pass --force to discard them and start afresh"
-                )
-            model = cls(vec, config, seed=seed)
-            _prepare_dir(out, force or resume)
-            write_json_atomic(out / "config.json", {
-                **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
-                "config": dataclasses.asdict(config),
-                "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                             "numpy": np.__version__},
-            })  # fmt: skip
-            model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
-        episodes_before = model.logger.num_episodes
-        logger = Logger.to_dir(out, tensorboard=tensorboard)
-        logger.resume(episodes_before)
-        model.logger = logger
-        saver = _Checkpointer(out / "checkpoint.pt", logger, checkpoint_every, checkpoint_updates)
-        saver.last_step = model.num_timesteps
+    with _removed_if_left_empty(out, created), lock, pinned_threads(kw["threads"]):
         try:
-            model.learn(steps, callback=saver, progress=progress)
-        except BaseException as e:
-            logger.flush(sync=True)
-            if isinstance(e, Exception):
-                msg = (
-                    f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
-                    f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
-                )
-                write_json_atomic(out / "failed.json", {
-                    "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
-                    "checkpoint_step": saver.last_step,
-                    "traceback": traceback.format_exc(),
-                })  # fmt: skip
-                raise TrainingError(msg) from e
+            model, resumed_from, done = _open_run(vec, config, record, out, kw["force"],
+                                                  kw["resume"])  # fmt: skip
+        except BaseException:
+            vec.close()
             raise
-        finally:
-            logger.close()
+        if done is not None:
             vec.close()
-        try:
-            model.save(out / "checkpoint.pt")
-            returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
-            summary = {
-                "steps": model.num_timesteps,
-                "updates": model.num_updates,
-                "episodes": len(returns),
-                "last20_return": float(np.mean(returns[-20:])) if returns else float("nan"),
-                "wall_time_s": round(model.wall_time, 3),
-                "resumed_from_step": resumed_from,
-            }
-            write_json_atomic(out / "done.json", summary)
-        except OSError as e:  # a full disk, a folder gone read-only: the last checkpoint stands
-            msg = (f"{method} on {env} trained {model.num_timesteps} steps but its results could "
-                   f"not be written ({e}); the checkpoint of step {saver.last_step} is kept in "
-                   f"{out}, --resume continues from it")  # fmt: skip
-            with contextlib.suppress(OSError):
-                write_json_atomic(
-                    out / "failed.json",
-                    {
-                        "error": f"{type(e).__name__}: {e}",
-                        "step": model.num_timesteps,
-                        "checkpoint_step": saver.last_step,
-                    },
-                )
+            return done
+        return _train_open(model, vec, record, out, resumed_from, **kw)
+
+
+def _open_run(vec: Any, config: Any, record: dict[str, Any], out: Path, force: bool,
+              resume: bool) -> tuple[Any, int | None, dict[str, Any] | None]:  # fmt: skip
+    """The model to train (new, or loaded from the folder's checkpoint), the step it resumes
+    from, or the summary of a finished run that is returned as it is."""
+    cls = METHODS[record["method"]].cls
+    steps = record["steps"]
+    if resume and (out / "config.json").exists():
+        problem = settings_mismatch(out, record, ignore=("steps",))
+        if problem:
+            raise RunExistsError(problem)
+        saved_steps = read_json(out / "config.json").get("steps")
+        if steps != saved_steps:
+            _check_new_budget(out, config, saved_steps, steps)
+        elif (out / "done.json").exists():
+            return None, None, read_json(out / "done.json")
+    if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
+        problem = _checkpoint_mismatch(out / "checkpoint.pt", config, record["seed"], vec)
+        if problem:
+            raise RunExistsError(problem)
+        model = cls.load(out / "checkpoint.pt", env=vec, device=config.device)
+        cut_csv(out / "episodes.csv", model.logger.num_episodes)
+        cut_csv(out / "updates.csv", model.num_updates)
+        (out / "failed.json").unlink(missing_ok=True)
+        (out / "done.json").unlink(missing_ok=True)  # an extension: done again at the end
+        if read_json(out / "config.json").get("steps") != steps:
+            write_json_atomic(out / "config.json", {**read_json(out / "config.json"),
+                                                    "steps": steps})  # fmt: skip
+        return model, model.num_timesteps, None
+    kept = [] if force else _results_without_checkpoint(out)
+    if resume and kept:
+        raise RunExistsError(
+            f"{out} holds results ({', '.join(kept)}) but no checkpoint to resume from; "
+            "pass --force to discard them and start afresh"
+        )
+    model = cls(vec, config, seed=record["seed"])
+    _prepare_dir(out, force or resume)
+    write_json_atomic(out / "config.json", {
+        **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
+        "config": dataclasses.asdict(config),
+        "versions": {"asrl": __version__, "python": platform.python_version(),
+                     "torch": torch.__version__, "numpy": np.__version__},
+    })  # fmt: skip
+    model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
+    return model, None, None
+
+
+def _check_new_budget(out: Path, config: Any, saved: Any, steps: int) -> None:
+    """A resumed run may take a larger budget than it was started with (the only setting that
+    may change), unless a schedule decays over the budget (then the result would differ from a
+    run of the new budget from the start)."""
+    done = (out / "done.json").exists()
+    if not isinstance(saved, int) or steps < saved:
+        state = "a finished" if done else "an unfinished"
+        raise RunExistsError(f"{out} holds {state} run of {saved} steps; --steps {steps} would "
+                             "shorten it (a budget can only grow); use another folder")  # fmt: skip
+    decaying = [f for f in ("lr_decay", "clip_decay") if getattr(config, f, False)]
+    if decaying:
+        raise RunExistsError(
+            f"{out}: its config decays {' and '.join(decaying)} linearly over the run's budget "
+            f"({saved} steps), so extending it to {steps} would not equal a run of {steps}; "
+            "start a new run in another folder"
+        )
+
+
+def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
+                resumed_from: int | None, **kw: Any) -> dict[str, Any]:  # fmt: skip
+    """Train ``model`` to the record's budget, checkpointing; the summary of ``done.json``."""
+    method, env, steps = record["method"], record["env"], record["steps"]
+    episodes_before = model.logger.num_episodes
+    logger = Logger.to_dir(out, tensorboard=kw["tensorboard"])
+    logger.resume(episodes_before)
+    model.logger = logger
+    saver = _Checkpointer(out / "checkpoint.pt", logger, kw["checkpoint_every"],
+                          kw["checkpoint_updates"])  # fmt: skip
+    saver.last_step = model.num_timesteps
+    stop = _StopOnSignal(kw["handle_signals"])
+    try:
+        with stop:
+            saver.stop = stop
+            model.learn(max(steps - model.num_timesteps, 0), callback=saver,
+                        reset_num_timesteps=False, progress_bar=kw["progress"])  # fmt: skip
+            if stop.signal_name:  # the update in progress finished: its checkpoint
+                saver.save(model)
+                raise RunInterrupted(out, model.num_timesteps, stop.signal_name)
+    except RunInterrupted:
+        raise
+    except BaseException as e:
+        logger.flush(sync=True)
+        if isinstance(e, KeyboardInterrupt):  # a second signal: the update was abandoned
+            raise RunInterrupted(out, saver.last_step or 0, stop.signal_name or "SIGINT") from e
+        if isinstance(e, Exception):
+            msg = (
+                f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
+                f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
+            )
+            write_json_atomic(out / "failed.json", {
+                "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
+                "checkpoint_step": saver.last_step,
+                "traceback": traceback.format_exc(),
+            })  # fmt: skip
             raise TrainingError(msg) from e
-        return summary
+        raise
+    finally:
+        logger.close()
+        vec.close()
+    return _finish(model, record, out, saver, resumed_from)
+
+
+def _finish(model: Any, record: dict[str, Any], out: Path, saver: Any,
+            resumed_from: int | None) -> dict[str, Any]:  # fmt: skip
+    try:
+        model.save(out / "checkpoint.pt")
+        returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
+        summary = {
+            "steps": model.num_timesteps,
+            "updates": model.num_updates,
+            "episodes": len(returns),
+            "last20_return": float(np.mean(returns[-20:])) if returns else float("nan"),
+            "wall_time_s": round(model.wall_time, 3),
+            "resumed_from_step": resumed_from,
+        }
+        write_json_atomic(out / "done.json", summary)
+    except OSError as e:  # a full disk, a folder gone read-only: the last checkpoint stands
+        msg = (f"{record['method']} on {record['env']} trained {model.num_timesteps} steps but "
+               f"its results could not be written ({e}); the checkpoint of step "
+               f"{saver.last_step} is kept in {out}, --resume continues from it")  # fmt: skip
+        with contextlib.suppress(OSError):
+            write_json_atomic(
+                out / "failed.json",
+                {
+                    "error": f"{type(e).__name__}: {e}",
+                    "step": model.num_timesteps,
+                    "checkpoint_step": saver.last_step,
+                },
+            )
+        raise TrainingError(msg) from e
+    return summary
+
+
+class _StopOnSignal:
+    """Inside the block, SIGINT and SIGTERM set ``signal_name`` (the learn callback then stops
+    after the update in progress); a second one raises ``KeyboardInterrupt`` at once. Outside
+    the main thread (a sweep worker's thread, a notebook's executor) nothing is installed."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.signal_name: str | None = None
+        self._before: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signal_name is not None:
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+
+    def __enter__(self) -> _StopOnSignal:
+        if self.enabled:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._before[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._before.items():
+            signal.signal(sig, handler)
+        self._before.clear()
 
 
 @contextlib.contextmanager
@@ -378,13 +529,20 @@ class _Checkpointer:
         self.path, self.logger, self.every, self.updates = path, logger, every, updates
         self.last_time = time.monotonic()
         self.last_step: int | None = None
+        self.stop: _StopOnSignal | None = None
 
-    def __call__(self, model: Any) -> None:
-        now = time.monotonic()
-        due = now - self.last_time >= self.every
+    def __call__(self, model: Any) -> bool:
+        """Save when due; False (stop learning) once a signal has come."""
+        if self.stop is not None and self.stop.signal_name:
+            return False
+        due = time.monotonic() - self.last_time >= self.every
         if self.updates and model.num_updates % self.updates == 0:
             due = True
         if due:
-            self.logger.flush(sync=True)  # rows first: the CSVs always cover the checkpoint
-            model.save(self.path)
-            self.last_time, self.last_step = now, model.num_timesteps
+            self.save(model)
+        return True
+
+    def save(self, model: Any) -> None:
+        self.logger.flush(sync=True)  # rows first: the CSVs always cover the checkpoint
+        model.save(self.path)
+        self.last_time, self.last_step = time.monotonic(), model.num_timesteps

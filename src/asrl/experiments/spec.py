@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from asrl.algos import METHODS
+from asrl.algos.zoo import ZOO_BUDGETS as ZOO_TABLE_BUDGETS
 
 PAPER_METHODS = (
     "trpo", "lsrh", "asr-selection", "asr-shrinking", "asr-maxgrad", "ppo", "a2c", "acer",
@@ -94,7 +95,7 @@ THRESHOLDS = {**CLASSIC_THRESHOLDS, "MountainCarContinuous": 90.0, **GAME_THRESH
 """The last-20 mean original return counted as solved (Gymnasium's reward thresholds, CartPole's
 and Acrobot's from the zoo's study; the games' above); envs without one (the MuJoCo tasks)
 report no steps to it."""
-ZOO_BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
+ZOO_BUDGETS = {e: ZOO_TABLE_BUDGETS["trpo"][e] for e in ("CartPole", "MountainCar", "Acrobot")}
 """rl-baselines3-zoo's ``n_timesteps`` for sb3-contrib TRPO on each env."""
 ZOO_STUDY_SCALES = {"CartPole": 0.5, "MountainCar": 50.0, "Acrobot": 20.0}
 """The potentials' scale on the ``zoo`` base, chosen on seeds 0-4 from {1/2, 1, 2} x each env's

@@ -180,6 +180,12 @@ def _overrides(method: str, args: argparse.Namespace) -> dict[str, Any]:
     return overrides
 
 
+def _config_cls(method: str) -> type:
+    from asrl.algos import METHODS
+
+    return METHODS[method].config_cls
+
+
 def _check_method(method: str) -> None:
     from asrl.methods_info import METHOD_INFO
 
@@ -188,12 +194,13 @@ def _check_method(method: str) -> None:
               "(`asrl methods` describes them)")  # fmt: skip
 
 
-def _resume_command(argv: Sequence[str]) -> str:
-    """The command line that continues an interrupted run: the same one with ``--resume``."""
+def _resume_command(argv: Sequence[str], flag: bool = True) -> str:
+    """The command line that continues an interrupted run: the same one, with ``--resume``
+    for ``train`` (a sweep resumes its runs by itself)."""
     import shlex
 
-    words = [w for w in argv if w != "--resume"]
-    return " ".join(shlex.quote(w) for w in ["asrl", *words, "--resume"])
+    words = [w for w in argv if w != "--resume"] + (["--resume"] if flag else [])
+    return " ".join(shlex.quote(w) for w in ["asrl", *words])
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -257,15 +264,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from asrl.experiments.spec import PRESETS, expand
     from asrl.experiments.sweep import SweepInterrupted, run_sweep
 
+    raw = _pairs(args.set, "--set")
+    device = {} if args.device is None else {"device": args.device}
     try:
-        specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps)
-        specs = [dataclasses.replace(
-            s, overrides={**s.overrides, **_overrides(s.method, args)},
-            env_options={**s.env_options, **env_options}) for s in specs]  # fmt: skip
-        if args.preset is None:
-            from asrl.experiments.spec import with_defaults
-
-            specs = [with_defaults(s, given_steps=args.steps) for s in specs]
+        specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps,
+                       env_options=env_options)  # fmt: skip
+        # --set typed per method (a sweep may mix methods with other config fields)
+        specs = [dataclasses.replace(s, overrides={
+            **s.overrides, **_coerce(_config_cls(s.method), raw), **device}) for s in specs]
     except ValueError as e:
         _fail(str(e))
     if args.gpus_per_run and args.device is None:  # a config field, so not a run setting
@@ -285,7 +291,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                         checkpoint_every=args.checkpoint_every,
                         gpus_per_run=args.gpus_per_run)  # fmt: skip
     except SweepInterrupted as e:
-        print(f"interrupted: {e.summary()}; continue with: {_resume_command(args.argv)[:-9]}",
+        print(f"interrupted: {e.summary()}; continue with: {_resume_command(args.argv, flag=False)}",
               file=sys.stderr, flush=True)  # fmt: skip
         return 130
     except (ValueError, ImportError, FolderBusyError, OSError) as e:

@@ -404,7 +404,9 @@ def _finish(model: Any, record: dict[str, Any], out: Path, saver: Any,
 class _StopOnSignal:
     """Inside the block, SIGINT and SIGTERM set ``signal_name`` (the learn callback then stops
     after the update in progress); a second one raises ``KeyboardInterrupt`` at once. Outside
-    the main thread (a sweep worker's thread, a notebook's executor) nothing is installed."""
+    the main thread (a notebook's executor) nothing is installed, and a signal the process
+    ignores (a local sweep's workers ignore the terminal's SIGINT: the sweep sends them SIGTERM)
+    stays ignored."""
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled and threading.current_thread() is threading.main_thread()
@@ -419,7 +421,8 @@ class _StopOnSignal:
     def __enter__(self) -> _StopOnSignal:
         if self.enabled:
             for sig in (signal.SIGINT, signal.SIGTERM):
-                self._before[sig] = signal.signal(sig, self._handle)
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored stays ignored
+                    self._before[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -42,8 +42,10 @@ class RunSpec:
     env_options: Mapping[str, Any] = field(default_factory=dict)
 
     def run_dir(self, root: str | Path) -> Path:
-        """``<root>/<env>/<method>/seed<k>`` (DESIGN section 6)."""
-        return Path(root) / self.env / self.method / f"seed{self.seed}"
+        """``<root>/<env>/<method>/seed<k>``, the env's ``/`` and ``:`` written ``-``
+        (``ALE/Pong-v5`` -> ``ALE-Pong-v5``, ``mymod:MyEnv`` -> ``mymod-MyEnv``)."""
+        env = self.env.replace("/", "-").replace(":", "-")
+        return Path(root) / env / self.method / f"seed{self.seed}"
 
     @property
     def name(self) -> str:
@@ -159,38 +161,67 @@ def available_envs() -> tuple[str, ...]:
     return env_names()
 
 
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)
+"""The seeds of a grid named without a preset."""
+
+
 def expand(
-    preset: str,
+    preset: str | None,
     envs: Sequence[str] | None = None,
     methods: Sequence[str] | None = None,
     seeds: Sequence[int] | None = None,
     steps: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    env_options: Mapping[str, Any] | None = None,
 ) -> list[RunSpec]:
-    """The preset's specs, with its envs / methods / seeds / steps replaced where given."""
-    if preset not in PRESETS:
+    """The preset's specs, with its envs / methods / seeds / steps replaced where given and
+    ``overrides`` / ``env_options`` added to every run's. ``preset=None``: the grid of ``envs``
+    x ``methods`` x ``seeds`` (default 0-4), each run with ``asrl train``'s defaults
+    (``asrl.experiments.defaults``) and ``steps`` or the env's budget; its envs may be any that
+    ``asrl train`` takes (Gymnasium ids, ``MODULE:ATTR``)."""
+    if preset is not None and preset not in PRESETS:
         raise ValueError(f"unknown sweep preset {preset!r}; valid: {', '.join(PRESETS)}")
-    p = PRESETS[preset]
-    envs = tuple(envs) if envs else p.envs
-    methods = tuple(methods) if methods else p.methods
+    if preset is None and not (envs and methods):
+        raise ValueError("a sweep without a preset needs envs and methods")
+    p = PRESETS[preset] if preset is not None else None
+    envs = tuple(envs) if envs else p.envs  # type: ignore[union-attr]
+    methods = tuple(methods) if methods else p.methods  # type: ignore[union-attr]
     given_seeds = tuple(seeds) if seeds is not None and len(seeds) else None
     if steps is not None and int(steps) <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
+    where = f"preset {preset!r}" if preset else "the sweep"
     missing_m = [m for m in methods if m not in METHODS]
     if missing_m:
-        raise ValueError(f"preset {preset!r}: method(s) {missing_m} are not available; "
+        raise ValueError(f"{where}: method(s) {missing_m} are not available; "
                          f"valid methods: {', '.join(sorted(METHODS))}")  # fmt: skip
+    if given_seeds is not None and len(set(given_seeds)) != len(given_seeds):
+        raise ValueError(f"repeated seeds in {list(given_seeds)}")
+    user_over, user_opts = dict(overrides or {}), dict(env_options or {})
+    if p is None:
+        return [_default_spec(e, m, s, steps, user_over, user_opts)
+                for e in envs
+                for m, s in itertools.product(methods, given_seeds or DEFAULT_SEEDS)]  # fmt: skip
     have = available_envs()
     missing_e = [e for e in envs if e not in have]
     if missing_e:
-        raise ValueError(f"preset {preset!r}: env(s) {missing_e} are not built-in envs (a sweep "
-                         f"takes built-in names; a Gymnasium id runs with `asrl train`); "
+        raise ValueError(f"{where}: env(s) {missing_e} are not built-in envs (a preset takes "
+                         f"built-in names; without --preset a sweep takes any env); "
                          f"available envs: {', '.join(have)}")  # fmt: skip
-    if given_seeds is not None and len(set(given_seeds)) != len(given_seeds):
-        raise ValueError(f"repeated seeds in {list(given_seeds)}")
     return [
         RunSpec(e, m, int(s), int(steps) if steps is not None else p.env_steps.get(e, p.steps),
                 p.method_config_presets.get(m, p.config_preset),
-                {**p.overrides, **p.method_overrides.get(m, {})}, dict(p.env_options.get(e, {})))
+                {**p.overrides, **p.method_overrides.get(m, {}), **user_over},
+                {**p.env_options.get(e, {}), **user_opts})
         for e in envs
         for m, s in itertools.product(methods, given_seeds or p.env_seeds.get(e, p.seeds))
     ]  # fmt: skip
+
+
+def _default_spec(env: str, method: str, seed: int, steps: int | None,
+                  overrides: dict[str, Any], env_options: dict[str, Any]) -> RunSpec:  # fmt: skip
+    """One run of a grid without a preset: ``asrl train``'s defaults, then the user's."""
+    from asrl.experiments.defaults import run_defaults
+
+    d = run_defaults(method, env, env_options)
+    return RunSpec(env, method, int(seed), int(steps) if steps is not None else d.steps,
+                   d.preset, {**d.overrides, **overrides}, {**d.env_options, **env_options})

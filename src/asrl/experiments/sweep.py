@@ -13,9 +13,12 @@ raises is recorded in its ``failed.json`` and the sweep goes on.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
+import signal
+import threading
 import tempfile
 import time
 import traceback
@@ -31,6 +34,7 @@ from asrl.algos.base import resolve_device
 from asrl.experiments.lock import FolderLock
 from asrl.experiments.runner import (
     RESULT_FILES,
+    RunInterrupted,
     TrainingError,
     build_config,
     check_checkpoint_every,
@@ -47,12 +51,29 @@ THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THRE
 RUN_FILES = (*RESULT_FILES, "failed.json")
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a local sweep: the runs in flight were checkpointed at their
+    last completed update; a rerun of the same command continues them."""
+
+    def __init__(self, result: SweepResult, interrupted: list[str], not_started: int) -> None:
+        super().__init__(f"sweep interrupted: {len(result.done)} runs done")
+        self.result, self.interrupted, self.not_started = result, interrupted, not_started
+
+    def summary(self) -> str:
+        r = self.result
+        return (f"{len(r.done) + len(r.skipped)} runs done, {len(self.interrupted)} "
+                f"checkpointed, {self.not_started} not started"
+                + (f", {len(r.failed)} failed" if r.failed else ""))  # fmt: skip
+
+
 @dataclass
 class SweepResult:
     """What a sweep did: specs skipped as finished, run to the end, and failed (with errors)."""
 
     skipped: list[str] = field(default_factory=list)
     done: list[str] = field(default_factory=list)
+    interrupted: list[str] = field(default_factory=list)
+    """Stopped by a signal, checkpointed at their last update (a rerun continues them)."""
     failed: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
     resources: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -123,6 +144,36 @@ def check_specs(specs: Sequence[RunSpec], backend: str) -> None:
                     resolve_device(built[key].device)
             except ValueError as e:
                 raise ValueError(f"{s.name}: {e}") from None
+    _check_envs(specs)
+
+
+def _check_envs(specs: Sequence[RunSpec]) -> None:
+    """Every distinct (env, options) can be made, and takes its methods (a name Gymnasium does
+    not know, a potential that does not import, a multi-reward method on one column): an error
+    naming the run before any starts."""
+    from asrl.algos import METHODS
+    from asrl.envs import make
+
+    made: dict[str, Any] = {}
+    for s in specs:
+        key = repr((s.env, sorted(s.env_options.items())))
+        try:
+            if key not in made:
+                env = make(s.env, num_envs=1, **s.env_options)
+                made[key] = (env.num_rewards, env.reward_names, env.name)
+                env.close()
+            METHODS[s.method].cls.check_env(_Columns(*made[key]))
+        except (ValueError, TypeError, ImportError) as e:
+            raise ValueError(f"{s.name}: {e}") from None
+
+
+@dataclass
+class _Columns:
+    """What ``Algorithm.check_env`` reads of an env."""
+
+    num_rewards: int
+    reward_names: tuple[str, ...]
+    name: str
 
 
 def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: int | None,
@@ -153,6 +204,8 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
     def record(name: str, status: str, error: str | None) -> None:
         if status == "done":
             result.done.append(name)
+        elif status == "interrupted":
+            result.interrupted.append(name)
         else:
             result.failed[name] = error or "unknown error"
         if bar is not None:
@@ -165,7 +218,12 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
         if not todo:
             pass
         elif backend == "local":
-            _run_local(todo, root, workers or min(len(todo), os.cpu_count() or 1), kwargs, record)
+            try:
+                _run_local(todo, root, workers or min(len(todo), os.cpu_count() or 1), kwargs,
+                           record)  # fmt: skip
+            except _Stopped as e:
+                result.wall_s = round(time.perf_counter() - t0, 2)
+                raise SweepInterrupted(result, result.interrupted, e.not_started) from None
         else:
             _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record, gpus_per_run,
                      result.resources)  # fmt: skip
@@ -185,6 +243,8 @@ def _execute(
     try:
         run_spec(spec, root, **kwargs)
         return "done", None
+    except RunInterrupted as e:  # checkpointed at its last update by the runner
+        return "interrupted", str(e)
     except TrainingError as e:  # failed.json already written by the runner
         return "failed", str(e)
     except Exception as e:  # noqa: BLE001 - set-up errors (a damaged checkpoint, bad options)
@@ -207,9 +267,13 @@ def _pin_threads() -> None:
 def _init_local_worker() -> None:
     """A local sweep worker: one thread, and it dies with its driver (a daemon thread polls the
     parent pid; SIGKILL of the driver reparents the worker, which then exits within ~0.5 s)."""
+    import signal
     import threading
 
     _pin_threads()
+    # the terminal's Ctrl-C reaches the whole process group; the driver decides, and sends
+    # SIGTERM to the workers, which checkpoint their run at its last update (runner)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
 
     def watch() -> None:
@@ -232,8 +296,11 @@ def _run_local(specs: list[RunSpec], root: Path, workers: int, kwargs: dict[str,
     queue = list(specs)
     breaks: dict[str, int] = {}
     try:
-        while queue:
-            queue = _pool_round(queue, root, workers, kwargs, record, breaks)
+        with _DriverStop() as stop:
+            while queue and not stop.requested:
+                queue = _pool_round(queue, root, workers, kwargs, record, breaks, stop)
+            if stop.requested:
+                raise _Stopped(len(queue))
     finally:
         for k, v in saved.items():
             if v is None:
@@ -242,20 +309,58 @@ def _run_local(specs: list[RunSpec], root: Path, workers: int, kwargs: dict[str,
                 os.environ[k] = v
 
 
+class _Stopped(Exception):
+    """The local sweep stopped on a signal, ``not_started`` runs never begun."""
+
+    def __init__(self, not_started: int) -> None:
+        super().__init__(f"{not_started} runs not started")
+        self.not_started = not_started
+
+
+class _DriverStop:
+    """SIGINT / SIGTERM to a local sweep's driver (main thread only): no run starts any more,
+    and every worker gets SIGTERM, on which it checkpoints its run at the last completed update
+    and returns (``runner._StopOnSignal``); a second signal is passed on again (the workers then
+    abandon the update in progress, their last checkpoint standing)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.pids: set[int] = set()
+        self._before: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.requested = True
+        for pid in list(self.pids):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGTERM)
+
+    def __enter__(self) -> _DriverStop:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._before[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, handler in self._before.items():
+            signal.signal(sig, handler)
+
+
 def _pool_round(queue: list[RunSpec], root: Path, workers: int, kwargs: dict[str, Any],
                 record: Callable[[str, str, str | None], None],
-                breaks: dict[str, int]) -> list[RunSpec]:  # fmt: skip
-    """Run ``queue`` in one pool until it is done or the pool breaks; returns what is left."""
+                breaks: dict[str, int], stop: _DriverStop) -> list[RunSpec]:  # fmt: skip
+    """Run ``queue`` in one pool until it is done, the pool breaks or a signal stops it;
+    returns what is left."""
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_init_local_worker) as pool:  # fmt: skip
         queue = list(queue)
         flight: dict[Future[tuple[str, str | None]], RunSpec] = {}
-        while queue or flight:
-            while queue and len(flight) < workers:
+        while (queue and not stop.requested) or flight:
+            while queue and len(flight) < workers and not stop.requested:
                 s = queue.pop(0)
                 flight[pool.submit(_execute, s.to_dict(), str(root), kwargs)] = s
-            finished, _ = wait(set(flight), return_when=FIRST_COMPLETED)
+            stop.pids = set(getattr(pool, "_processes", None) or {})
+            finished, _ = wait(set(flight), timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
                 spec = flight[fut]
                 try:
@@ -266,7 +371,7 @@ def _pool_round(queue: list[RunSpec], root: Path, workers: int, kwargs: dict[str
                     status, error = "failed", f"{type(e).__name__}: {e}"
                 del flight[fut]
                 record(spec.name, status, error)
-    return []
+    return queue  # empty, unless a signal stopped the sweep
 
 
 def _after_break(flight: dict[Any, RunSpec], queue: list[RunSpec], root: Path,

@@ -59,12 +59,16 @@ def _copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
-TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "1024", "--no-progress"]
-PPO = ["train", "--env", "CartPole", "--method", "ppo", "--steps", "2048", "--no-progress"]
-A2C = ["train", "--env", "CartPole", "--method", "a2c", "--steps", "2048", "--no-progress"]
-ACER = ["train", "--env", "CartPole", "--method", "acer", "--steps", "2048", "--no-progress"]
+TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "1024", "--no-progress",
+       "--preset", "paper"]
+PPO = ["train", "--env", "CartPole", "--method", "ppo", "--steps", "2048", "--no-progress",
+       "--preset", "paper"]
+A2C = ["train", "--env", "CartPole", "--method", "a2c", "--steps", "2048", "--no-progress",
+       "--preset", "paper"]
+ACER = ["train", "--env", "CartPole", "--method", "acer", "--steps", "2048", "--no-progress",
+       "--preset", "paper"]
 ASR = ["train", "--env", "CartPole", "--method", "asr-shrinking", "--steps", "1024",
-       "--no-progress"]  # fmt: skip
+       "--no-progress", "--preset", "paper"]  # fmt: skip
 SWEEP = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps", "1024",
          "--no-progress"]  # fmt: skip
 
@@ -179,7 +183,7 @@ CLI_CASES = [
     ("set-no-value", [*TRAIN, "--set", "max_kl", "--out", "{out}"], None, 2,
      "must look like key=value"),
     ("set-wrong-type", [*TRAIN, "--set", "max_kl=abc", "--out", "{out}"], None, 2,
-     "needs a value of type float"),
+     "needs a number, e.g. 0.01 or 1e-3"),
     ("num-envs-zero", [*TRAIN, "--num-envs", "0", "--out", "{out}"], None, 2, "num_envs"),
     ("time-limit-fraction", [*TRAIN, "--env-opt", "max_episode_steps=1.5", "--out", "{out}"],
      None, 2, "max_episode_steps must be an integer >= 1"),
@@ -358,10 +362,10 @@ def test_api_bad_input(tmp_path) -> None:
     model = TRPO("CartPole", TRPOConfig(batch_size=64, num_envs=2), seed=0)
     with pytest.raises(ValueError, match=r"predict: an observation of shape \(3,\); this model "
                                          r"takes \(4,\) or a batch"):  # fmt: skip
-        model.predict(np.zeros(3))
+        model.act(np.zeros(3))
     with pytest.raises(ValueError, match=r"predict: an observation of shape \(2, 5\)"):
-        model.predict(np.zeros((2, 5)))
-    assert model.predict(np.zeros((3, 4))).shape == (3,)
+        model.act(np.zeros((2, 5)))
+    assert model.act(np.zeros((3, 4))).shape == (3,)
     (tmp_path / "folder").mkdir()
     with pytest.raises(ValueError, match="is a folder; save"):
         model.save(tmp_path / "folder")
@@ -408,7 +412,7 @@ def test_stochastic_predict_does_not_change_training() -> None:
     a = TRPO("CartPole", cfg, seed=3).learn(512)
     b = TRPO("CartPole", cfg, seed=3).learn(256)
     b.predict(np.zeros((50, 4), np.float32), deterministic=False)
-    b.learn(512)
+    b.learn(256, reset_num_timesteps=False)
     assert a.logger.episode_rows == b.logger.episode_rows
 
 

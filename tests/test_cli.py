@@ -62,7 +62,7 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
         (["--env", "CartPole", "--method", "trpo", "--set", "maxkl=1"],
          "unknown option 'maxkl'; valid: "),
         (["--env", "CartPole", "--method", "trpo", "--set", "max_kl=abc"],
-         "option 'max_kl' needs a value of type float"),
+         "option 'max_kl' needs a number, e.g. 0.01 or 1e-3, got 'abc'"),
         (["--env", "CartPole", "--method", "trpo", "--env-opt", "scael=3"],
          "unknown option(s) ['scael'] for env 'CartPole'; valid options"),
         (["--env", "CartPole", "--method", "trpo", "--steps", "0"], "--steps must be positive"),
@@ -74,7 +74,7 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
         (["--env", "CartPole", "--method", "trpo", "--device", "meta"], "unsupported device"),
         (["--env", "CartPole", "--method", "trpo", "--device", "cpu:3"], "unsupported device"),
         (["--env", "CartPole", "--method", "trpo", "--set", "hidden=64.5"],
-         "option 'hidden' needs a value of type int, got 64.5"),
+         "option 'hidden' needs a comma-separated list of integers, e.g. --set hidden=32,32"),
         (["--env", "CartPole", "--method", "trpo", "--env-opt", "scale=abc"],
          "CartPole: scale must be a number, got 'abc'"),
         (["--env", "Hopper", "--method", "trpo", "--env-opt", "scale=abc"],
@@ -210,7 +210,7 @@ def mountaincar_runs(tmp_path_factory):  # noqa: ANN201
     root = tmp_path_factory.mktemp("runs")
     for env in ("MountainCar", "MountainCarContinuous"):
         main(["train", "--env", env, "--method", "trpo", "--steps", "1024", "--no-progress",
-              "--out", str(root / env)])  # fmt: skip
+              "--preset", "paper", "--out", str(root / env)])  # fmt: skip
     return root
 
 

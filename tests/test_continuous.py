@@ -137,13 +137,13 @@ def test_predict_gives_the_clipped_mean_or_a_clipped_sample() -> None:
     with torch.no_grad():
         model.actor.net[-1].bias.fill_(3.0)  # mean ~3: outside the Box
     obs = np.array([[-0.5, 0.0], [0.1, 0.01]], np.float32)
-    np.testing.assert_array_equal(model.predict(obs), np.ones((2, 1), np.float32))
+    np.testing.assert_array_equal(model.act(obs), np.ones((2, 1), np.float32))
     with torch.no_grad():
         model.actor.net[-1].bias.fill_(0.2)
         mean = model.actor(torch.as_tensor(obs)).numpy()
-    np.testing.assert_array_equal(model.predict(obs), mean)
-    assert model.predict(obs[0]).shape == (1,)
-    samples = np.stack([model.predict(obs, deterministic=False) for _ in range(200)])
+    np.testing.assert_array_equal(model.act(obs), mean)
+    assert model.act(obs[0]).shape == (1,)
+    samples = np.stack([model.act(obs, deterministic=False) for _ in range(200)])
     assert samples.min() >= -1 and samples.max() <= 1 and samples.std() > 0.3
 
 
@@ -172,7 +172,7 @@ def test_every_continuous_method_updates_on_a_box_env(method: str) -> None:
         for key, value in row.items():
             if isinstance(value, float) and not key.startswith("weight/"):
                 assert math.isfinite(value), (key, value)
-    acts = model.predict(np.zeros((3, 2), np.float32))
+    acts = model.act(np.zeros((3, 2), np.float32))
     assert acts.shape == (3, 1) and acts.dtype == np.float32
 
 
@@ -218,7 +218,7 @@ def test_a_continuous_run_saved_half_way_and_resumed_equals_an_uninterrupted_one
     whole = cls(env, cfg, seed=3).learn(2048)
     part = cls(env, cfg, seed=3).learn(1024)
     part.save(tmp_path / "half.pt")
-    resumed = cls.load(tmp_path / "half.pt").learn(2048)
+    resumed = cls.load(tmp_path / "half.pt").learn(1024, reset_num_timesteps=False)
     assert part.logger.episode_rows + resumed.logger.episode_rows == whole.logger.episode_rows
 
     def logged(rows: list[dict]) -> list[dict]:
@@ -231,10 +231,11 @@ def test_a_continuous_run_saved_half_way_and_resumed_equals_an_uninterrupted_one
 
 
 def test_lsrh_on_pendulum_through_the_gymnasium_adapter() -> None:
-    model = LSRH("Pendulum-v1", TRPOConfig(batch_size=200, num_envs=2, vf_batch=50), seed=0)
+    model = LSRH("Pendulum-v1", TRPOConfig(batch_size=200, num_envs=2, vf_batch=50), seed=0,
+                 potentials={"upright": lambda obs: obs[:, 0]})  # cos(theta)
     model.learn(400)
     assert model.num_updates == 2 and model.net_spec.actions == "gaussian"
-    assert model.predict(np.zeros(3, np.float32)).shape == (1,)
+    assert model.act(np.zeros(3, np.float32)).shape == (1,)
 
 
 def test_shaping_lets_lsrh_solve_mountaincar_continuous_where_trpo_does_not() -> None:

@@ -198,16 +198,16 @@ def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeyp
 def test_predict_after_load_uses_the_saved_statistics(tmp_path) -> None:
     model = TRPO("MountainCar", _zoo_like(num_envs=4), seed=1).learn(2048)
     obs = np.random.default_rng(0).uniform([-1.2, -0.07], [0.6, 0.07], size=(200, 2))
-    before = model.predict(obs.astype(np.float32))
+    before = model.act(obs.astype(np.float32))
     logits = model.actor(torch.as_tensor(model.policy_input(obs)))
     model.save(tmp_path / "m.pt")
     loaded = TRPO.load(tmp_path / "m.pt")
-    np.testing.assert_array_equal(loaded.predict(obs.astype(np.float32)), before)
+    np.testing.assert_array_equal(loaded.act(obs.astype(np.float32)), before)
     np.testing.assert_array_equal(loaded.obs_norm.rms.mean, model.obs_norm.rms.mean)
     # the statistics matter: the same actor on raw inputs acts otherwise on some states
     raw = model.actor(torch.as_tensor(obs, dtype=torch.float32))
     assert not torch.allclose(raw, logits)
-    assert loaded.predict(obs[0].astype(np.float32)) == before[0]  # a single observation
+    assert loaded.act(obs[0].astype(np.float32)) == before[0]  # a single observation
 
 
 def test_a_checkpoint_without_statistics_is_refused_when_the_config_needs_them(tmp_path) -> None:
@@ -299,13 +299,13 @@ def test_eval_of_a_normalised_run_uses_its_frozen_statistics(tmp_path) -> None:
     np.testing.assert_array_equal(model.obs_norm.rms.mean, saved["mean"].numpy())
     obs, _ = env.reset(seed=5)
     want = model.actor(torch.as_tensor(model.policy_input(obs))).argmax(-1).numpy()
-    np.testing.assert_array_equal(model.predict(obs), want)
+    np.testing.assert_array_equal(model.act(obs), want)
     a, b = evaluate(out, 3, seed=5), evaluate(out, 3, seed=5)
     assert a == b and a["episodes"] == 3
     # loaded for more envs than it trained on: acts, without the training envs' running returns
     other = make("MountainCar", num_envs=4, seed=0)
     m4 = TRPO.load(out / "checkpoint.pt", env=other, restore_env=False)
-    assert m4.predict(np.zeros((4, 2), np.float32)).shape == (4,)
+    assert m4.act(np.zeros((4, 2), np.float32)).shape == (4,)
 
 
 class _ByteObsEnv(gym.Env):

@@ -46,8 +46,6 @@ def _literal(text: str) -> Any:
             pass
     if "," in text:
         return tuple(_literal(t) for t in text.split(",") if t)
-    if low in ("yes", "no", "on", "off", "1", "0"):
-        return text
     return text
 
 
@@ -74,39 +72,50 @@ def _coerce(cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
 
 
 def _to_type(key: str, value: Any, hint: Any) -> Any:
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
+    converted = _converted(value, hint)
+    if converted is _BAD:
+        _fail(f"option {key!r} needs {_describe(_unoptional(hint), key)}, got {value!r}")
+    return converted
+
+
+_BAD = object()
+
+
+def _unoptional(hint: Any) -> Any:
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return next(a for a in typing.get_args(hint) if a is not type(None))
+    return hint
+
+
+def _converted(value: Any, hint: Any) -> Any:
+    """``value`` as ``hint`` (a bool, int, float, str, tuple of one of them, or an optional
+    one), or ``_BAD``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        if value is None and type(None) in typing.get_args(hint):
             return None
-        hint = next(a for a in args if a is not type(None))
-        origin, args = typing.get_origin(hint), typing.get_args(hint)
-    try:
-        if origin is tuple:
-            items = value if isinstance(value, tuple) else (value,)
-            return tuple(_to_type(key, v, args[0]) for v in items)
-        if hint is bool:
-            if not isinstance(value, bool):
-                raise ValueError
-            return value
-        if hint is float and isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        if hint is int and isinstance(value, int) and not isinstance(value, bool):
-            return value
-        if hint is str:
-            return str(value)
-    except (TypeError, ValueError):
-        pass
-    _fail(f"option {key!r} needs {_describe(hint)}, got {value!r}")
+        hint = _unoptional(hint)
+    if typing.get_origin(hint) is tuple:
+        inner = typing.get_args(hint)[0]
+        items = tuple(_converted(v, inner) for v in (value if isinstance(value, tuple) else (value,)))
+        return _BAD if any(i is _BAD for i in items) else items
+    if hint is bool:
+        return value if isinstance(value, bool) else _BAD
+    is_num = isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is float:
+        return float(value) if is_num else _BAD
+    if hint is int:
+        return value if is_num and isinstance(value, int) else _BAD
+    if hint is str:
+        return str(value)
+    return _BAD
 
 
-def _describe(hint: Any) -> str:
+def _describe(hint: Any, key: str = "KEY") -> str:
     """How to write a value of ``hint`` on the command line, for an error message."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin is tuple:
-        inner = args[0] if args else Any
-        return (f"a comma-separated list of {_describe(inner).removeprefix('a ')}s, e.g. "
-                f"--set KEY=32,32 (no brackets)")  # fmt: skip
+    if typing.get_origin(hint) is tuple:
+        inner = typing.get_args(hint)[0] if typing.get_args(hint) else str
+        plural = {int: "integers", float: "numbers", bool: "bools"}.get(inner, "values")
+        return f"a comma-separated list of {plural}, e.g. --set {key}=32,32 (no brackets)"
     if hint is bool:
         return "a bool: true or false"
     if hint is int:
@@ -203,7 +212,19 @@ def _resume_command(argv: Sequence[str], flag: bool = True) -> str:
     return " ".join(shlex.quote(w) for w in ["asrl", *words])
 
 
+def _check_env(env: str) -> None:
+    """A name that is neither built in nor shaped like a Gymnasium id (``Name-vN``, ``ns/Name``)
+    or ``MODULE:ATTR``: one line listing the built-in names (nothing imported yet)."""
+    from asrl.envs.catalog import ENVS
+
+    names = [name for name, _, _ in ENVS]
+    if env not in names and not any(c in env for c in ("-v", ":", "/")):
+        _fail(f"unknown env {env!r}; valid envs: {', '.join(names)} (or a Gymnasium id such as "
+              "Pendulum-v1, or MODULE:ATTR naming an env class of yours)")  # fmt: skip
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
+    _check_env(args.env)
     _check_method(args.method)
     if args.steps is not None and args.steps <= 0:
         _fail(f"--steps must be positive, got {args.steps}")
@@ -256,6 +277,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         _check_out(args.out)
     for m in args.methods or ():
         _check_method(m)
+    for e in args.envs or ():
+        _check_env(e)
     if args.preset is None and not (args.envs and args.methods):
         _fail("without --preset, name the grid: --envs ENV [ENV ...] --methods METHOD [...] "
               "(and optionally --seeds, --steps); or give --preset (quick, zoo-classic, ...)")  # fmt: skip
@@ -324,7 +347,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from asrl.experiments.report import write_report
 
     try:
-        path = write_report(args.sweep_dir)
+        path = write_report(args.sweep_dir, out=args.out, x=args.x)
     except (FileNotFoundError, ValueError, OSError) as e:
         _fail(str(e))
     print(f"report: {path}")
@@ -437,8 +460,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dashboard", action="store_true", help="start Ray's dashboard (127.0.0.1)")
     _add_run_options(s)
     s.set_defaults(func=_cmd_sweep)
-    r = sub.add_parser("report", help="report.md and figures for a sweep folder")
-    r.add_argument("sweep_dir", help="a sweep folder, e.g. runs/quick")
+    r = sub.add_parser("report", help="report.md and figures for a folder of runs")
+    r.add_argument("sweep_dir", metavar="FOLDER",
+                   help="a folder holding run folders: a sweep (runs/quick) or asrl train "
+                        "outputs side by side; grouped by the env and method in config.json")  # fmt: skip
+    r.add_argument("--x", default="steps", choices=("steps", "episodes"),
+                   help="the curves' x axis" + _DEFAULT)  # fmt: skip
+    r.add_argument("--out", default=None, help="where report.md and the figures go "
+                   "(default: FOLDER)")  # fmt: skip
     r.set_defaults(func=_cmd_report)
     v = sub.add_parser("eval", help="play a trained run's policy; optionally record a GIF")
     v.add_argument("run_dir", help="a run folder with config.json and checkpoint.pt")

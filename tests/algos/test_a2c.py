@@ -62,7 +62,7 @@ def test_a2c_resumes_exactly(tmp_path) -> None:
     )
     assert part.num_timesteps == 2000
     part.save(tmp_path / "a.pt")
-    resumed = A2C.load(tmp_path / "a.pt").learn(4000)
+    resumed = A2C.load(tmp_path / "a.pt").learn(2000, reset_num_timesteps=False)
     for a, b in zip(whole.actor.parameters(), resumed.actor.parameters(), strict=True):
         assert torch.equal(a, b)
 

@@ -205,7 +205,7 @@ def test_acer_resumes_exactly_with_its_buffer(tmp_path) -> None:
     part = ACER("Acrobot", cfg, seed=2).learn(960, callback=lambda m: m.num_timesteps < 480)
     assert part.num_timesteps == 480
     part.save(tmp_path / "a.pt")
-    resumed = ACER.load(tmp_path / "a.pt").learn(960)
+    resumed = ACER.load(tmp_path / "a.pt").learn(480, reset_num_timesteps=False)
     assert len(resumed.buffer) == len(whole.buffer) > 0
     assert sum(row["train/replay_steps"] for row in part.logger.update_rows) > 0  # replayed
     assert part.logger.episode_rows + resumed.logger.episode_rows == whole.logger.episode_rows

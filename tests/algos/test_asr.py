@@ -158,7 +158,7 @@ def test_save_load_round_trip(tmp_path) -> None:
     loaded = ASR.load(tmp_path / "asr.pt")
     assert loaded.config.strategy == "maxgrad"
     obs = np.random.default_rng(0).normal(size=(16, 6)).astype(np.float32)
-    assert np.array_equal(loaded.predict(obs), model.predict(obs))
+    assert np.array_equal(loaded.act(obs), model.act(obs))
 
 
 def test_asr_improves_mountaincar_over_a_random_policy() -> None:

@@ -88,7 +88,7 @@ def test_ensemble_resumes_exactly(tmp_path) -> None:
     whole = Ensemble("MountainCar", cfg, seed=3).learn(2048)
     part = Ensemble("MountainCar", cfg, seed=3).learn(1024)
     part.save(tmp_path / "e.pt")
-    resumed = Ensemble.load(tmp_path / "e.pt").learn(2048)
+    resumed = Ensemble.load(tmp_path / "e.pt").learn(1024, reset_num_timesteps=False)
     for a, b in zip(whole.actors.parameters(), resumed.actors.parameters(), strict=True):
         assert torch.equal(a, b)
 

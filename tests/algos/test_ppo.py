@@ -63,7 +63,7 @@ def test_ppo_resumes_exactly(tmp_path) -> None:
     whole = PPO("Acrobot", cfg, seed=2).learn(2048)
     part = PPO("Acrobot", cfg, seed=2).learn(1024)
     part.save(tmp_path / "p.pt")
-    resumed = PPO.load(tmp_path / "p.pt").learn(2048)
+    resumed = PPO.load(tmp_path / "p.pt").learn(1024, reset_num_timesteps=False)
     assert part.logger.episode_rows + resumed.logger.episode_rows == whole.logger.episode_rows
     for a, b in zip(whole.critic.parameters(), resumed.critic.parameters(), strict=True):
         assert torch.equal(a, b)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,13 +46,18 @@ def test_same_seed_same_run_different_seed_different_run() -> None:
 
 
 def test_learn_continues_counting_steps() -> None:
+    """As Stable-Baselines3: ``reset_num_timesteps=False`` adds the budget to the count; the
+    default starts the count at 0 again (the policy trains on); a budget is rounded up to
+    whole rollouts."""
     model = TRPO("CartPole", TRPOConfig.preset("tuned", batch_size=512), seed=0)
     model.learn(1024)
     assert model.num_timesteps == 1024 and model.num_updates == 2
-    model.learn(2048)
+    model.learn(1024, reset_num_timesteps=False)
     assert model.num_timesteps == 2048 and model.num_updates == 4
     steps = [row["step"] for row in model.logger.update_rows]
     assert steps == [512, 1024, 1536, 2048]
+    model.learn(600)  # two rollouts: 1024 steps, counted from 0 again
+    assert model.num_timesteps == 1024 and model.num_updates == 6
 
 
 def test_save_load_round_trip(tmp_path) -> None:
@@ -62,13 +68,13 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert payload["method"] == "trpo"
     loaded = TRPO.load(path)
     obs = np.random.default_rng(0).normal(size=(32, 6)).astype(np.float32)
-    assert np.array_equal(model.predict(obs), loaded.predict(obs))
+    assert np.array_equal(model.act(obs), loaded.act(obs))
     assert loaded.num_timesteps == 1024
     assert loaded.config == model.config
-    single = loaded.predict(obs[0])
-    assert np.ndim(single) == 0 and single == model.predict(obs)[0]
+    single = loaded.act(obs[0])
+    assert np.ndim(single) == 0 and single == model.act(obs)[0]
     # training goes on from the loaded model
-    loaded.learn(2048)
+    loaded.learn(1024, reset_num_timesteps=False)
     assert loaded.num_timesteps == 2048
 
 
@@ -174,7 +180,7 @@ def test_save_load_continues_exactly_as_if_never_stopped(tmp_path, method: str) 
     part = spec.cls(make("Acrobot", num_envs=8), cfg, seed=5).learn(2048)
     part.save(tmp_path / "half.pt")
     resumed = spec.cls.load(tmp_path / "half.pt")
-    resumed.learn(4096)
+    resumed.learn(2048, reset_num_timesteps=False)
     n_before = len(part.logger.episode_rows)
     assert part.logger.episode_rows + resumed.logger.episode_rows == whole.logger.episode_rows
     assert resumed.logger.episode_rows[0][1] == n_before  # episode numbering continues
@@ -210,18 +216,26 @@ def test_integer_observations_on_the_torch_sampling_path() -> None:
     assert model.num_timesteps == 128
 
 
+def _unpicklable_cartpole() -> Any:
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    env.unwrapped.hook = lambda: None  # type: ignore[attr-defined]  # pickle refuses a lambda
+    return env
+
+
 def test_a_resume_that_cannot_restore_the_envs_starts_new_episodes(tmp_path) -> None:
-    """A Gymnasium id's envs cannot be saved: a resumed run resets them, with a seed drawn
+    """Envs that do not pickle cannot be saved: a resumed run resets them, with a seed drawn
     from the run's env seed and the step (the run's first seed replayed its first episodes),
     and the reward scaler's running returns start at 0 with those episodes."""
     config = TRPOConfig(batch_size=256, normalize_reward=True)
-    model = TRPO(make("CartPole-v1", num_envs=4), config, seed=0)
+    model = TRPO(make(_unpicklable_cartpole, num_envs=4), config, seed=0)
     model.learn(512)
     model.save(tmp_path / "m.pt")
     assert np.abs(model.reward_scaler.returns).sum() > 0
 
     def resumed() -> tuple[list, np.ndarray, TRPO]:
-        loaded = TRPO.load(tmp_path / "m.pt", env=make("CartPole-v1", num_envs=4))
+        loaded = TRPO.load(tmp_path / "m.pt", env=make(_unpicklable_cartpole, num_envs=4))
         assert np.all(loaded.reward_scaler.returns == 0)
         seeds: list = []
         reset = loaded.env.reset
@@ -231,7 +245,7 @@ def test_a_resume_that_cannot_restore_the_envs_starts_new_episodes(tmp_path) -> 
             return reset(seed=seed, options=options)
 
         loaded.env.reset = spy  # type: ignore[method-assign]
-        loaded.learn(768)
+        loaded.learn(256, reset_num_timesteps=False)
         return seeds, torch.nn.utils.parameters_to_vector(loaded.actor.parameters()), loaded
 
     seeds, params, loaded = resumed()

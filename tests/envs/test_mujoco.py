@@ -89,4 +89,4 @@ def test_a_checkpoint_rebuilds_the_env_with_its_options(options: dict, tmp_path)
     model.save(tmp_path / "h.pt")
     back = TRPO.load(tmp_path / "h.pt")
     assert back.env.name == "Hopper" and back.env.reward_names == model.env.reward_names
-    assert back.learn(512).num_updates == 2
+    assert back.learn(256, reset_num_timesteps=False).num_updates == 2

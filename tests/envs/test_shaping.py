@@ -382,4 +382,7 @@ def test_user_potential_errors() -> None:
     with pytest.raises(ValueError, match="original"):
         make("CartPole", potentials={"original": lean})
     with pytest.raises(TypeError, match="not callable"):
+        make("CartPole", potentials={"lean": 3.0})
+    # a string names a function (MODULE:ATTR), so anything else is an error saying so
+    with pytest.raises(ValueError, match="must look like MODULE:ATTR"):
         make("CartPole", potentials={"lean": "not a function"})

@@ -65,7 +65,7 @@ def test_folder_lock_refuses_a_second_holder_and_names_the_first(tmp_path) -> No
 def test_two_writers_on_one_run_folder(tmp_path) -> None:
     out = tmp_path / "run"
     args = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "150000",
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--preset", "paper"]  # fmt: skip
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:

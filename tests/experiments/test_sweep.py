@@ -247,15 +247,27 @@ def _specs(steps: int = 4096) -> list[RunSpec]:
     return [RunSpec("CartPole", "trpo", 0, steps), RunSpec("MountainCar", "lsrh", 1, steps)]
 
 
-def test_local_sweep_records_a_failure_and_goes_on(tmp_path) -> None:
-    # an env option the run's env refuses (configs are checked before the sweep starts)
-    bad = RunSpec("CartPole", "trpo", 5, 2048, env_options={"scale": float("nan")})
-    res = run_sweep([*_specs(2048), bad], tmp_path, workers=2, progress=False)
+def test_local_sweep_records_a_failure_and_goes_on(tmp_path, monkeypatch) -> None:
+    # a potential (of a module the workers import by name) that turns NaN once the cart moves
+    (tmp_path / "nanpot.py").write_text(
+        "import numpy as np\n\ndef late_nan(obs):\n"
+        "    return np.where(np.abs(obs[:, 0]) > 0.05, np.nan, 0.0)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))  # the spawned workers inherit sys.path
+    bad = RunSpec("CartPole", "trpo", 5, 2048, env_options={"potentials": {"n": "nanpot:late_nan"}})
+    res = run_sweep([*_specs(2048), bad], tmp_path / "s", workers=2, progress=False)
     assert sorted(res.done) == ["CartPole/trpo/seed0", "MountainCar/lsrh/seed1"]
-    assert list(res.failed) == ["CartPole/trpo/seed5"] and "scale" in res.failed[bad.name]
-    assert "scale" in json.loads((bad.run_dir(tmp_path) / "failed.json").read_text())["error"]
-    again = run_sweep(_specs(2048), tmp_path, workers=2, progress=False)
+    assert list(res.failed) == ["CartPole/trpo/seed5"] and "non-finite" in res.failed[bad.name]
+    failed = json.loads((bad.run_dir(tmp_path / "s") / "failed.json").read_text())
+    assert "late_nan" in failed["error"] or "'n'" in failed["error"]
+    again = run_sweep(_specs(2048), tmp_path / "s", workers=2, progress=False)
     assert sorted(again.skipped) == sorted(res.done) and not again.done
+
+
+def test_bad_env_options_stop_the_sweep_before_it_starts(tmp_path) -> None:
+    bad = RunSpec("CartPole", "trpo", 5, 2048, env_options={"scale": float("nan")})
+    with pytest.raises(ValueError, match="CartPole/trpo/seed5: CartPole: scale must be finite"):
+        run_sweep([*_specs(2048), bad], tmp_path, workers=2, progress=False)
+    assert not (tmp_path / "CartPole").exists()
 
 
 def test_a_config_that_cannot_be_built_stops_the_sweep_before_it_starts(tmp_path) -> None:

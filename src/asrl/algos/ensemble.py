@@ -161,7 +161,7 @@ class Ensemble(SeparateCritic):
         rows = np.arange(b)
         return (means[pick, rows] + stds[pick] * noise).astype(np.float32)
 
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+    def act(self, obs: Any, deterministic: bool = True) -> np.ndarray:
         obs, single = self._check_obs(obs)
         x = torch.as_tensor(self.policy_input(obs[None] if single else obs), device=self.device)
         x = x.reshape(x.shape[0], -1)

@@ -158,7 +158,7 @@ def train_run(
     seed: int,
     steps: int | None,
     out: str | os.PathLike[str],
-    preset: str | None = None,
+    preset: str | None = "paper",
     overrides: Mapping[str, Any] | None = None,
     env_options: Mapping[str, Any] | None = None,
     progress: bool = False,
@@ -176,8 +176,10 @@ def train_run(
     your own), or a module-level class or function (recorded as ``MODULE:ATTR``). Potentials in
     ``env_options["potentials"]`` are recorded the same way (``{"name": "MODULE:ATTR[*SCALE]"}``),
     so ``asrl eval``, ``--resume`` and sweeps rebuild the env; a lambda or a closure is refused
-    (it could not be rebuilt). ``preset=None``: the env's defaults (``asrl.experiments.defaults``:
-    the zoo's entry where it has one, ASR with ``snr``); ``steps=None``: the env's budget.
+    (it could not be rebuilt). ``preset``: a named preset (``paper``, as the model classes'
+    own defaults), or None for what ``asrl train`` runs without ``--preset``
+    (``asrl.experiments.defaults``: the zoo's entry where it has one, ASR with ``snr``);
+    ``steps=None``: the env's budget.
 
     ``resume``: a folder with ``done.json`` is left as it is (its summary returned) unless
     ``steps`` is larger than its budget, which extends it (the only setting that may change;

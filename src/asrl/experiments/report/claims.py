@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,10 @@ class MethodStats:
     wall_s: np.ndarray
     curves: np.ndarray  # (seeds, N) raw returns over the first N episodes
     whole_mean: np.ndarray  # per seed, the mean return over the entire run (the paper's ranking)
+    grid: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """100 env steps evenly spread over the env's largest budget."""
+    step_curves: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """(seeds, 100): the last-20 mean return at each ``grid`` step (nan before an episode)."""
 
     def best2(self) -> np.ndarray:
         """The paper's view: the mean return over the first N episodes of the 2 seeds with the
@@ -49,7 +53,9 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
     threshold = THRESHOLDS.get(done[0].env)
     by_method: dict[str, list[Run]] = defaultdict(list)
     for r in done:
-        by_method[r.method].append(r)
+        by_method[r.label or r.method].append(r)
+    budget = max(int(r.budget) if r.budget else int(r.steps[-1]) for r in done)
+    grid = np.linspace(budget / 100, budget, 100)
     out = {}
     for method, rs in sorted(by_method.items()):
         rs.sort(key=lambda r: r.seed)
@@ -63,6 +69,8 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
             wall_s=np.array([r.wall_s for r in rs]),
             curves=np.stack([r.returns[:n] for r in rs]),
             whole_mean=np.array([r.returns.mean() for r in rs]),
+            grid=grid,
+            step_curves=np.stack([last_n_on_grid(r.steps, r.returns, grid) for r in rs]),
         )  # fmt: skip
     return n, out
 
@@ -170,6 +178,30 @@ def _combine(verdicts: list[str]) -> str:
     if any(v == "does not" for v in verdicts):
         return "does not"
     return "inconclusive"
+
+
+MIN_SEEDS = 5
+"""The finished seeds every compared method needs before the paper's claims are judged (the
+paper ran 5; from fewer, a verdict is noise: two seeds a side only bound a range)."""
+
+
+def claims_gate(per_env: dict[str, dict[str, MethodStats]]) -> str | None:
+    """None if the runs are the paper's comparison (some of its envs, ASR among the methods,
+    at least ``MIN_SEEDS`` finished seeds of every method there), else why the claims are not
+    judged (``"too few seeds: ..."``, ``"not the paper's comparison: ..."``)."""
+    paper_envs = [e for e in (*CLASSIC, *GAMES) if per_env.get(e)]
+    if not paper_envs:
+        return ("not the paper's comparison: its claims are about CartPole, MountainCar, "
+                "Acrobot, Catcher and Freeway, and none of them is here")  # fmt: skip
+    if not any(m in ASR_METHODS for e in paper_envs for m in per_env[e]):
+        return "not the paper's comparison: there are no ASR runs on its envs"
+    few = [f"{e}/{m} {len(st.seeds)}" for e in paper_envs for m, st in per_env[e].items()
+           if len(st.seeds) < MIN_SEEDS]  # fmt: skip
+    if few:
+        more = f" and {len(few) - 4} more" if len(few) > 4 else ""
+        return (f"too few seeds: the claims are judged from at least {MIN_SEEDS} finished "
+                f"seeds of every method compared; here {', '.join(few[:4])}{more}")  # fmt: skip
+    return None
 
 
 VIEWS = ("paper", "all")

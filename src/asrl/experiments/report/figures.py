@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -9,32 +10,47 @@ import numpy as np
 from asrl.experiments.report.claims import MethodStats, share
 from asrl.experiments.report.load import Run
 from asrl.experiments.spec import ASR_METHODS
-from asrl.experiments.stats import best_k_mean, running_mean, standard_error
+from asrl.experiments.stats import best_k, running_mean, standard_error
 
 SMOOTH = 20
 
 
-def plot_curves(env: str, stats: dict[str, MethodStats], path: Path) -> None:
+X_AXES = ("steps", "episodes")
+
+
+def plot_curves(env: str, stats: dict[str, MethodStats], path: Path, x: str = "steps") -> None:
+    """The learning curves under both views, over env steps (the last-20 mean return at 100
+    points of the budget) or over episodes (the running mean of 20 episodes)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if x not in X_AXES:
+        raise ValueError(f"unknown x axis {x!r}; valid: {', '.join(X_AXES)}")
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
     for m, s in stats.items():
-        sm = np.stack([running_mean(c, SMOOTH) for c in s.curves])
-        x = np.arange(1, sm.shape[1] + 1)
+        if x == "steps":
+            sm, xs = s.step_curves, s.grid
+        else:
+            sm = np.stack([running_mean(c, SMOOTH) for c in s.curves])
+            xs = np.arange(1, sm.shape[1] + 1)
         k = min(2, sm.shape[0])
-        views = (best_k_mean(sm, k, s.whole_mean), (sm.mean(0), standard_error(sm)))
+        best = sm[best_k(s.whole_mean, k)]
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # nan before the first episode
+            views = ((np.nanmean(best, 0), standard_error(best)),
+                     (np.nanmean(sm, 0), standard_error(sm)))  # fmt: skip
         for ax, (mean, se) in zip(axes, views, strict=True):
-            (line,) = ax.plot(x, mean, label=m, lw=1.2)
-            ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.2)
+            (line,) = ax.plot(xs, mean, label=m, lw=1.2)
+            ax.fill_between(xs, mean - se, mean + se, color=line.get_color(), alpha=0.2)
     axes[0].set_title(f"{env}: 2 best seeds by whole-run mean (as the paper), ± s.e.")
     axes[1].set_title(f"{env}: all seeds, mean ± s.e.")
     for ax in axes:
-        ax.set_xlabel("episode")
+        ax.set_xlabel("env step" if x == "steps" else "episode")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel(f"original return (running mean of {SMOOTH})")
+    axes[0].set_ylabel("original return (mean of the last 20 episodes)" if x == "steps"
+                       else f"original return (running mean of {SMOOTH})")  # fmt: skip
     axes[1].legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

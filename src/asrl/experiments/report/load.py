@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,11 @@ class Run:
     budget: int = 0
     obs: str = ""
     """The observation type of a game run (``state``, ``pixels``, ``ram``); empty elsewhere."""
+    settings: dict[str, Any] = field(default_factory=dict)
+    """What config.json says of the run's settings (preset, overrides, env options, steps)."""
+    label: str = ""
+    """The method as the tables name it: the method, or, where runs of one env and method were
+    made with other settings, the method and what differs (``trpo [steps=20000]``)."""
 
 
 GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
@@ -36,8 +42,8 @@ GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
 
 
 def load_runs(root: str | Path) -> list[Run]:
-    """Every readable run folder under ``root`` (``<env>/<method>/seed<k>`` with a
-    ``config.json``); a damaged one is skipped with a warning naming its file. Damaged: a JSON
+    """Every readable run folder under ``root`` (any folder with a ``config.json``, grouped
+    later by the env and method it names); a damaged one is skipped with a warning naming its file. Damaged: a JSON
     file that does not parse; a finished run's CSV missing or empty; a CSV whose header lacks a
     column the report reads, or with a row that does not parse; a non-finite return; a ``step``
     column that goes backwards."""
@@ -53,17 +59,62 @@ def load_runs_checked(root: str | Path) -> tuple[list[Run], list[tuple[Path, str
     if not root.is_dir():
         raise FileNotFoundError(f"no sweep folder at {root}")
     runs, damaged = [], []
-    for cfg_path in sorted(root.glob("*/*/seed*/config.json")):
+    for cfg_path in run_configs(root):
         try:
             runs.append(_load_run(cfg_path))
         except _Damaged as e:
             damaged.append((e.path, e.why))
+    label_variants(runs)
     if not runs:
         extra = f"; {len(damaged)} damaged, the first: {damaged[0][0]}: {damaged[0][1]}" if (
             damaged) else ""  # fmt: skip
-        raise ValueError(f"{root} holds no readable runs (expected "
-                         f"<env>/<method>/seed<k>/config.json){extra}")  # fmt: skip
+        raise ValueError(f"{root} holds no readable runs (no run folder with a config.json "
+                         f"in it or below it){extra}")  # fmt: skip
     return runs, damaged
+
+
+SETTINGS = ("preset", "overrides", "env_options", "steps")
+"""The config.json keys that make two runs of one env and method comparable seeds."""
+
+
+def label_variants(runs: list[Run]) -> None:
+    """Give each run its table label: the method, unless runs of the same env and method have
+    other settings, which then are told apart by what differs (each setting's seeds stay one
+    group, so two folders of seed 0 are never counted as two seeds)."""
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for r in runs:
+        r.label = r.method
+        groups.setdefault((r.env, r.method), []).append(r)
+    for rs in groups.values():
+        keys = {json.dumps(r.settings, sort_keys=True, default=str) for r in rs}
+        if len(keys) < 2:
+            continue
+        differ = [k for k in SETTINGS
+                  if len({json.dumps(r.settings.get(k), sort_keys=True, default=str)
+                          for r in rs}) > 1]  # fmt: skip
+        for r in rs:
+            parts = [f"{k}={_short(r.settings.get(k))}" for k in differ]
+            r.label = f"{r.method} [{', '.join(parts)}]"
+
+
+def _short(value: Any, width: int = 40) -> str:
+    text = value if isinstance(value, str | int) else json.dumps(value, sort_keys=True)
+    text = str(text)
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def run_configs(root: Path) -> list[Path]:
+    """The ``config.json`` of every run folder in ``root`` or below it (a sweep's
+    ``<env>/<method>/seed<k>`` tree, ``asrl train`` outputs side by side, or one run folder),
+    not looking inside a run folder, nor into hidden folders."""
+    found = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        if "config.json" in filenames:
+            found.append(Path(dirpath) / "config.json")
+            dirnames.clear()  # a run folder's own subfolders (tb/) hold no runs
+            continue
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+    return sorted(found)
 
 
 class _Damaged(Exception):
@@ -91,7 +142,8 @@ def _load_run(cfg_path: Path) -> Run:
         run = Run(env, str(cfg["method"]), int(cfg["seed"]), d, "unfinished",
                   reward_names=tuple(cfg.get("reward_names", ())),
                   budget=int(cfg.get("steps", 0)),
-                  obs=str(options.get("obs", GAME_OBS_DEFAULTS.get(env, ""))))  # fmt: skip
+                  obs=str(options.get("obs", GAME_OBS_DEFAULTS.get(env, ""))),
+                  settings={k: _without_device(k, cfg.get(k)) for k in SETTINGS})  # fmt: skip
     except (AttributeError, KeyError, TypeError, ValueError) as e:
         raise _Damaged(cfg_path, f"missing or bad field {e}") from None
     if (d / "done.json").exists():
@@ -123,6 +175,13 @@ def _load_run(cfg_path: Path) -> Run:
             if key.startswith("weight/"):
                 run.weights[key[7:]] = np.array(_column(path, rows, key, float, blank=True))
     return run
+
+
+def _without_device(key: str, value: Any) -> Any:
+    """Where a run computed is not one of its settings."""
+    if key == "overrides" and isinstance(value, dict):
+        return {k: v for k, v in value.items() if k != "device"}
+    return value
 
 
 def _read_csv(

@@ -10,10 +10,12 @@ import numpy as np
 
 from asrl.envs.registry import GAMES, env_names
 from asrl.experiments.report.claims import (
+    CLASSIC,
     VIEWS,
     MethodStats,
     ci,
     claims,
+    claims_gate,
     fmt,
     game_label,
     nanmean,
@@ -21,7 +23,7 @@ from asrl.experiments.report.claims import (
     support,
     without_episodes,
 )
-from asrl.experiments.report.figures import plot_curves, plot_weights
+from asrl.experiments.report.figures import X_AXES, plot_curves, plot_weights
 from asrl.experiments.report.load import Run, load_runs, load_runs_checked
 from asrl.experiments.spec import THRESHOLDS
 from asrl.experiments.stats import bootstrap_ci, iqm, standard_error
@@ -86,23 +88,31 @@ def run_counts(runs: list[Run], damaged: int) -> str:
             "Only finished runs enter the tables and figures.")  # fmt: skip
 
 
-def write_report(root: str | Path) -> Path:
-    """Write ``<root>/report.md`` and its figures; returns the report's path."""
+def write_report(root: str | Path, out: str | Path | None = None, x: str = "steps") -> Path:
+    """Write ``report.md`` and its figures for every run folder under ``root`` (a sweep tree,
+    or ``asrl train`` folders side by side) into ``out`` (default ``root``); the curves over
+    env steps or episodes (``x``). Returns the report's path."""
+    if x not in X_AXES:
+        raise ValueError(f"unknown --x {x!r}; valid: {', '.join(X_AXES)}")
     root = Path(root)
     runs, damaged = load_runs_checked(root)
     for path, why in damaged:
         sys.stderr.write(f"asrl: warning: skipped a damaged run: {path}: {why}\n")
+    dest = root if out is None else Path(out)
+    dest.mkdir(parents=True, exist_ok=True)
     with np.errstate(over="ignore"):  # a huge return's spread is inf, and the table says so
-        lines = _report_lines(root, runs, damaged)
-    path = root / "report.md"
+        lines = _report_lines(root, runs, damaged, dest, x)
+    path = dest / "report.md"
     tmp = path.with_name("report.md.tmp")
     tmp.write_text("\n".join(lines))
     tmp.replace(path)
     return path
 
 
-def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) -> list[str]:
-    """``report.md``'s lines (writing the figures beside it)."""
+def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], dest: Path,
+                  x: str) -> list[str]:  # fmt: skip
+    """``report.md``'s lines (writing the figures beside it, in ``dest``)."""
+    all_runs = runs
     envs = sorted({r.env for r in runs}, key=lambda e: (*env_names(), e).index(e))
     lines = [f"# Report: {root.name}", "", run_counts(runs, len(damaged)), ""]
     if damaged:
@@ -127,12 +137,20 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
             continue
         threshold = THRESHOLDS.get(env)
         lines += env_table(stats, threshold) + [""] + ([empty, ""] if empty else [])
-        fig = root / f"curves_{env}.png"
-        plot_curves(env, stats, fig)
-        lines += [f"Learning curves over the first {n} episodes: ![curves]({fig.name})", ""]
-        wfig = root / f"weights_{env}.png"
+        fig = dest / f"curves_{_file_safe(env)}.png"
+        plot_curves(env, stats, fig, x)
+        over = (f"over the budget in env steps (last-20 mean return)" if x == "steps"
+                else f"over the first {n} episodes")  # fmt: skip
+        lines += [f"Learning curves {over}: ![curves]({fig.name})", ""]
+        wfig = dest / f"weights_{_file_safe(env)}.png"
         if plot_weights(env, env_runs, wfig):
             lines += [f"ASR's weight of the original reward: ![weights]({wfig.name})", ""]
+    gate = claims_gate(per_env)
+    if gate is not None:
+        lines += ["## The paper's claims", "", f"Not judged: {gate}.", ""]
+        return lines + _failed_and_definitions(runs)
+    paper_envs = {e: st for e, st in per_env.items() if e in (*CLASSIC, *GAMES)}
+    runs = [r for r in runs if r.env in paper_envs]
     lines += ["## The paper's claims", "",
               "Each claim under two views. *Paper's view*: as the paper's figures, the 2 best "
               "of the seeds ranked by mean return over the entire run, compared on the mean "
@@ -143,7 +161,7 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
               "bootstrap).", "",
               "| claim | paper's view | evidence (interval) | all seeds "
               "| evidence (95% bootstrap CI) |", "|---|---|---|---|---|"]  # fmt: skip
-    both = {view: claims(per_env, runs, view) for view in VIEWS}
+    both = {view: claims(paper_envs, runs, view) for view in VIEWS}
     for cp, ca in zip(both["paper"], both["all"], strict=True):
         lines.append(f"| {ca.name} | **{cp.verdict}** | {cp.evidence} | **{ca.verdict}** "
                      f"| {ca.evidence} |")  # fmt: skip
@@ -161,13 +179,21 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]]) 
               "fixed rival, as in (b), *holds* in 14% of cases (one fixed pair: 6%; the best of "
               "three against the best of eight, as (c) on Catcher: 0.4%; nominal: 2.5%).",
               ""]  # fmt: skip
+    return lines + _failed_and_definitions(all_runs)
+
+
+def _file_safe(env: str) -> str:
+    return env.replace("/", "-").replace(":", "-")
+
+
+def _failed_and_definitions(runs: list[Run]) -> list[str]:
+    lines = []
     failed = [r for r in runs if r.status == "failed"]
     if failed:
         lines += ["## Failed runs", ""]
         lines += [f"- {r.env}/{r.method}/seed{r.seed}: {r.error}" for r in failed]
         lines.append("")
-    lines += ["## Definitions", "", DEFINITIONS, ""]
-    return lines
+    return [*lines, "## Definitions", "", DEFINITIONS, ""]
 
 
 def summary_json(root: str | Path) -> dict[str, Any]:

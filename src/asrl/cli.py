@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import signal
 import sys
 import types
 import typing
@@ -154,7 +155,7 @@ def _potentials(items: Sequence[str]) -> dict[str, str]:
     for item in items:
         name, sep, ref = item.partition("=")
         name, ref = name.strip(), ref.strip()
-        if not sep or not name or not is_reference(split_scale(ref)[0] if "*" in ref else ref):
+        if not sep or not name or not is_reference(ref.partition("*")[0].strip()):
             _fail(f"--potential must look like NAME=MODULE:FUNCTION (or NAME=MODULE:FUNCTION*SCALE), "
                   f"e.g. --potential upright=mytask:upright; got {item!r}")  # fmt: skip
         if name in out:
@@ -495,12 +496,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.argv = words
     if "" not in sys.path and os.getcwd() not in sys.path:
         sys.path.insert(0, os.getcwd())  # MODULE:ATTR from the working directory, as python -m
+    previous = _sigterm_interrupts()
     try:
         return int(args.func(args))
     except BrokenPipeError:  # `asrl ... | head -1`: the reader left; end quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except KeyboardInterrupt:  # before training started (imports, set-up): nothing to keep
+        print(f"asrl {args.command}: interrupted before anything was trained", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _sigterm_interrupts() -> Any:
+    """SIGTERM as Ctrl-C while the command sets up (train and sweep catch both once they
+    run); the handler it replaces, or None outside the main thread."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, interrupt)
 
 
 if __name__ == "__main__":

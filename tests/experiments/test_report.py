@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +91,7 @@ def test_report_tables_and_claims_on_a_known_sweep(tmp_path) -> None:
 
 def test_game_results_are_labelled_with_their_observations_and_budget(tmp_path) -> None:
     rng = np.random.default_rng(1)
-    for seed in range(3):
+    for seed in range(5):  # the claims are judged from 5 seeds a method
         for method, level in (("asr-selection", 40.0), ("trpo", 0.0), ("lsrh", 10.0)):
             _fake_run(
                 tmp_path,
@@ -111,8 +112,8 @@ def test_game_results_are_labelled_with_their_observations_and_budget(tmp_path) 
     assert "| steps to 20 (median where reached; reached) |" in text
     catcher = text.split("## Catcher")[1].split("## Freeway")[0]
     freeway = text.split("## Freeway")[1].split("## The paper")[0]
-    assert "| never (0/3) |" in next(x for x in catcher.splitlines() if x.startswith("| trpo |"))
-    assert "(3/3) |" in next(x for x in freeway.splitlines() if x.startswith("| asr-selection |"))
+    assert "| never (0/5) |" in next(x for x in catcher.splitlines() if x.startswith("| trpo |"))
+    assert "(5/5) |" in next(x for x in freeway.splitlines() if x.startswith("| asr-selection |"))
     row = next(line for line in text.splitlines() if line.startswith("| (c)"))
     assert row.startswith(
         "| (c) ASR is best on Catcher and Freeway (Catcher: state observations, "
@@ -273,13 +274,9 @@ def test_a_finished_run_in_which_no_episode_ended_is_not_reported_as_not_run(tmp
     assert "| trpo | 2 |" in text and "| lsrh |" not in text
     note = "finished, but no episode ended within the budget: MountainCar/lsrh seeds 0, 1"
     assert f"F{note[1:]} (left out of the table and figures)." in text
-    claims = {cells[1].strip()[:3]: cells for line in text.splitlines()
-              if line.startswith("| (") and (cells := line.split("|"))}  # fmt: skip
-    for view in (2, 4):  # no lsrh curve to compare with trpo's, in either view
-        assert claims["(a)"][view].strip() == "**inconclusive (no episode ended)**"
-        assert claims["(a)"][view + 1].strip() == note
-    assert "(a) finished, but no episode ended within the budget;" in text
-    assert "no such runs" not in claims["(a)"][3] and "not run" not in claims["(a)"][2]
+    # two seeds of TRPO and no ASR: no verdict on the paper's claims
+    assert "Not judged: not the paper's comparison: there are no ASR runs on its envs." in text
+    assert not [line for line in text.splitlines() if line.startswith("| (")]
     # no run of the env has an episode: the env says why it has no table
     for seed in (0, 1):
         _episodes(tmp_path, f"trpo/seed{seed}").write_text(HEADER)
@@ -370,3 +367,42 @@ def test_claim_d_resamples_within_each_env_and_method(tmp_path) -> None:
     assert d.name.startswith("(d)")
     point, lo, hi = map(float, re.search(r"(\S+) \[(\S+), (\S+)\]$", d.evidence).groups())
     assert abs(point) < 1e-3 and hi - lo < 1e-3
+
+
+def test_claims_need_five_seeds_a_method(tmp_path) -> None:
+    """Two seeds a side: the tables as usual, but no verdict on the paper's claims."""
+    _sweep(tmp_path, asr_level=-100, trpo_level=-190, lsrh_level=-150)
+    for method in ("asr-maxgrad", "trpo", "lsrh"):
+        for seed in (2, 3, 4):
+            shutil.rmtree(tmp_path / "MountainCar" / method / f"seed{seed}")
+    text = write_report(tmp_path).read_text()
+    assert "| asr-maxgrad | 2 |" in text
+    assert ("Not judged: too few seeds: the claims are judged from at least 5 finished seeds of "
+            "every method compared; here MountainCar/asr-maxgrad 2, MountainCar/lsrh 2, "
+            "MountainCar/trpo 2.") in text
+    assert "**holds**" not in text and not [x for x in text.splitlines() if x.startswith("| (")]
+
+
+def test_a_report_of_train_outputs_side_by_side(tmp_path) -> None:
+    """Any folder of run folders (here two `asrl train` outputs and one of other settings,
+    nested one level): grouped by env and method from config.json, the settings told apart,
+    written to --out, curves over steps or episodes."""
+    rng = np.random.default_rng(0)
+    for name, seed in (("a", 0), ("b", 1)):
+        _fake_run(tmp_path / "mine" / name, "MountainCar", "lsrh", seed,
+                  -200 + 50 * rng.random(60))  # fmt: skip
+    _fake_run(tmp_path / "mine" / "long", "MountainCar", "lsrh", 0, -200 + 50 * rng.random(90))
+    for d in (tmp_path / "mine").rglob("config.json"):  # as asrl train writes them: flat
+        run = d.parent
+        target = tmp_path / "flat" / run.parents[2].name
+        shutil.copytree(run, target)
+    out = tmp_path / "rep"
+    path = write_report(tmp_path / "flat", out=out, x="episodes")
+    text = path.read_text()
+    assert path.parent == out and (out / "curves_MountainCar.png").is_file()
+    assert "| lsrh [steps=12000] | 2 |" in text and "| lsrh [steps=18000] | 1 |" in text
+    assert "over the first 60 episodes" in text
+    write_report(tmp_path / "flat", out=out, x="steps")
+    assert "over the budget in env steps" in (out / "report.md").read_text()
+    with pytest.raises(ValueError, match="unknown --x 'time'"):
+        write_report(tmp_path / "flat", x="time")

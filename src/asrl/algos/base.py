@@ -430,6 +430,32 @@ class Algorithm:
         raise ValueError(f"predict: an observation of shape {x.shape}; this model takes "
                          f"{shape} or a batch {('B', *shape)}")  # fmt: skip
 
+    def set_env(self, env: Any) -> None:
+        """Train or act on ``env`` from now on (as SB3's ``set_env``): same spaces and reward
+        columns as the model's, made from anything the constructor takes; its episodes start
+        afresh at the next ``learn``."""
+        if not isinstance(env, MultiRewardVecEnv):
+            import gymnasium as gym
+
+            from asrl.envs import make
+
+            n = 1 if isinstance(env, gym.Env) else self.env.num_envs
+            env = make(env, num_envs=n, gamma=self.config.gamma)
+        checkpoint.check_same_env("set_env", {"reward_names": list(self.env.reward_names)}, env)
+        for what, mine, theirs in (
+            ("observation", self.env.single_observation_space, env.single_observation_space),
+            ("action", self.env.single_action_space, env.single_action_space),
+        ):
+            if mine != theirs:
+                raise ValueError(f"set_env: the env's {what} space is {theirs}, the model's "
+                                 f"{mine}")  # fmt: skip
+        self.config.steps_per_env(env.num_envs)
+        if self.reward_scaler is not None and env.num_envs != self.env.num_envs:
+            raise ValueError(f"set_env: the reward scaler keeps a running return per env "
+                             f"({self.env.num_envs}), so the env must have as many, not "
+                             f"{env.num_envs}")  # fmt: skip
+        self.env, self._obs = env, None
+
     @property
     def env_obs_shape(self) -> tuple[int, ...]:
         return tuple(self.env.single_observation_space.shape or ())

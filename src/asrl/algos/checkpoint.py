@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from asrl.envs.core import MultiRewardVecEnv
+from asrl.envs.core import MultiRewardVecEnv, SpacesOnly, space_from_dict, space_to_dict
 from asrl.normalize import ReturnScaler
 
 if TYPE_CHECKING:
@@ -42,6 +42,8 @@ def payload(model: Algorithm) -> dict[str, Any]:
         "env_name": model.env.name,
         "env_options": getattr(model.env, "options", None),
         "num_envs": model.env.num_envs,
+        "spaces": {"observation": space_to_dict(model.env.single_observation_space),
+                   "action": space_to_dict(model.env.single_action_space)},
         "seed": model.seed,
         "num_timesteps": model.num_timesteps,
         "num_updates": model.num_updates,
@@ -198,12 +200,19 @@ def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) ->
 
 def saved_env(path: Any, data: dict[str, Any], config: Any) -> MultiRewardVecEnv:
     """The env a checkpoint was saved with, rebuilt from its name and options (potentials
-    recorded as ``MODULE:ATTR`` are imported again)."""
+    recorded as ``MODULE:ATTR`` are imported again); where it cannot be (an env given as an
+    object, potentials without an importable name), a ``SpacesOnly`` stand-in with its spaces,
+    enough to act (as Stable-Baselines3 loads a model without its env)."""
     from asrl.envs import make
 
     options = data.get("env_options")
     pots = None if options is None else options.get("potentials")
     if options is None or (pots and not isinstance(pots, dict)):
+        sp = data.get("spaces") or {}
+        if sp.get("observation") and sp.get("action"):  # enough to act (predict)
+            return SpacesOnly(data["env_name"], int(data.get("num_envs", 1)),
+                              tuple(data["reward_names"]), space_from_dict(sp["observation"]),
+                              space_from_dict(sp["action"]), config.gamma)  # fmt: skip
         raise ValueError(
             f"{path}: the env ({data['env_name']}) cannot be rebuilt from the checkpoint "
             "(potentials given as functions without an importable name, or an env given as an "

@@ -201,3 +201,47 @@ class ScalarView(gym.Env):  # type: ignore[misc]
 
     def close(self) -> None:
         self.vec.close()
+
+
+def space_to_dict(space: spaces.Space) -> dict[str, Any] | None:
+    """A Box, Discrete or MultiBinary space as plain data (for a checkpoint); None otherwise."""
+    if isinstance(space, spaces.Box):
+        return {"type": "Box", "low": space.low.tolist(), "high": space.high.tolist(),
+                "shape": list(space.shape), "dtype": str(space.dtype)}  # fmt: skip
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.MultiBinary):
+        return {"type": "MultiBinary", "n": np.asarray(space.n).tolist()}
+    return None
+
+
+def space_from_dict(d: Mapping[str, Any]) -> spaces.Space:
+    """The space ``space_to_dict`` described."""
+    if d["type"] == "Box":
+        return spaces.Box(np.asarray(d["low"]), np.asarray(d["high"]), tuple(d["shape"]),
+                          np.dtype(d["dtype"]))  # fmt: skip
+    if d["type"] == "Discrete":
+        return spaces.Discrete(int(d["n"]), start=int(d["start"]))
+    return spaces.MultiBinary(d["n"])
+
+
+class SpacesOnly(MultiRewardVecEnv):
+    """A stand-in with an env's spaces and reward names and nothing to step: what a model
+    loaded without its env acts on (``predict``); ``learn`` needs a real env (``set_env``)."""
+
+    def __init__(self, name: str, num_envs: int, reward_names: tuple[str, ...],
+                 observation: spaces.Space, action: spaces.Space, gamma: float) -> None:  # fmt: skip
+        super().__init__(num_envs, reward_names, observation, action, gamma, None)
+        self.name = name
+
+    def _no_env(self) -> Any:
+        raise RuntimeError(f"this model was loaded without its env ({self.name}), which cannot "
+                           "be rebuilt from the checkpoint; pass env= to load(), or call "
+                           "set_env(env), to train or step it")  # fmt: skip
+
+    def reset(self, *, seed: int | None = None,
+              options: dict | None = None) -> tuple[np.ndarray, dict[str, Any]]:  # fmt: skip
+        return self._no_env()
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        return self._no_env()

@@ -221,6 +221,7 @@ def train_run(
     vec = make(env, num_envs=config.num_envs, seed=seed, gamma=config.gamma, **env_options)
     try:
         METHODS[method].cls.check_env(vec)
+        vec.reset(seed=seed)  # the potentials see observations: a bad one fails here, not later
         lock = FolderLock(Path(out), "run folder").acquire()  # one writer; before reading
     except BaseException:
         vec.close()

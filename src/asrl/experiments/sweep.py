@@ -160,8 +160,11 @@ def _check_envs(specs: Sequence[RunSpec]) -> None:
         try:
             if key not in made:
                 env = make(s.env, num_envs=1, **s.env_options)
-                made[key] = (env.num_rewards, env.reward_names, env.name)
-                env.close()
+                try:
+                    env.reset(seed=0)  # the potentials see an observation
+                    made[key] = (env.num_rewards, env.reward_names, env.name)
+                finally:
+                    env.close()
             METHODS[s.method].cls.check_env(_Columns(*made[key]))
         except (ValueError, TypeError, ImportError) as e:
             raise ValueError(f"{s.name}: {e}") from None

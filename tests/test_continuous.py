@@ -231,8 +231,12 @@ def test_a_continuous_run_saved_half_way_and_resumed_equals_an_uninterrupted_one
 
 
 def test_lsrh_on_pendulum_through_the_gymnasium_adapter() -> None:
-    model = LSRH("Pendulum-v1", TRPOConfig(batch_size=200, num_envs=2, vf_batch=50), seed=0,
-                 potentials={"upright": lambda obs: obs[:, 0]})  # cos(theta)
+    model = LSRH(
+        "Pendulum-v1",
+        TRPOConfig(batch_size=200, num_envs=2, vf_batch=50),
+        seed=0,
+        potentials={"upright": lambda obs: obs[:, 0]},
+    )  # cos(theta)
     model.learn(400)
     assert model.num_updates == 2 and model.net_spec.actions == "gaussian"
     assert model.act(np.zeros(3, np.float32)).shape == (1,)

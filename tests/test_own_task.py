@@ -121,7 +121,9 @@ def test_own_env_and_potentials_from_the_command_line_end_to_end(user_dir: Path)
     train_run("mymod:MyEnv", "asr-shrinking", 0, 61440, ref, preset=None, env_options=OPTIONS)
     config = json.loads((ref / "config.json").read_text())
     assert config["env"] == "mymod:MyEnv" and config["env_options"]["potentials"] == {
-        "a": "mymod:pa", "b": "mymod:pb"}  # names, rebuilt by eval, resume and sweeps
+        "a": "mymod:pa",
+        "b": "mymod:pb",
+    }  # names, rebuilt by eval, resume and sweeps
     assert config["reward_names"] == ["original", "a", "b"]
 
     proc = _start(["train", *ENV, *steps, "--out", "run"], user_dir)
@@ -191,8 +193,24 @@ def _without_time(text: str) -> list[list[str]]:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_an_interrupted_sweep_checkpoints_its_runs_and_continues(user_dir: Path,
                                                                  sig: int) -> None:  # fmt: skip
-    args = ["sweep", *HINTS, "--envs", "mymod:MyEnv", "--methods", "trpo", "--seeds", "0", "1",
-            "2", "--steps", "60000", "--out", "sw", "--workers", "2"]
+    args = [
+        "sweep",
+        *HINTS,
+        "--envs",
+        "mymod:MyEnv",
+        "--methods",
+        "trpo",
+        "--seeds",
+        "0",
+        "1",
+        "2",
+        "--steps",
+        "60000",
+        "--out",
+        "sw",
+        "--workers",
+        "2",
+    ]
     proc = _start(args, user_dir)
     csvs = [user_dir / f"sw/mymod-MyEnv/trpo/seed{k}/episodes.csv" for k in (0, 1)]
     deadline = time.monotonic() + 120
@@ -262,25 +280,43 @@ def test_the_defaults_learn_mountaincar(tmp_path: Path, capsys: pytest.CaptureFi
 BAD = [
     (["--env", "nomod:MyEnv", "--method", "trpo"], "module 'nomod' could not be imported"),
     (["--env", "mymod:Missing", "--method", "trpo"], "has no attribute of that name"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "a=nomod:f"],
-     "potential 'a' 'nomod:f': module 'nomod' could not be imported"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:nope"],
-     "module 'mymod' has no attribute 'nope'"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:NOT_A_FUNCTION"],
-     "is a int, not a function of a batch of observations"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:one_value"],
-     "potential 'a' returned shape () for a batch of 2 observations"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "mymod:pa"],
-     "--potential must look like NAME=MODULE:FUNCTION"),
-    (["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:pa*x"],
-     "the scale after '*' must be a number"),
-    (["--env", "Pendulum-v1", "--method", "asr-shrinking"],
-     "has one reward column (original): give it potentials (CLI: --potential"),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=nomod:f"],
+        "potential 'a' 'nomod:f': module 'nomod' could not be imported",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:nope"],
+        "module 'mymod' has no attribute 'nope'",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:NOT_A_FUNCTION"],
+        "is a int, not a function of a batch of observations",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:one_value"],
+        "potential 'a' returned shape () for a batch of 2 observations",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "mymod:pa"],
+        "--potential must look like NAME=MODULE:FUNCTION",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:pa*x"],
+        "the scale after '*' must be a number",
+    ),
+    (
+        ["--env", "Pendulum-v1", "--method", "asr-shrinking"],
+        "has one reward column (original): give it potentials (CLI: --potential",
+    ),
     (["--env", "mymod:MyEnv", "--method", "lsrh"], "LSRH weighs several rewards"),
-    (["--env", "CartPole", "--method", "trpo", "--set", "hidden=[32,32]"],
-     "needs a comma-separated list of integers, e.g. --set hidden=32,32 (no brackets)"),
-    (["--env", "CartPole", "--method", "trpo", "--set", "normalize_obs=yes"],
-     "needs a bool: true or false"),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--set", "hidden=[32,32]"],
+        "needs a comma-separated list of integers, e.g. --set hidden=32,32 (no brackets)",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--set", "normalize_obs=yes"],
+        "needs a bool: true or false",
+    ),
 ]
 
 
@@ -319,6 +355,13 @@ def test_a_module_level_potential_is_recorded_by_name(user_dir: Path) -> None:
               env_options={"potentials": {"a": mymod.pa, "b": "mymod:pb*2.5"}})  # fmt: skip
     config = json.loads((user_dir / "r/config.json").read_text())
     assert config["env_options"]["potentials"] == {"a": "mymod:pa", "b": "mymod:pb*2.5"}
-    summary = train_run("CartPole", "lsrh", 0, 2048, user_dir / "r", resume=True,
-                        env_options={"potentials": {"a": "mymod:pa", "b": "mymod:pb*2.5"}})
+    summary = train_run(
+        "CartPole",
+        "lsrh",
+        0,
+        2048,
+        user_dir / "r",
+        resume=True,
+        env_options={"potentials": {"a": "mymod:pa", "b": "mymod:pb*2.5"}},
+    )
     assert summary["steps"] == 2048 and summary["resumed_from_step"] == 1024

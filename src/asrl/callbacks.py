@@ -275,11 +275,10 @@ class EvalCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self.n_calls % self.eval_freq:
             return True
-        from asrl.evaluation import evaluate_policy
+        from asrl.evaluation import episode_returns
 
-        returns, lengths = evaluate_policy(self.model, self.eval_env, self.n_eval_episodes,
-                                           deterministic=self.deterministic,
-                                           return_episode_rewards=True)  # fmt: skip
+        returns, lengths = episode_returns(self.model, self.eval_env, self.n_eval_episodes,
+                                           self.deterministic)  # fmt: skip
         self.evaluations_timesteps.append(self.num_timesteps)
         self.evaluations_results.append(list(returns))
         self.evaluations_length.append(list(lengths))

@@ -97,7 +97,9 @@ def _converted(value: Any, hint: Any) -> Any:
         hint = _unoptional(hint)
     if typing.get_origin(hint) is tuple:
         inner = typing.get_args(hint)[0]
-        items = tuple(_converted(v, inner) for v in (value if isinstance(value, tuple) else (value,)))
+        items = tuple(
+            _converted(v, inner) for v in (value if isinstance(value, tuple) else (value,))
+        )
         return _BAD if any(i is _BAD for i in items) else items
     if hint is bool:
         return value if isinstance(value, bool) else _BAD
@@ -156,8 +158,9 @@ def _potentials(items: Sequence[str]) -> dict[str, str]:
         name, sep, ref = item.partition("=")
         name, ref = name.strip(), ref.strip()
         if not sep or not name or not is_reference(ref.partition("*")[0].strip()):
-            _fail(f"--potential must look like NAME=MODULE:FUNCTION (or NAME=MODULE:FUNCTION*SCALE), "
-                  f"e.g. --potential upright=mytask:upright; got {item!r}")  # fmt: skip
+            _fail("--potential must look like NAME=MODULE:FUNCTION (or "
+                  "NAME=MODULE:FUNCTION*SCALE), e.g. --potential upright=mytask:upright; "
+                  f"got {item!r}")  # fmt: skip
         if name in out:
             _fail(f"--potential {name!r} is given twice")
         try:
@@ -282,7 +285,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         _check_env(e)
     if args.preset is None and not (args.envs and args.methods):
         _fail("without --preset, name the grid: --envs ENV [ENV ...] --methods METHOD [...] "
-              "(and optionally --seeds, --steps); or give --preset (quick, zoo-classic, ...)")  # fmt: skip
+              "(and optionally --seeds, --steps); or give --preset (quick, zoo-classic, "
+              "...)")  # fmt: skip
     env_options = _env_options(args)
     from asrl.experiments.lock import FolderBusyError
     from asrl.experiments.spec import PRESETS, expand
@@ -294,8 +298,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         specs = expand(args.preset, args.envs, args.methods, args.seeds, args.steps,
                        env_options=env_options)  # fmt: skip
         # --set typed per method (a sweep may mix methods with other config fields)
-        specs = [dataclasses.replace(s, overrides={
-            **s.overrides, **_coerce(_config_cls(s.method), raw), **device}) for s in specs]
+        specs = [
+            dataclasses.replace(
+                s, overrides={**s.overrides, **_coerce(_config_cls(s.method), raw), **device}
+            )
+            for s in specs
+        ]
     except ValueError as e:
         _fail(str(e))
     if args.gpus_per_run and args.device is None:  # a config field, so not a run setting
@@ -315,8 +323,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                         checkpoint_every=args.checkpoint_every,
                         gpus_per_run=args.gpus_per_run)  # fmt: skip
     except SweepInterrupted as e:
-        print(f"interrupted: {e.summary()}; continue with: {_resume_command(args.argv, flag=False)}",
-              file=sys.stderr, flush=True)  # fmt: skip
+        again = _resume_command(args.argv, flag=False)
+        print(f"interrupted: {e.summary()}; continue with: {again}", file=sys.stderr, flush=True)
         return 130
     except (ValueError, ImportError, FolderBusyError, OSError) as e:
         _fail(str(e))
@@ -450,7 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seeds", nargs="+", type=int, default=None,
                    help="these seeds (default: the preset's; without one, 0 1 2 3 4)")  # fmt: skip
     s.add_argument("--steps", type=int, default=None,
-                   help="env steps per run (default: the preset's, or each env's budget)")  # fmt: skip
+                   help="env steps per run (default: the preset's, or each env's "
+                        "budget)")  # fmt: skip
     s.add_argument("--out", default=None, help="sweep folder (default: runs/<preset> or runs/grid)")
     s.add_argument("--backend", default="local", choices=("local", "ray"), help=_DEFAULT[1:])
     s.add_argument("--gpus-per-run", type=float, default=0.0, metavar="F",
@@ -464,7 +473,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="report.md and figures for a folder of runs")
     r.add_argument("sweep_dir", metavar="FOLDER",
                    help="a folder holding run folders: a sweep (runs/quick) or asrl train "
-                        "outputs side by side; grouped by the env and method in config.json")  # fmt: skip
+                        "outputs side by side; grouped by the env and method in "
+                        "config.json")  # fmt: skip
     r.add_argument("--x", default="steps", choices=("steps", "episodes"),
                    help="the curves' x axis" + _DEFAULT)  # fmt: skip
     r.add_argument("--out", default=None, help="where report.md and the figures go "

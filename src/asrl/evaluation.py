@@ -62,6 +62,15 @@ def evaluate_policy(
     return mean, std
 
 
+def episode_returns(model: Any, env: Any, n_eval_episodes: int,
+                    deterministic: bool = True) -> tuple[list[float], list[int]]:  # fmt: skip
+    """``evaluate_policy(..., return_episode_rewards=True)``, typed: returns and lengths."""
+    returns, lengths = evaluate_policy(model, env, n_eval_episodes, deterministic,
+                                       return_episode_rewards=True)  # fmt: skip
+    assert isinstance(returns, list) and isinstance(lengths, list)
+    return [float(r) for r in returns], [int(n) for n in lengths]
+
+
 def _on_single(model: Any, env: gym.Env, n: int, deterministic: bool,
                callback: Any) -> tuple[list[float], list[int]]:  # fmt: skip
     returns, lengths = [], []

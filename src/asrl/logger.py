@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 EPISODE_FIELDS = ("step", "episode", "return", "length")
+EPISODES_CSV = "episodes.csv"
+UPDATES_CSV = "updates.csv"
 
 
 class Sink(Protocol):
@@ -28,14 +30,14 @@ class CSVSink:
     def __init__(self, out_dir: str | os.PathLike[str]) -> None:
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._ep_file = open(self.dir / "episodes.csv", "a", newline="")  # noqa: SIM115
+        self._ep_file = open(self.dir / EPISODES_CSV, "a", newline="")  # noqa: SIM115
         self._ep = csv.writer(self._ep_file)
         if self._ep_file.tell() == 0:
             self._ep.writerow(EPISODE_FIELDS)
-        self._up_file = open(self.dir / "updates.csv", "a", newline="")  # noqa: SIM115
+        self._up_file = open(self.dir / UPDATES_CSV, "a", newline="")  # noqa: SIM115
         self._up: csv.DictWriter[str] | None = None
         if self._up_file.tell() > 0:  # a resumed run keeps the file's columns and their order
-            with open(self.dir / "updates.csv", newline="") as f:
+            with open(self.dir / UPDATES_CSV, newline="") as f:
                 header = next(csv.reader(f), None)
             if header:
                 self._up = csv.DictWriter(self._up_file, fieldnames=header, extrasaction="ignore")

@@ -377,9 +377,11 @@ def test_claims_need_five_seeds_a_method(tmp_path) -> None:
             shutil.rmtree(tmp_path / "MountainCar" / method / f"seed{seed}")
     text = write_report(tmp_path).read_text()
     assert "| asr-maxgrad | 2 |" in text
-    assert ("Not judged: too few seeds: the claims are judged from at least 5 finished seeds of "
-            "every method compared; here MountainCar/asr-maxgrad 2, MountainCar/lsrh 2, "
-            "MountainCar/trpo 2.") in text
+    assert (
+        "Not judged: too few seeds: the claims are judged from at least 5 finished seeds of "
+        "every method compared; here MountainCar/asr-maxgrad 2, MountainCar/lsrh 2, "
+        "MountainCar/trpo 2."
+    ) in text
     assert "**holds**" not in text and not [x for x in text.splitlines() if x.startswith("| (")]
 
 

@@ -251,7 +251,8 @@ def test_local_sweep_records_a_failure_and_goes_on(tmp_path, monkeypatch) -> Non
     # a potential (of a module the workers import by name) that turns NaN once the cart moves
     (tmp_path / "nanpot.py").write_text(
         "import numpy as np\n\ndef late_nan(obs):\n"
-        "    return np.where(np.abs(obs[:, 0]) > 0.05, np.nan, 0.0)\n")
+        "    return np.where(np.abs(obs[:, 0]) > 0.05, np.nan, 0.0)\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))  # the spawned workers inherit sys.path
     bad = RunSpec("CartPole", "trpo", 5, 2048, env_options={"potentials": {"n": "nanpot:late_nan"}})
     res = run_sweep([*_specs(2048), bad], tmp_path / "s", workers=2, progress=False)

@@ -294,6 +294,7 @@ class Algorithm:
     def _learn_one(self, cb: Any, wall0: float, t0: float) -> bool:
         """One rollout and its update; False if the callback asks to stop."""
         cb.on_rollout_start()
+        assert self._obs is not None  # reset by learn()
         sampler = self._sampler(self.n_steps)
         roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
                        self.obs_norm)  # fmt: skip

@@ -101,10 +101,13 @@ def _lookup(name: str) -> gym.error.Error | None:
         if env_id not in gym.registry:
             if callable(getattr(imported, env_id, None)):
                 return None  # an unregistered class or factory (``unregistered_factory``)
-            if not any(s.id == env_id or s.id.startswith(env_id + "-") for s in gym.registry.values()):
+            if not any(
+                s.id == env_id or s.id.startswith(env_id + "-") for s in gym.registry.values()
+            ):
                 return gym.error.NameNotFound(
                     f"module {module!r} registers no env {env_id!r} and has no attribute of "
-                    "that name (an env class or a function returning a gymnasium.Env)")
+                    "that name (an env class or a function returning a gymnasium.Env)"
+                )
     try:
         gym.spec(env_id)
     except gym.error.Error as e:

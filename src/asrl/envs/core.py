@@ -230,7 +230,8 @@ class SpacesOnly(MultiRewardVecEnv):
     loaded without its env acts on (``predict``); ``learn`` needs a real env (``set_env``)."""
 
     def __init__(self, name: str, num_envs: int, reward_names: tuple[str, ...],
-                 observation: spaces.Space, action: spaces.Space, gamma: float) -> None:  # fmt: skip
+                 observation: spaces.Space, action: spaces.Space,
+                 gamma: float) -> None:  # fmt: skip
         super().__init__(num_envs, reward_names, observation, action, gamma, None)
         self.name = name
 

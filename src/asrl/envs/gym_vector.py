@@ -56,9 +56,9 @@ class _FirstThen:
 
 def env_name(env: Any) -> str:
     """A readable name: the id of a made env, ``module:name`` of a factory, else its type."""
-    spec = getattr(env, "spec", None)
-    if getattr(spec, "id", None):
-        return str(spec.id)
+    spec_id = getattr(getattr(env, "spec", None), "id", None)
+    if spec_id:
+        return str(spec_id)
     return reference_of(env) or getattr(env, "__name__", None) or type(env).__name__
 
 

@@ -67,8 +67,9 @@ def import_object(ref: str, what: str = "object") -> Any:
     for part in attr.split("."):
         if not hasattr(obj, part):
             public = sorted(n for n in vars(module) if not n.startswith("_"))[:20]
+            has = ", ".join(public) or "nothing public"
             raise ValueError(f"{what} {ref!r}: module {module_name!r} has no attribute "
-                             f"{attr!r} (it has: {', '.join(public) or 'nothing public'})")  # fmt: skip
+                             f"{attr!r} (it has: {has})")  # fmt: skip
         obj = getattr(obj, part)
     return obj
 

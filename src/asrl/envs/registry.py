@@ -89,9 +89,10 @@ def make(
         env = from_gym(name, num_envs, seed, gamma, **options)
     else:
         env = _make_named(name, num_envs, seed, gamma, options)
-    if getattr(env, "options", None) is not None and "potentials" in env.options:
+    env_opts = getattr(env, "options", None)
+    if env_opts is not None and "potentials" in env_opts:
         # what a checkpoint rebuilds the env from: the names, where the potentials have them
-        env.options["potentials"] = named if named is not None else pots is not None
+        env_opts["potentials"] = named if named is not None else pots is not None
     return env
 
 

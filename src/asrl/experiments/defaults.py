@@ -39,7 +39,9 @@ class RunDefaults:
     steps: int = DEFAULT_STEPS
 
 
-def run_defaults(method: str, env: str, env_options: Mapping[str, Any] | None = None) -> RunDefaults:
+def run_defaults(
+    method: str, env: str, env_options: Mapping[str, Any] | None = None
+) -> RunDefaults:
     """The defaults of ``method`` on ``env`` (a built-in name, a Gymnasium id, MODULE:ATTR);
     ``env_options`` are the user's (own potentials or a scale keep the study's scale out)."""
     if method not in METHODS:
@@ -52,5 +54,6 @@ def run_defaults(method: str, env: str, env_options: Mapping[str, Any] | None = 
     options: dict[str, Any] = {}
     if has_zoo and name in ZOO_STUDY_SCALES and "potentials" not in user and "scale" not in user:
         options["scale"] = ZOO_STUDY_SCALES[name]
-    steps = ZOO_BUDGETS.get(table or "", {}).get(name, DEFAULT_STEPS) if has_zoo else DEFAULT_STEPS
+    budgets = ZOO_BUDGETS.get(table or "", {})
+    steps = budgets.get(str(name), DEFAULT_STEPS) if has_zoo else DEFAULT_STEPS
     return RunDefaults("zoo" if has_zoo else "paper", overrides, options, int(steps))

@@ -149,7 +149,8 @@ class RunDir:
         write_json_atomic(self.path / DONE, summary)
 
     def mark_failed(self, error: str, step: int | None = None,
-                    checkpoint_step: int | None = None, traceback: str | None = None) -> None:  # fmt: skip
+                    checkpoint_step: int | None = None,
+                    traceback: str | None = None) -> None:  # fmt: skip
         """``failed.json``, one schema wherever a run fails: the error, the step it failed at
         and the step of the checkpoint kept (None: unknown, e.g. a worker that died)."""
         self.path.mkdir(parents=True, exist_ok=True)

@@ -1,9 +1,8 @@
-"""Run one (env, method, seed, steps) to a results folder.
-
-``<out>/config.json`` (everything needed to rerun), ``episodes.csv`` (step, episode, return,
-length; original reward), ``updates.csv`` (one row per update), ``checkpoint.pt`` (state dicts,
-loadable with ``weights_only=True``) and, written last and atomically, ``done.json``; a run that
-failed has ``failed.json`` instead (error, step, traceback). Runs resume from their checkpoint.
+"""Run one (env, method, seed, steps) to a run folder (``asrl.experiments.run_dir`` owns its
+files): set up (every bad input an error before anything is written), open a new run or
+reopen one from its checkpoint, train with checkpoints, and finish, fail or stop on a signal
+keeping the work. Runs resume from their checkpoint, and a finished one extends to a larger
+budget.
 """
 
 from __future__ import annotations
@@ -27,19 +26,30 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
+from asrl import __version__
 from asrl.algos import METHODS
 from asrl.algos.base import resolve_device
 from asrl.algos.checkpoint import config_from_dict
 from asrl.algos.checkpoint import read as load_checkpoint
-from asrl import __version__
 from asrl.envs import make
-from asrl.envs.references import reference_of, record_potentials, why_unnamed
+from asrl.envs.references import record_potentials, reference_of, why_unnamed
 from asrl.experiments.defaults import run_defaults
-from asrl.experiments.lock import LOCK_NAME, FolderLock
+from asrl.experiments.lock import LOCK_NAME
+from asrl.experiments.run_dir import (
+    CHECKPOINT,
+    CONFIG,
+    DONE,
+    RESULT_FILES,
+    RunDir,
+    read_json,
+    write_json_atomic,
+)
 from asrl.experiments.spec import RunSpec
-from asrl.logger import Logger, cut_csv
+from asrl.logger import EPISODES_CSV, Logger
 
-RESULT_FILES = ("config.json", "episodes.csv", "updates.csv", "checkpoint.pt", "done.json")
+__all__ = ["RESULT_FILES", "RunExistsError", "RunInterrupted", "TrainingError", "build_config",
+           "read_json", "run_spec", "settings_mismatch", "spec_record", "train_run",
+           "write_json_atomic"]  # fmt: skip
 
 
 class RunExistsError(FileExistsError):
@@ -76,43 +86,16 @@ def build_config(
     return spec.config(preset, dict(overrides), env)
 
 
-def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
-    """Write JSON to a temporary file, fsync it, then rename over ``path``."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=True, default=str)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def _prepare_dir(out: Path, force: bool) -> None:
-    existing = [name for name in RESULT_FILES if (out / name).exists()]
+def _check_empty(rd: RunDir, force: bool) -> None:
+    """A run may start afresh in ``rd`` only if it holds no results, or with ``force``."""
+    existing = [name for name in RESULT_FILES if rd.exists(name)]
     if existing and not force:
-        state = "a finished run" if "done.json" in existing else "an unfinished run"
-        hint = "" if "done.json" in existing else ", --resume to continue it"
+        state = "a finished run" if DONE in existing else "an unfinished run"
+        hint = "" if DONE in existing else ", --resume to continue it"
         raise RunExistsError(
-            f"{out} already holds {state} ({', '.join(existing)}); choose another --out{hint} "
+            f"{rd.path} already holds {state} ({', '.join(existing)}); choose another --out{hint} "
             "or pass --force to replace it"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    for name in (*RESULT_FILES, "failed.json"):
-        (out / name).unlink(missing_ok=True)
-
-
-def read_json(path: Path) -> dict[str, Any]:
-    """A JSON file, with an error naming it when it is damaged."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: not readable JSON ({e})") from e
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object")
-    return data
 
 
 def settings_mismatch(
@@ -120,7 +103,7 @@ def settings_mismatch(
 ) -> str | None:
     """None if ``out/config.json`` is of the run ``record`` describes (but the ``ignore``d
     keys), else what differs."""
-    saved = _without_device(read_json(out / "config.json"))
+    saved = _without_device(RunDir(out).read_config())
     want = _without_device(json.loads(json.dumps(dict(record), default=str)))
     diff = {k: (saved.get(k), v) for k, v in want.items()
             if saved.get(k) != v and k not in ignore}  # fmt: skip
@@ -222,7 +205,7 @@ def train_run(
     try:
         METHODS[method].cls.check_env(vec)
         vec.reset(seed=seed)  # the potentials see observations: a bad one fails here, not later
-        lock = FolderLock(Path(out), "run folder").acquire()  # one writer; before reading
+        lock = RunDir(out).lock().acquire()  # one writer; before reading anything
     except BaseException:
         vec.close()
         raise
@@ -249,7 +232,7 @@ def _env_name(env: Any) -> str:
 
 def _train_locked(vec: Any, config: Any, record: dict[str, Any], out: Path, lock: Any,
                   **kw: Any) -> dict[str, Any]:  # fmt: skip
-    created = not out.exists() or {p.name for p in out.iterdir()} <= {LOCK_NAME}
+    created = RunDir(out).holds_only_lock()
     # threads pinned from the model's construction on: its orthogonal initialisation is a QR
     # decomposition, whose rounding depends on how many threads share it
     with _removed_if_left_empty(out, created), lock, pinned_threads(kw["threads"]):
@@ -270,52 +253,46 @@ def _open_run(vec: Any, config: Any, record: dict[str, Any], out: Path, force: b
     """The model to train (new, or loaded from the folder's checkpoint), the step it resumes
     from, or the summary of a finished run that is returned as it is."""
     cls = METHODS[record["method"]].cls
-    steps = record["steps"]
-    if resume and (out / "config.json").exists():
+    rd, steps = RunDir(out), record["steps"]
+    if resume and rd.exists(CONFIG):
         problem = settings_mismatch(out, record, ignore=("steps",))
         if problem:
             raise RunExistsError(problem)
-        saved_steps = read_json(out / "config.json").get("steps")
+        saved_steps = rd.read_config().get("steps")
         if steps != saved_steps:
-            _check_new_budget(out, config, saved_steps, steps)
-        elif (out / "done.json").exists():
-            return None, None, read_json(out / "done.json")
-    if resume and (out / "checkpoint.pt").exists() and (out / "config.json").exists():
-        problem = _checkpoint_mismatch(out / "checkpoint.pt", config, record["seed"], vec)
+            _check_new_budget(rd, config, saved_steps, steps)
+        elif rd.exists(DONE):
+            return None, None, rd.read_done()
+    if resume and rd.exists(CHECKPOINT) and rd.exists(CONFIG):
+        problem = _checkpoint_mismatch(rd.checkpoint, config, record["seed"], vec)
         if problem:
             raise RunExistsError(problem)
-        model = cls.load(out / "checkpoint.pt", env=vec, device=config.device)
-        cut_csv(out / "episodes.csv", model.logger.num_episodes)
-        cut_csv(out / "updates.csv", model.num_updates)
-        (out / "failed.json").unlink(missing_ok=True)
-        (out / "done.json").unlink(missing_ok=True)  # an extension: done again at the end
-        if read_json(out / "config.json").get("steps") != steps:
-            write_json_atomic(out / "config.json", {**read_json(out / "config.json"),
-                                                    "steps": steps})  # fmt: skip
+        model = cls.load(rd.checkpoint, env=vec, device=config.device)
+        rd.reopen(model.logger.num_episodes, model.num_updates, steps)
         return model, model.num_timesteps, None
-    kept = [] if force else _results_without_checkpoint(out)
+    kept = [] if force else rd.results_without_checkpoint()
     if resume and kept:
         raise RunExistsError(
             f"{out} holds results ({', '.join(kept)}) but no checkpoint to resume from; "
             "pass --force to discard them and start afresh"
         )
     model = cls(vec, config, seed=record["seed"])
-    _prepare_dir(out, force or resume)
-    write_json_atomic(out / "config.json", {
+    _check_empty(rd, force or resume)
+    rd.start({
         **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
         "config": dataclasses.asdict(config),
         "versions": {"asrl": __version__, "python": platform.python_version(),
                      "torch": torch.__version__, "numpy": np.__version__},
     })  # fmt: skip
-    model.save(out / "checkpoint.pt")  # step 0: there is always a last good checkpoint
+    model.save(rd.checkpoint)  # step 0: there is always a last good checkpoint
     return model, None, None
 
 
-def _check_new_budget(out: Path, config: Any, saved: Any, steps: int) -> None:
+def _check_new_budget(rd: RunDir, config: Any, saved: Any, steps: int) -> None:
     """A resumed run may take a larger budget than it was started with (the only setting that
     may change), unless a schedule decays over the budget (then the result would differ from a
     run of the new budget from the start)."""
-    done = (out / "done.json").exists()
+    out, done = rd.path, rd.exists(DONE)
     if not isinstance(saved, int) or steps < saved:
         state = "a finished" if done else "an unfinished"
         raise RunExistsError(f"{out} holds {state} run of {saved} steps; --steps {steps} would "
@@ -337,7 +314,8 @@ def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
     logger = Logger.to_dir(out, tensorboard=kw["tensorboard"])
     logger.resume(episodes_before)
     model.logger = logger
-    saver = _Checkpointer(out / "checkpoint.pt", logger, kw["checkpoint_every"],
+    rd = RunDir(out)
+    saver = _Checkpointer(rd.checkpoint, logger, kw["checkpoint_every"],
                           kw["checkpoint_updates"])  # fmt: skip
     saver.last_step = model.num_timesteps
     stop = _StopOnSignal(kw["handle_signals"])
@@ -360,11 +338,8 @@ def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
                 f"{method} on {env} stopped at step {model.num_timesteps}: {e}; the results "
                 f"so far and the checkpoint of step {saver.last_step} are kept in {out}"
             )
-            write_json_atomic(out / "failed.json", {
-                "error": f"{type(e).__name__}: {e}", "step": model.num_timesteps,
-                "checkpoint_step": saver.last_step,
-                "traceback": traceback.format_exc(),
-            })  # fmt: skip
+            rd.mark_failed(f"{type(e).__name__}: {e}", model.num_timesteps, saver.last_step,
+                           traceback.format_exc())  # fmt: skip
             raise TrainingError(msg) from e
         raise
     finally:
@@ -375,9 +350,10 @@ def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
 
 def _finish(model: Any, record: dict[str, Any], out: Path, saver: Any,
             resumed_from: int | None) -> dict[str, Any]:  # fmt: skip
+    rd = RunDir(out)
     try:
-        model.save(out / "checkpoint.pt")
-        returns = [float(r["return"]) for r in read_csv_rows(out / "episodes.csv")]
+        model.save(rd.checkpoint)
+        returns = [float(r["return"]) for r in read_csv_rows(rd.file(EPISODES_CSV))]
         summary = {
             "steps": model.num_timesteps,
             "updates": model.num_updates,
@@ -386,20 +362,13 @@ def _finish(model: Any, record: dict[str, Any], out: Path, saver: Any,
             "wall_time_s": round(model.wall_time, 3),
             "resumed_from_step": resumed_from,
         }
-        write_json_atomic(out / "done.json", summary)
+        rd.mark_done(summary)
     except OSError as e:  # a full disk, a folder gone read-only: the last checkpoint stands
         msg = (f"{record['method']} on {record['env']} trained {model.num_timesteps} steps but "
                f"its results could not be written ({e}); the checkpoint of step "
                f"{saver.last_step} is kept in {out}, --resume continues from it")  # fmt: skip
         with contextlib.suppress(OSError):
-            write_json_atomic(
-                out / "failed.json",
-                {
-                    "error": f"{type(e).__name__}: {e}",
-                    "step": model.num_timesteps,
-                    "checkpoint_step": saver.last_step,
-                },
-            )
+            rd.mark_failed(f"{type(e).__name__}: {e}", model.num_timesteps, saver.last_step)
         raise TrainingError(msg) from e
     return summary
 
@@ -473,19 +442,6 @@ def check_checkpoint_every(every: float, updates: int | None) -> None:
     if updates is not None and (isinstance(updates, bool) or not isinstance(updates, int)
                                 or updates < 1):  # fmt: skip
         raise ValueError(f"checkpoint_updates must be an integer >= 1, got {updates!r}")
-
-
-def _results_without_checkpoint(out: Path) -> list[str]:
-    """The result files in ``out`` that hold data (CSV rows past the header, a summary)."""
-    kept = [n for n in ("done.json", "checkpoint.pt") if (out / n).exists()]
-    for name in ("episodes.csv", "updates.csv"):
-        try:
-            with open(out / name, "rb") as f:
-                if sum(1 for _ in f) > 1:
-                    kept.append(name)
-        except OSError:
-            pass
-    return kept
 
 
 def _checkpoint_mismatch(path: Path, config: Any, seed: int, env: Any) -> str | None:

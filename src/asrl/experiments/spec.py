@@ -223,5 +223,12 @@ def _default_spec(env: str, method: str, seed: int, steps: int | None,
     from asrl.experiments.defaults import run_defaults
 
     d = run_defaults(method, env, env_options)
-    return RunSpec(env, method, int(seed), int(steps) if steps is not None else d.steps,
-                   d.preset, {**d.overrides, **overrides}, {**d.env_options, **env_options})
+    return RunSpec(
+        env,
+        method,
+        int(seed),
+        int(steps) if steps is not None else d.steps,
+        d.preset,
+        {**d.overrides, **overrides},
+        {**d.env_options, **env_options},
+    )

@@ -18,8 +18,8 @@ import math
 import os
 import shutil
 import signal
-import threading
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -32,8 +32,8 @@ from typing import Any
 
 from asrl.algos.base import resolve_device
 from asrl.experiments.lock import FolderLock
+from asrl.experiments.run_dir import DONE, FAILED, RUN_FILES, RunDir, write_json_atomic
 from asrl.experiments.runner import (
-    RESULT_FILES,
     RunInterrupted,
     TrainingError,
     build_config,
@@ -41,14 +41,12 @@ from asrl.experiments.runner import (
     run_spec,
     settings_mismatch,
     spec_record,
-    write_json_atomic,
 )
 from asrl.experiments.spec import RunSpec
 
 BACKENDS = ("local", "ray")
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMBA_NUM_THREADS": "1"}  # fmt: skip
-RUN_FILES = (*RESULT_FILES, "failed.json")
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -165,7 +163,7 @@ def _check_envs(specs: Sequence[RunSpec]) -> None:
                     made[key] = (env.num_rewards, env.reward_names, env.name)
                 finally:
                     env.close()
-            METHODS[s.method].cls.check_env(_Columns(*made[key]))
+            METHODS[s.method].cls.check_env(_Columns(*made[key]))  # type: ignore[arg-type]
         except (ValueError, TypeError, ImportError) as e:
             raise ValueError(f"{s.name}: {e}") from None
 
@@ -196,7 +194,7 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
     result = SweepResult()
     todo = []
     for s in specs:
-        if (s.run_dir(root) / "done.json").exists():
+        if RunDir(s.run_dir(root)).exists(DONE):
             result.skipped.append(s.name)
         else:
             todo.append(s)
@@ -252,12 +250,7 @@ def _execute(
         return "failed", str(e)
     except Exception as e:  # noqa: BLE001 - set-up errors (a damaged checkpoint, bad options)
         msg = f"{type(e).__name__}: {e}"
-        run_dir = spec.run_dir(root)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(
-            run_dir / "failed.json",
-            {"error": msg, "step": None, "traceback": traceback.format_exc()},
-        )
+        RunDir(spec.run_dir(root)).mark_failed(msg, traceback=traceback.format_exc())
         return "failed", msg
 
 
@@ -385,9 +378,7 @@ def _after_break(flight: dict[Any, RunSpec], queue: list[RunSpec], root: Path,
         breaks[spec.name] = breaks.get(spec.name, 0) + 1
         if breaks[spec.name] >= 2:
             error = "its worker process died twice (killed or out of memory)"
-            d = spec.run_dir(root)
-            d.mkdir(parents=True, exist_ok=True)
-            write_json_atomic(d / "failed.json", {"error": error, "step": None})
+            RunDir(spec.run_dir(root)).mark_failed(error)
             record(spec.name, "failed", error)
         else:
             retry.append(spec)
@@ -456,8 +447,7 @@ def _run_ray(specs: list[RunSpec], root: Path, workers: int | None, address: str
         refs = {}
         for s in specs:
             d = s.run_dir(root)
-            files = {n: (d / n).read_bytes() for n in RUN_FILES if (d / n).is_file()}
-            files.pop("failed.json", None)
+            files = RunDir(d).read_files()
             refs[task.remote(s.to_dict(), files, kwargs)] = s
         pending = list(refs)
         while pending:
@@ -494,26 +484,12 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 
 def _write_back(run_dir: Path, files: dict[str, bytes], status: str, error: str | None) -> None:
     """Write a Ray task's files into the driver's run folder, ``done.json`` last."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if status == "failed" and "failed.json" not in files:
-        write_json_atomic(run_dir / "failed.json", {"error": error, "step": None})
-    order = (
-        "config.json",
-        "episodes.csv",
-        "updates.csv",
-        "failed.json",
-        "checkpoint.pt",
-        "done.json",
-    )  # the CSVs before the checkpoint that counts their rows, done last
-    for name in sorted(files, key=lambda n: order.index(n) if n in order else -1):
-        tmp = run_dir / (name + ".tmp")
-        with open(tmp, "wb") as f:
-            f.write(files[name])
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, run_dir / name)
+    rd = RunDir(run_dir)
+    if status == "failed" and FAILED not in files:
+        rd.mark_failed(error or "unknown error")
+    rd.write_files(files)
     if status == "done":
-        (run_dir / "failed.json").unlink(missing_ok=True)
+        (run_dir / FAILED).unlink(missing_ok=True)
 
 
 def _bar(total: int, initial: int) -> Any:

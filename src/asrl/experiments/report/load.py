@@ -43,10 +43,10 @@ GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
 
 def load_runs(root: str | Path) -> list[Run]:
     """Every readable run folder under ``root`` (any folder with a ``config.json``, grouped
-    later by the env and method it names); a damaged one is skipped with a warning naming its file. Damaged: a JSON
-    file that does not parse; a finished run's CSV missing or empty; a CSV whose header lacks a
-    column the report reads, or with a row that does not parse; a non-finite return; a ``step``
-    column that goes backwards."""
+    later by the env and method it names); a damaged one is skipped with a warning naming its
+    file. Damaged: a JSON file that does not parse; a finished run's CSV missing or empty; a
+    CSV whose header lacks a column the report reads, or with a row that does not parse; a
+    non-finite return; a ``step`` column that goes backwards."""
     runs, damaged = load_runs_checked(root)
     for path, why in damaged:
         warnings.warn(f"skipped a damaged run: {path}: {why}", stacklevel=2)

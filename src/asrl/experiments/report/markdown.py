@@ -139,7 +139,7 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
         lines += env_table(stats, threshold) + [""] + ([empty, ""] if empty else [])
         fig = dest / f"curves_{_file_safe(env)}.png"
         plot_curves(env, stats, fig, x)
-        over = (f"over the budget in env steps (last-20 mean return)" if x == "steps"
+        over = ("over the budget in env steps (last-20 mean return)" if x == "steps"
                 else f"over the first {n} episodes")  # fmt: skip
         lines += [f"Learning curves {over}: ![curves]({fig.name})", ""]
         wfig = dest / f"weights_{_file_safe(env)}.png"

@@ -198,9 +198,17 @@ def test_load_rebuilds_the_env_with_its_options(tmp_path) -> None:
     with pytest.raises(ValueError, match="env options"):
         TRPO.load(tmp_path / "m.pt", env=make("MountainCar", num_envs=4))
     own = make("CartPole", num_envs=4, potentials={"lean": lambda o: -np.abs(o[:, 2])})
-    TRPO(own, TRPOConfig(batch_size=256), seed=0).save(tmp_path / "own.pt")
-    with pytest.raises(ValueError, match="pass env="):
-        TRPO.load(tmp_path / "own.pt")
+    saved = TRPO(own, TRPOConfig(batch_size=256), seed=0)
+    saved.save(tmp_path / "own")  # as SB3's save: the suffix (.pt) added
+    # a lambda potential cannot be rebuilt: loaded without its env, the model acts (as SB3's
+    # load without env=), and training asks for the env
+    bare = TRPO.load(tmp_path / "own")
+    obs = np.zeros((3, 4), np.float32)
+    np.testing.assert_array_equal(bare.act(obs), saved.act(obs))
+    with pytest.raises(RuntimeError, match="pass env= to load"):
+        bare.learn(256)
+    bare.set_env(own)
+    assert bare.learn(256).num_timesteps == 256
     assert TRPO.load(tmp_path / "own.pt", env=own).env is own
 
 

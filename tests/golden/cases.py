@@ -37,6 +37,9 @@ from typing import Any
 
 GOLDEN = Path(__file__).with_name("golden.json")
 STEPS = 8000
+ENV_STEPS = {"Freeway": 2048}
+"""Shorter runs where a step costs most (ALE's Freeway: 22 cases, a quarter of the suite's time
+at 8000 steps); every method still updates at least once."""
 ENVS: dict[str, dict[str, Any]] = {
     "CartPole": {}, "MountainCar": {}, "Acrobot": {}, "Catcher": {}, "Freeway": {"obs": "ram"},
     "MountainCarContinuous": {},
@@ -110,7 +113,7 @@ def run_case(method: str, env: str, fast: bool, root: Path) -> dict[str, Any]:
 
     out = root / case_id(method, env, fast).replace("/", "__")
     overrides = {} if fast else {"fast": False}
-    train_run(env, method, seed=0, steps=STEPS, out=out, overrides=overrides,
+    train_run(env, method, seed=0, steps=ENV_STEPS.get(env, STEPS), out=out, overrides=overrides,
               env_options=ENVS[env], checkpoint_every=1e9)  # fmt: skip
     return digests(out)
 

@@ -294,3 +294,61 @@ def test_a_stochastic_evaluation_is_set_by_its_seed(tmp_path) -> None:
     ckpt["rng"]["predict"] = np.random.default_rng(99).bit_generator.state
     torch.save(ckpt, tmp_path / "r" / "checkpoint.pt")
     assert returns(3) == before  # the checkpoint's acting stream plays no part
+
+
+def test_the_static_tables_match_the_code() -> None:
+    """`asrl envs` and `asrl methods` print tables that need no torch; they equal what the env
+    specs and the classes say."""
+    from asrl.algos import METHODS
+    from asrl.envs import catalog, registry
+    from asrl.methods_info import METHOD_INFO
+
+    assert catalog.list_envs() == registry.list_envs()
+    assert set(catalog.NAMES) == set(registry.env_names())
+    assert catalog.CLASSIC == registry.classic_names()
+    assert set(METHOD_INFO) == set(METHODS)
+    for name, info in METHOD_INFO.items():
+        cls = METHODS[name].cls
+        assert info.multi_reward == cls.multi_reward, name
+        discrete = bool(cls.discrete_only) or METHODS[name].fixed.get("vote") in (
+            "majority", "rank")  # fmt: skip
+        assert info.actions == ("discrete" if discrete else "discrete, continuous"), name
+
+
+@pytest.mark.parametrize("args", [["--help"], ["--version"], ["envs"], ["methods"],
+                                  ["report", "--help"], ["train", "--help"]])  # fmt: skip
+def test_the_cli_starts_without_torch(args: list[str]) -> None:
+    """`asrl --help`, `envs`, `methods`, `report` start in a fraction of a second: nothing
+    heavy (torch, Gymnasium, numba) is imported before the command needs it."""
+    code = (f"import sys\nfrom asrl.cli import main\ntry:\n    main({args!r})\n"
+            "except SystemExit:\n    pass\nheavy = [m for m in ('torch', 'gymnasium', 'numba') "
+            "if m in sys.modules]\nprint('HEAVY', heavy, file=sys.stderr)")  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert "HEAVY []" in proc.stderr, proc.stderr
+
+
+def test_report_imports_no_torch(tmp_path) -> None:
+    code = "import sys\nimport asrl.experiments.report\nprint('torch' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.stdout.strip() == "False", proc.stderr
+
+
+def test_a_closed_pipe_ends_quietly() -> None:
+    script = [sys.executable, "-m", "asrl.cli", "envs"]
+    proc = subprocess.Popen(script, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.close()  # the reader leaves before the first line, as `| head -0` would
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 141 and err == b"", err
+
+
+def test_help_shows_the_defaults(capsys) -> None:
+    for command in ("train", "sweep"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        out = capsys.readouterr().out
+        assert "(default:" in out and "--potential" in out
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.startswith("asrl 0.")

@@ -26,12 +26,16 @@ def test_readme_python_examples_run(capsys) -> None:
 
 def _shell_commands() -> list[tuple[int, str]]:
     """(line, command) of every ``asrl ...`` line in the README's non-Python code blocks."""
-    found, fence = [], None
+    found, fence, pending = [], None, ""
     for n, line in enumerate(README.read_text().splitlines(), 1):
         if line.startswith("```"):
             fence = line[3:].strip() if fence is None else None
             continue
-        command = line.split(" #")[0].strip()
+        command = (pending + " " + line.split(" #")[0].strip()).strip()
+        if command.endswith("\\"):  # continued on the next line
+            pending = command[:-1]
+            continue
+        pending = ""
         if fence not in (None, "python") and re.match(r"asrl\s", command):
             found.append((n, command))
     return found

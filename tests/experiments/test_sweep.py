@@ -331,7 +331,7 @@ def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
     # one worker: run A finishes, run B is killed after a few checkpoints, the rerun resumes B
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "asrl.cli", "sweep", "--preset", "quick", "--methods",
-           "trpo", "asr-shrinking", "--seeds", "0", "--steps", "200000", "--workers", "1",
+           "trpo", "asr-shrinking", "--seeds", "0", "--steps", "100000", "--workers", "1",
            "--checkpoint-every", "0.2", "--no-progress"]  # fmt: skip
     ref = subprocess.run([*cmd, "--out", str(tmp_path / "ref")], env=env, capture_output=True,
                          text=True, timeout=300)  # fmt: skip
@@ -344,7 +344,7 @@ def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
     deadline = time.monotonic() + 240
     try:
         while time.monotonic() < deadline:
-            if (first / "done.json").exists() and _checkpoint_step(second) >= 40_000:
+            if (first / "done.json").exists() and _checkpoint_step(second) >= 20_000:
                 break
             time.sleep(0.05)
         else:
@@ -359,7 +359,7 @@ def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
     assert rerun.returncode == 0, rerun.stderr
     assert "1 runs finished, 1 already done" in rerun.stdout
     assert (first / "done.json").stat().st_mtime_ns == done_before  # not recomputed
-    assert json.loads((second / "done.json").read_text())["resumed_from_step"] >= 40_000
+    assert json.loads((second / "done.json").read_text())["resumed_from_step"] >= 20_000
     for run in ("MountainCar/trpo/seed0", "MountainCar/asr-shrinking/seed0"):
         a, b = tmp_path / "ref" / run, out / run
         assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()

@@ -78,6 +78,21 @@ max_grad_norm (0.5)                    max_grad_norm               0.5         0
 normalize_advantage (False)            (never)                     no          no          no
 =====================================  ==========================  ==========  ==========  =======
 
+Pendulum-v1 and LunarLander-v3 (Gymnasium ids: ``asrl train --env Pendulum-v1``; LunarLander
+needs the ``box2d`` extra), the zoo's tuned entries (LunarLander's are for v2, the same task):
+
+- TRPO: Pendulum 2 envs x 1024 steps (batch 2048), gamma 0.9, 15 critic epochs; LunarLander
+  2 x 512 (batch 1024), CG damping 0.01, lambda 0.98, 15 critic epochs; sb3-contrib's
+  defaults otherwise (as for the classic envs). Pendulum's entry explores with gSDE
+  (``use_sde``, resampled every 4 steps): not expressed.
+- PPO: Pendulum 4 envs x 1024 (batch 4096), minibatch 64 (64 minibatches), 10 epochs, gamma
+  0.9, lambda 0.95, lr 1e-3, clip 0.2 (its gSDE: not expressed); LunarLander 16 x 1024 (batch
+  16384), minibatch 64 (256), 4 epochs, gamma 0.999, lambda 0.98, entropy 0.01.
+- A2C: Pendulum normalised, 8 envs x 8 steps, gamma 0.9, vf 0.4, lr 7e-4 decayed linearly,
+  log std -2 (its gSDE, ``gae_lambda`` 0.9, ``normalize_advantage: False`` and
+  ``ortho_init=False``: not expressed; asrl's A2C bootstraps n-step returns); LunarLander 8
+  envs x 5 steps, gamma 0.995, lr 8.3e-4 decayed linearly, entropy 1e-5.
+
 MountainCarContinuous-v0 (continuous actions; the zoo tunes TRPO and PPO, not A2C):
 
 =====================================  ==========================  =============================
@@ -156,6 +171,9 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
         "Hopper": _TRPO_MUJOCO,
         "Walker2d": _TRPO_MUJOCO,
         "HalfCheetah": {**_TRPO_MUJOCO, "max_kl": 0.04},
+        "Pendulum": {**_TRPO_COMMON, "batch_size": 2048, "gamma": 0.9, "vf_iters": 15},
+        "LunarLander": {**_TRPO_COMMON, "batch_size": 1024, "cg_damping": 0.01, "lam": 0.98,
+                        "vf_iters": 15},
     },
     "ppo": {
         "CartPole": {**_PPO_COMMON, "num_envs": 8, "batch_size": 256, "minibatches": 1,
@@ -179,11 +197,19 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
         "Walker2d": {**_PPO_MUJOCO, "minibatches": 16, "gamma": 0.99, "lr": 5.05041e-05,
                      "ent_coef": 0.000585045, "clip": 0.1, "epochs": 20, "lam": 0.95,
                      "max_grad_norm": 1.0, "vf_coef": 2 * 0.871923},
+        "Pendulum": {**_PPO_COMMON, "num_envs": 4, "batch_size": 4096, "minibatches": 64,
+                     "epochs": 10, "gamma": 0.9, "lam": 0.95, "lr": 1e-3},
+        "LunarLander": {**_PPO_COMMON, "num_envs": 16, "batch_size": 16384, "minibatches": 256,
+                        "epochs": 4, "gamma": 0.999, "lam": 0.98, "ent_coef": 0.01},
     },
     "a2c": {
         "CartPole": {**_A2C_COMMON, "num_envs": 8},
         "MountainCar": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 16},
         "Acrobot": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 16},
+        "Pendulum": {**_A2C_COMMON, **_NORMALIZE, "num_envs": 8, "n_steps": 8, "gamma": 0.9,
+                     "vf_coef": 0.4, "lr_decay": True, "log_std_init": -2.0},
+        "LunarLander": {**_A2C_COMMON, "num_envs": 8, "gamma": 0.995, "lr": 0.00083,
+                        "lr_decay": True, "ent_coef": 1e-5},
     },
 }
 # fmt: on
@@ -191,16 +217,25 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
 
 GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1",
            "MountainCarContinuous": "MountainCarContinuous-v0", "Hopper": "Hopper-v5",
-           "HalfCheetah": "HalfCheetah-v5", "Walker2d": "Walker2d-v5"}  # fmt: skip
-"""Our classic env names and the Gymnasium ids the zoo tuned them on."""
+           "HalfCheetah": "HalfCheetah-v5", "Walker2d": "Walker2d-v5",
+           "Pendulum": "Pendulum-v1", "LunarLander": "LunarLander-v3"}  # fmt: skip
+"""Our env names (and the zoo's names for Pendulum and LunarLander, which run as Gymnasium ids)
+and the Gymnasium ids the zoo's entries are for (LunarLander: the zoo tuned v2, the same task
+before Gymnasium 1.0 renamed it v3)."""
 
 
 ZOO_BUDGETS: dict[str, dict[str, int]] = {
     "trpo": {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000,
              "MountainCarContinuous": 50_000, "Hopper": 1_000_000, "HalfCheetah": 1_000_000,
-             "Walker2d": 1_000_000},
+             "Walker2d": 1_000_000, "Pendulum": 100_000, "LunarLander": 200_000},
+    "ppo": {"CartPole": 100_000, "MountainCar": 1_000_000, "Acrobot": 1_000_000,
+            "MountainCarContinuous": 20_000, "Hopper": 1_000_000, "HalfCheetah": 1_000_000,
+            "Walker2d": 1_000_000, "Pendulum": 100_000, "LunarLander": 1_000_000},
+    "a2c": {"CartPole": 500_000, "MountainCar": 1_000_000, "Acrobot": 500_000,
+            "Pendulum": 1_000_000, "LunarLander": 200_000},
 }  # fmt: skip
-"""The zoo's ``n_timesteps`` per algorithm table and env (the default budget of a run)."""
+"""The zoo's ``n_timesteps`` per algorithm table and env: the default budget of a run (the
+classic envs' TRPO budgets are those the zoo-classic study ran)."""
 
 
 def zoo_env_name(env: object) -> object:

@@ -22,6 +22,14 @@ ENVS: tuple[tuple[str, tuple[str, ...], str], ...] = (
 )  # fmt: skip
 
 
+NAMES = tuple(name for name, _, _ in ENVS)
+"""The built-in env names (``registry.env_names``)."""
+CLASSIC = ("CartPole", "MountainCar", "Acrobot")
+"""The paper's classic-control envs (``registry.classic_names``)."""
+GAMES = ("Catcher", "Freeway")
+"""The paper's video games."""
+
+
 def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
     """(name, reward names, description) for every built-in env."""
     return list(ENVS)

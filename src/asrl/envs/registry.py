@@ -6,6 +6,7 @@ import inspect
 from collections.abc import Mapping
 from typing import Any
 
+from asrl.envs.catalog import GAMES
 from asrl.envs.classic import CLASSIC_SPECS, ClassicVecEnv
 from asrl.envs.core import MultiRewardVecEnv
 
@@ -13,7 +14,7 @@ BUILTIN_OPTIONS = ("scale", "potentials", "max_episode_steps")
 CATCHER_OPTIONS = ("obs", "frame_stack", "scale", "max_episode_steps")
 FREEWAY_OPTIONS = ("obs", "sticky", "noop_max", "frame_stack", "scale", "max_episode_steps",
                    "num_threads")  # fmt: skip
-GAMES = ("Catcher", "Freeway")
+
 MUJOCO = ("Hopper", "HalfCheetah", "Walker2d")
 
 

@@ -6,9 +6,10 @@ the strongest settings measured for the env.
   defaults, its ``mujoco`` ones for continuous actions). ACER has no zoo entry: ``paper``.
 - ASR: the ``snr`` column scaling, which the scaling study chose on classic control
   (``benchmarks/results/scaling_study``, seeds 0-4, confirmed on 5-9).
-- The built-in classic envs' potentials on the zoo base: the scale the same study chose
-  (``ZOO_STUDY_SCALES``; the envs' own defaults were tuned on the ``paper`` base). Potentials of
-  your own keep the scale you give them.
+- The built-in classic envs' potentials on the zoo base, for the methods that use them (LSRH,
+  ASR, the ensembles): the scale the same study chose (``ZOO_STUDY_SCALES``; the envs' own
+  defaults were tuned on the ``paper`` base). Potentials of your own keep the scale you give
+  them.
 - The budget: the zoo's ``n_timesteps`` for the (method, env) where it has one, else 100k.
 
 ``--preset paper`` (or any named preset) reproduces the paper's settings and is what every
@@ -24,6 +25,7 @@ from typing import Any
 from asrl.algos import METHODS
 from asrl.algos.zoo import ZOO, ZOO_BUDGETS, zoo_env_name
 from asrl.experiments.spec import ASR_METHODS, ZOO_STUDY_SCALES
+from asrl.methods_info import METHOD_INFO
 
 DEFAULT_STEPS = 100_000
 """The budget where the zoo has none for the (method, env)."""
@@ -52,8 +54,9 @@ def run_defaults(
     overrides = {"advantage_norm": "snr"} if method in ASR_METHODS else {}
     user = dict(env_options or {})
     options: dict[str, Any] = {}
-    if has_zoo and name in ZOO_STUDY_SCALES and "potentials" not in user and "scale" not in user:
-        options["scale"] = ZOO_STUDY_SCALES[name]
+    own = "potentials" in user or "scale" in user
+    if has_zoo and env in ZOO_STUDY_SCALES and METHOD_INFO[method].multi_reward and not own:
+        options["scale"] = ZOO_STUDY_SCALES[str(env)]  # a built-in env's own potentials
     budgets = ZOO_BUDGETS.get(table or "", {})
     steps = budgets.get(str(name), DEFAULT_STEPS) if has_zoo else DEFAULT_STEPS
     return RunDefaults("zoo" if has_zoo else "paper", overrides, options, int(steps))

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from asrl.algos import METHODS
 from asrl.algos.zoo import ZOO_BUDGETS as ZOO_TABLE_BUDGETS
 
 PAPER_METHODS = (
@@ -156,9 +155,9 @@ PRESETS: dict[str, Preset] = {
 
 
 def available_envs() -> tuple[str, ...]:
-    from asrl.envs import env_names
+    from asrl.envs.catalog import NAMES
 
-    return env_names()
+    return NAMES
 
 
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)
@@ -189,6 +188,8 @@ def expand(
     given_seeds = tuple(seeds) if seeds is not None and len(seeds) else None
     if steps is not None and int(steps) <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
+    from asrl.algos import METHODS
+
     where = f"preset {preset!r}" if preset else "the sweep"
     missing_m = [m for m in methods if m not in METHODS]
     if missing_m:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from asrl.envs.registry import GAMES, classic_names
+from asrl.envs.catalog import CLASSIC, GAMES
 from asrl.experiments.report.load import Run
 from asrl.experiments.spec import ASR_METHODS, SINGLE_REWARD_METHODS, THRESHOLDS
 from asrl.experiments.stats import (
@@ -19,7 +19,6 @@ from asrl.experiments.stats import (
 )
 
 MAX_EPISODES = 1000
-CLASSIC = classic_names()
 EARLY_FRACTION = 0.1
 
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from asrl.envs.registry import GAMES, env_names
+from asrl.envs.catalog import GAMES, NAMES
 from asrl.experiments.report.claims import (
     CLASSIC,
     VIEWS,
@@ -113,7 +113,7 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
                   x: str) -> list[str]:  # fmt: skip
     """``report.md``'s lines (writing the figures beside it, in ``dest``)."""
     all_runs = runs
-    envs = sorted({r.env for r in runs}, key=lambda e: (*env_names(), e).index(e))
+    envs = sorted({r.env for r in runs}, key=lambda e: (*NAMES, e).index(e))
     lines = [f"# Report: {root.name}", "", run_counts(runs, len(damaged)), ""]
     if damaged:
         lines += [

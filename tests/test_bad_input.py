@@ -59,54 +59,14 @@ def _copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
-TRAIN = [
-    "train",
-    "--env",
-    "CartPole",
-    "--method",
-    "trpo",
-    "--steps",
-    "1024",
-    "--no-progress",
-    "--preset",
-    "paper",
-]
-PPO = [
-    "train",
-    "--env",
-    "CartPole",
-    "--method",
-    "ppo",
-    "--steps",
-    "2048",
-    "--no-progress",
-    "--preset",
-    "paper",
-]
-A2C = [
-    "train",
-    "--env",
-    "CartPole",
-    "--method",
-    "a2c",
-    "--steps",
-    "2048",
-    "--no-progress",
-    "--preset",
-    "paper",
-]
-ACER = [
-    "train",
-    "--env",
-    "CartPole",
-    "--method",
-    "acer",
-    "--steps",
-    "2048",
-    "--no-progress",
-    "--preset",
-    "paper",
-]
+TRAIN = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "1024", "--no-progress",
+         "--preset", "paper"]  # fmt: skip
+PPO = ["train", "--env", "CartPole", "--method", "ppo", "--steps", "2048", "--no-progress",
+       "--preset", "paper"]  # fmt: skip
+A2C = ["train", "--env", "CartPole", "--method", "a2c", "--steps", "2048", "--no-progress",
+       "--preset", "paper"]  # fmt: skip
+ACER = ["train", "--env", "CartPole", "--method", "acer", "--steps", "2048", "--no-progress",
+        "--preset", "paper"]  # fmt: skip
 ASR = ["train", "--env", "CartPole", "--method", "asr-shrinking", "--steps", "1024",
        "--no-progress", "--preset", "paper"]  # fmt: skip
 SWEEP = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps", "1024",

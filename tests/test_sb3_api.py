@@ -144,8 +144,8 @@ def test_every_model_takes_a_factory_an_env_or_a_sync_vector_env() -> None:
     c = asrl.LSRH(gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")] * 4),
                   asrl.TRPOConfig(num_envs=4), potentials={"upright": upright})  # fmt: skip
     assert c.env.num_envs == 4
-    with pytest.raises(ValueError, match="AsyncVectorEnv is not supported"):
-        asrl.make_env(gym.vector.AsyncVectorEnv([lambda: gym.make("CartPole-v1")] * 2))
+    with pytest.raises(ValueError, match="autoresets in NextStep mode.*SAME_STEP"):
+        asrl.make_env(gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="async"))
     with pytest.raises(ValueError, match="one reward column"):
         asrl.ASR(gym.make("CartPole-v1"))
 
@@ -158,6 +158,8 @@ def test_learn_counts_as_sb3_and_predict_samples_by_default() -> None:
     assert model.num_timesteps == 1024 and model.num_updates == 4
     model.learn(512, reset_num_timesteps=False)
     assert model.num_timesteps == 1536
+    with pytest.raises(TypeError, match=r"write learn\(464, reset_num_timesteps=False\)"):
+        model.learn(total_steps=2000)  # type: ignore[call-arg]
     obs = np.zeros((256, 4), np.float32)
     sampled, state = model.predict(obs)
     assert state is None and len(set(sampled.tolist())) == 2  # a sample, not the argmax
@@ -175,3 +177,35 @@ def test_callbacks_stop_training_and_a_plain_function_still_works(tmp_path: Path
     seen: list[int] = []
     model.learn(1024, callback=lambda m: seen.append(m.num_timesteps) or len(seen) < 2)
     assert seen == [256, 512]
+
+
+def test_a_same_step_vector_env_is_shaped_on_its_real_final_observations() -> None:
+    """An AsyncVectorEnv in same-step autoreset mode, stepped as a whole, against the same envs
+    stepped one by one (the reference path): the same observations, reward columns, ends and
+    episode statistics, step by step."""
+    same = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+
+    def lean(obs: np.ndarray) -> np.ndarray:
+        return -np.abs(obs[:, 2])
+
+    vec = asrl.make_env(gym.make_vec("CartPole-v1", num_envs=3, vectorization_mode="async",
+                                     vector_kwargs=same), potentials={"lean": lean})  # fmt: skip
+    ref = asrl.make_env(lambda: gym.make("CartPole-v1"), num_envs=3, potentials={"lean": lean})
+    a, _ = vec.reset(seed=7)
+    b, _ = ref.reset(seed=7)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(120):
+        act = rng.integers(0, 2, 3)
+        oa, ra, ta, ua, ia = vec.step(act)
+        ob, rb, tb, ub, ib = ref.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_allclose(ra, rb)
+        np.testing.assert_array_equal(ta | ua, tb | ub)
+        np.testing.assert_array_equal(ia["final_obs"], ib["final_obs"])
+        if "episode" in ib:
+            ends += int(ib["_episode"].sum())
+            np.testing.assert_array_equal(ia["_episode"], ib["_episode"])
+            np.testing.assert_allclose(ia["episode"]["r"], ib["episode"]["r"])
+    assert ends > 3
+    vec.close()

@@ -223,7 +223,7 @@ class Algorithm:
     # -- the loop -----------------------------------------------------------------------------
     def learn(
         self: Self,
-        total_timesteps: int,
+        total_timesteps: int | None = None,
         callback: Any = None,
         log_interval: int = 1,
         tb_log_name: str = "",
@@ -231,6 +231,7 @@ class Algorithm:
         progress_bar: bool = False,
         *,
         progress: bool | None = None,
+        total_steps: int | None = None,
     ) -> Self:
         """Train for ``total_timesteps`` env steps (counted over all envs), as
         Stable-Baselines3's ``learn``: ``reset_num_timesteps=False`` continues the count, so
@@ -250,6 +251,13 @@ class Algorithm:
         """
         from asrl.callbacks import as_callback
 
+        if total_steps is not None:  # the form before SB3's; its meaning clashes, so an error
+            raise TypeError(f"learn(total_steps=N) meant 'up to N steps in all' and is gone: "
+                            f"write learn({max(total_steps - self.num_timesteps, 0)}, "
+                            "reset_num_timesteps=False) for that, or learn(total_timesteps=N) "
+                            "for N steps more, as Stable-Baselines3")  # fmt: skip
+        if total_timesteps is None:
+            raise TypeError("learn() needs total_timesteps: the env steps to train for")
         if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int | np.integer):
             raise TypeError(f"total_timesteps must be an integer, got {total_timesteps!r}")
         if total_timesteps < 0:

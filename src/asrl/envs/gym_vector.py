@@ -8,10 +8,11 @@ What ``asrl.envs.make`` (and every model's constructor) does with an env that is
 - a ``gymnasium.Env``: that one env (``num_envs`` must be 1);
 - a ``gymnasium.vector.SyncVectorEnv``: its envs, stepped one by one as above (its own
   autoreset is not used: asrl's shaping needs the real final observation at every end);
+- any other ``gymnasium.vector.VectorEnv`` (``AsyncVectorEnv``, ...) made with
+  ``autoreset_mode=AutoresetMode.SAME_STEP``: stepped as a whole (``GymVectorEnv``), the real
+  final observations read from ``info["final_obs"]``; one in the default next-step mode is
+  refused with a line saying how to make it (its steps after an end carry no transition);
 - a ``MultiRewardVecEnv``: itself.
-
-Other vector envs (``AsyncVectorEnv``, envpool's) are refused with a line saying what to pass
-instead: their subprocesses autoreset on their own terms, which the shaping cannot see through.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from asrl.envs.adapters import EXTERNAL_OPTIONS, ExternalVecEnv
-from asrl.envs.core import MultiRewardVecEnv
+from asrl.envs.core import MultiRewardVecEnv, episode_info
 from asrl.envs.references import reference_of
 
 
@@ -82,11 +84,19 @@ def from_gym(
         envs = list(env.envs)
         num_envs, factory = len(envs), _Instances(envs)
     elif isinstance(env, gym.vector.VectorEnv):
-        raise ValueError(
-            f"{type(env).__name__} is not supported: its envs autoreset out of asrl's sight, "
-            "and the shaping needs each episode's real final observation; pass a function that "
-            "makes one env (e.g. lambda: gym.make('CartPole-v1')) or a SyncVectorEnv"
-        )
+        mode = env.metadata.get("autoreset_mode")
+        if mode != gym.vector.AutoresetMode.SAME_STEP:
+            raise ValueError(
+                f"{type(env).__name__} autoresets in {getattr(mode, 'value', mode)} mode, whose "
+                "step after an episode's end is no transition; make it with "
+                "vector_kwargs={'autoreset_mode': gym.vector.AutoresetMode.SAME_STEP} (or pass "
+                "a function that makes one env, or a SyncVectorEnv)"
+            )
+        bad = sorted(set(options) - {"potentials", "scale"})
+        if bad:
+            raise ValueError(f"a vector env is made already: options {bad} do not apply to it "
+                             "(potentials and scale do)")  # fmt: skip
+        return GymVectorEnv(env, seed, gamma, **options)
     elif isinstance(env, gym.Env):
         if num_envs != 1:
             raise ValueError(f"a gymnasium.Env is one env, but num_envs={num_envs} were asked "
@@ -105,3 +115,56 @@ def from_gym(
                          f"gymnasium.Env, a gymnasium.Env or a SyncVectorEnv; got "
                          f"{type(env).__name__}")  # fmt: skip
     return ExternalVecEnv(env_name(env), num_envs, seed, gamma, factory=factory, **options)
+
+
+class GymVectorEnv(MultiRewardVecEnv):
+    """A Gymnasium ``VectorEnv`` in same-step autoreset mode as a multi-reward env: its scalar
+    reward, then the shaping of your potentials on the real final observations it reports in
+    ``info["final_obs"]``; episode statistics counted here, as for every asrl env."""
+
+    def __init__(self, vec: Any, seed: int | None = None, gamma: float = 0.99,
+                 potentials: Any = None, scale: Any = None) -> None:  # fmt: skip
+        from asrl.envs.reward_sources import ShapedScalarReward
+        from asrl.envs.shaping import check_scale, potentials_from_mapping
+
+        self.vec, self.name = vec, env_name(vec)
+        given = 1.0 if scale is None else scale
+        if not isinstance(given, dict):
+            check_scale(self.name, given)
+        self.source = ShapedScalarReward(potentials_from_mapping(potentials or {}, given),
+                                         float(gamma))  # fmt: skip
+        super().__init__(int(vec.num_envs), self.source.names, vec.single_observation_space,
+                         vec.single_action_space, gamma, seed)  # fmt: skip
+        self._first_reset = True
+        self._init_episodes()
+
+    def reset(self, *, seed: int | None = None,
+              options: dict | None = None) -> tuple[Any, dict[str, Any]]:  # fmt: skip
+        if seed is None and self._first_reset:
+            seed = self._default_seed
+        self._first_reset = False
+        obs, info = self.vec.reset(seed=seed, options=options)
+        self.source.start(obs)
+        self._start_episodes()
+        return obs, dict(info)
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        self._check_reset()
+        obs, reward, term, trunc, info = self.vec.step(actions)
+        info = dict(info)
+        term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
+        done = term | trunc
+        final = np.array(obs, copy=True)
+        for i in np.flatnonzero(done):
+            final[i] = info["final_obs"][i]
+        raw = np.asarray(reward, dtype=np.float64).reshape(-1, 1)
+        rewards = self.source.rewards(raw, final, obs, term, done)
+        self._ep_ret += raw[:, 0]
+        self._ep_len += 1
+        done_ret, done_len = np.where(done, self._ep_ret, 0.0), np.where(done, self._ep_len, 0)
+        self._ep_ret[done], self._ep_len[done] = 0.0, 0
+        info["final_obs"], info["_final_obs"] = final, done
+        return obs, rewards, term, trunc, episode_info(info, done, done_ret, done_len)
+
+    def close(self) -> None:
+        self.vec.close()

@@ -16,6 +16,7 @@ import numpy as np
 from asrl.algos import METHODS
 from asrl.envs import make
 from asrl.envs.references import imports_needed
+from asrl.experiments.run_dir import CHECKPOINT, CONFIG
 
 
 def load_run_model(
@@ -29,10 +30,10 @@ def load_run_model(
     ``device`` whatever it was trained on (a run trained on a GPU plays on a CPU).
     """
     d = Path(run_dir)
-    if not (d / "config.json").is_file():
+    if not (d / CONFIG).is_file():
         raise FileNotFoundError(f"{d} is not a run folder (no config.json)")
     try:
-        cfg = json.loads((d / "config.json").read_text())
+        cfg = json.loads((d / CONFIG).read_text())
     except ValueError as e:
         raise ValueError(f"{d}/config.json: not readable JSON ({e})") from None
     if not isinstance(cfg, dict) or not isinstance(cfg.get("env"), str):
@@ -55,7 +56,7 @@ def load_run_model(
     config_gamma = _number(d, "config.gamma", config.get("gamma", 0.99), float)
     n_train = _number(d, "num_envs", cfg.get("num_envs", 16), int)
     train_env = make(cfg["env"], num_envs=n_train, gamma=config_gamma, **options)
-    model = METHODS[method].cls.load(d / "checkpoint.pt", env=train_env, device=device,
+    model = METHODS[method].cls.load(d / CHECKPOINT, env=train_env, device=device,
                                      restore_env=False)  # fmt: skip
     train_env.close()
     return model, make(cfg["env"], num_envs=num_envs, seed=seed, gamma=config_gamma, **options)

@@ -32,6 +32,19 @@ CONFIG = "config.json"
 CHECKPOINT = "checkpoint.pt"
 DONE = "done.json"
 FAILED = "failed.json"
+__all__ = [
+    "CHECKPOINT",
+    "CONFIG",
+    "DONE",
+    "EPISODES_CSV",
+    "FAILED",
+    "RESULT_FILES",
+    "RUN_FILES",
+    "UPDATES_CSV",
+    "RunDir",
+    "read_json",
+    "write_json_atomic",
+]
 RESULT_FILES = (CONFIG, EPISODES_CSV, UPDATES_CSV, CHECKPOINT, DONE)
 RUN_FILES = (*RESULT_FILES, FAILED)
 WRITE_ORDER = (CONFIG, EPISODES_CSV, UPDATES_CSV, FAILED, CHECKPOINT, DONE)

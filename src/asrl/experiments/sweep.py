@@ -32,7 +32,7 @@ from typing import Any
 
 from asrl.algos.base import resolve_device
 from asrl.experiments.lock import FolderLock
-from asrl.experiments.run_dir import DONE, FAILED, RUN_FILES, RunDir, write_json_atomic
+from asrl.experiments.run_dir import CONFIG, DONE, FAILED, RUN_FILES, RunDir, write_json_atomic
 from asrl.experiments.runner import (
     RunInterrupted,
     TrainingError,
@@ -53,15 +53,19 @@ class SweepInterrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped a local sweep: the runs in flight were checkpointed at their
     last completed update; a rerun of the same command continues them."""
 
-    def __init__(self, result: SweepResult, interrupted: list[str], not_started: int) -> None:
+    def __init__(self, result: SweepResult, interrupted: list[str], not_started: int,
+                 note: str = "") -> None:  # fmt: skip
         super().__init__(f"sweep interrupted: {len(result.done)} runs done")
         self.result, self.interrupted, self.not_started = result, interrupted, not_started
+        self.note = note
 
     def summary(self) -> str:
         r = self.result
+        started = "not finished" if self.note else "not started"
         return (f"{len(r.done) + len(r.skipped)} runs done, {len(self.interrupted)} "
-                f"checkpointed, {self.not_started} not started"
-                + (f", {len(r.failed)} failed" if r.failed else ""))  # fmt: skip
+                f"checkpointed, {self.not_started} {started}"
+                + (f", {len(r.failed)} failed" if r.failed else "")
+                + (f" ({self.note})" if self.note else ""))  # fmt: skip
 
 
 @dataclass
@@ -184,7 +188,7 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
                   gpus_per_run: float) -> SweepResult:  # fmt: skip
     # a folder that holds a run of other settings (another budget, preset, ...) is an error
     # before anything starts: never skipped as if finished, never overwritten
-    clashes = [p for s in specs if (s.run_dir(root) / "config.json").exists()
+    clashes = [p for s in specs if RunDir(s.run_dir(root)).exists(CONFIG)
                and (p := settings_mismatch(s.run_dir(root), spec_record(s)))]  # fmt: skip
     if clashes:
         more = f" (and {len(clashes) - 1} more)" if len(clashes) > 1 else ""
@@ -226,8 +230,21 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
                 result.wall_s = round(time.perf_counter() - t0, 2)
                 raise SweepInterrupted(result, result.interrupted, e.not_started) from None
         else:
-            _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record, gpus_per_run,
-                     result.resources)  # fmt: skip
+            try:
+                _run_ray(todo, root, workers, ray_address, dashboard, kwargs, record,
+                         gpus_per_run, result.resources)  # fmt: skip
+            except KeyboardInterrupt:  # SIGINT (or the CLI's SIGTERM) while Ray runs them
+                result.wall_s = round(time.perf_counter() - t0, 2)
+                left = len(todo) - len(result.done) - len(result.failed)
+                raise SweepInterrupted(
+                    result,
+                    [],
+                    left,
+                    note=(
+                        "Ray runs send their files back only when they end, so the unfinished ones "
+                        "resume from the checkpoint they had before this sweep"
+                    ),
+                ) from None
     finally:
         if bar is not None:
             bar.close()

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from asrl.experiments.run_dir import CONFIG, DONE, EPISODES_CSV, FAILED, UPDATES_CSV
+
 
 @dataclass
 class Run:
@@ -109,8 +111,8 @@ def run_configs(root: Path) -> list[Path]:
     not looking inside a run folder, nor into hidden folders."""
     found = []
     for dirpath, dirnames, filenames in os.walk(root):
-        if "config.json" in filenames:
-            found.append(Path(dirpath) / "config.json")
+        if CONFIG in filenames:
+            found.append(Path(dirpath) / CONFIG)
             dirnames.clear()  # a run folder's own subfolders (tb/) hold no runs
             continue
         dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
@@ -146,28 +148,28 @@ def _load_run(cfg_path: Path) -> Run:
                   settings={k: _without_device(k, cfg.get(k)) for k in SETTINGS})  # fmt: skip
     except (AttributeError, KeyError, TypeError, ValueError) as e:
         raise _Damaged(cfg_path, f"missing or bad field {e}") from None
-    if (d / "done.json").exists():
+    if (d / DONE).exists():
         run.status = "done"
-        wall = _json_object(d / "done.json").get("wall_time_s", "nan")
+        wall = _json_object(d / DONE).get("wall_time_s", "nan")
         try:
             run.wall_s = float(wall)
         except (TypeError, ValueError):
-            raise _Damaged(d / "done.json", f"wall_time_s is {wall!r}, not a number") from None
-    elif (d / "failed.json").exists():
+            raise _Damaged(d / DONE, f"wall_time_s is {wall!r}, not a number") from None
+    elif (d / FAILED).exists():
         run.status = "failed"
         try:
-            run.error = str(_json_object(d / "failed.json").get("error", ""))
+            run.error = str(_json_object(d / FAILED).get("error", ""))
         except _Damaged:
             run.error = "failed.json unreadable"
     finished = run.status == "done"
-    path = d / "episodes.csv"
+    path = d / EPISODES_CSV
     rows = _read_csv(path, ("step", "return"), finished)
     run.steps = _steps(path, rows)
     run.returns = np.array(_column(path, rows, "return", float))
     bad = np.flatnonzero(~np.isfinite(run.returns))
     if bad.size:
         raise _Damaged(path, f"line {bad[0] + 2}: return {rows[bad[0]]['return']!r} is not finite")
-    path = d / "updates.csv"
+    path = d / UPDATES_CSV
     rows = _read_csv(path, ("step",), finished, may_be_empty=True)  # empty: no update yet
     if rows:
         run.weight_steps = _steps(path, rows)

@@ -1,6 +1,7 @@
 """Do the defaults learn? ``asrl train --env E --method M --out X`` with nothing else, seeds
-0-4, for the envs a newcomer tries first; the last-20 mean return of each seed against the
-env's target.
+0-4, for the envs a newcomer tries first: the last-20 mean return of each seed's training
+episodes (its stochastic policy) and the mean over 20 episodes of its deterministic policy
+(``asrl eval``, as rl-baselines3-zoo reports its results), against the env's target.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/defaults.py --workers 2
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/defaults.py --only LunarLander-v3  # box2d extra
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from asrl import __version__
+from asrl.experiments.evaluate import evaluate
 from asrl.experiments.spec import expand
 from asrl.experiments.sweep import run_sweep
 
@@ -53,28 +55,36 @@ def main() -> None:
         rows = {}
         for s in specs:
             done = json.loads((s.run_dir(args.out) / "done.json").read_text())
+            ev = evaluate(s.run_dir(args.out), episodes=20, seed=12345)
             rows[str(s.seed)] = {"last20_return": done["last20_return"], "steps": done["steps"],
-                                 "wall_time_s": done["wall_time_s"]}  # fmt: skip
+                                 "wall_time_s": done["wall_time_s"],
+                                 "eval20_deterministic": round(ev["mean"], 2)}  # fmt: skip
         finals = np.array([r["last20_return"] for r in rows.values()])
+        evals = np.array([r["eval20_deterministic"] for r in rows.values()])
         table[f"{env}/{method}"] = {
             "command": f"asrl train --env {env} --method {method} --seed K --out X",
             "preset": specs[0].preset, "overrides": dict(specs[0].overrides),
             "env_options": dict(specs[0].env_options), "steps": specs[0].steps,
             "target": target, "seeds": rows,
             "reached": int((finals >= target).sum()), "mean": float(finals.mean()),
+            "eval_reached": int((evals >= target).sum()), "eval_mean": float(evals.mean()),
             "asrl": __version__, "host": platform.processor() or platform.machine(),
             "date": time.strftime("%Y-%m-%d"),
             "sweep_wall_s": round(time.perf_counter() - t0, 1), "failed": res.failed,
         }  # fmt: skip
         path.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
-    print("| env | method | budget | target | last-20 mean per seed | reached | wall s / run |")
-    print("|---|---|---|---|---|---|---|")
+    print("| env | method | budget | target | last-20 training mean, seeds 0-4 | reached "
+          "| deterministic eval (20 ep.), seeds 0-4 | reached | wall s / run |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for key, row in table.items():
         env, method = key.split("/")
+        n = len(row["seeds"])
         finals = ", ".join(f"{r['last20_return']:.1f}" for r in row["seeds"].values())
+        evals = ", ".join(f"{r['eval20_deterministic']:.1f}" for r in row["seeds"].values())
         wall = np.median([r["wall_time_s"] for r in row["seeds"].values()])
         print(f"| {env} | {method} | {row['steps']:,} | {row['target']:g} | {finals} "
-              f"| {row['reached']}/{len(row['seeds'])} | {wall:.0f} |")  # fmt: skip
+              f"| {row['reached']}/{n} | {evals} | {row['eval_reached']}/{n} "
+              f"| {wall:.0f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

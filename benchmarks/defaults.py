@@ -73,8 +73,10 @@ def main() -> None:
             "sweep_wall_s": round(time.perf_counter() - t0, 1), "failed": res.failed,
         }  # fmt: skip
         path.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
-    print("| env | method | budget | target | last-20 training mean, seeds 0-4 | reached "
-          "| deterministic eval (20 ep.), seeds 0-4 | reached | wall s / run |")
+    print(
+        "| env | method | budget | target | last-20 training mean, seeds 0-4 | reached "
+        "| deterministic eval (20 ep.), seeds 0-4 | reached | wall s / run |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for key, row in table.items():
         env, method = key.split("/")

@@ -57,6 +57,12 @@ def one_value(obs):
     return 0.5
 
 
+def per_observation(obs):  # written for one observation: math.cos of an array fails
+    import math
+
+    return math.cos(obs[0])
+
+
 NOT_A_FUNCTION = 3
 '''
 HINTS = ["--potential", "a=mymod:pa", "--potential", "b=mymod:pb", "--env-opt",
@@ -295,6 +301,10 @@ BAD = [
     (
         ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:one_value"],
         "potential 'a' returned shape () for a batch of 2 observations",
+    ),
+    (
+        ["--env", "CartPole", "--method", "trpo", "--potential", "a=mymod:per_observation"],
+        "failed on a batch of 2 observations of shape (2, 4) (TypeError: only 0-dimensional",
     ),
     (
         ["--env", "CartPole", "--method", "trpo", "--potential", "mymod:pa"],

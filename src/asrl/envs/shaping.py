@@ -36,7 +36,15 @@ class Potential:
     def __call__(self, features: np.ndarray) -> np.ndarray:
         """Phi of a batch; the function gets a copy, so one that writes into its input cannot
         change the observations the env returns."""
-        values = np.asarray(self.fn(np.array(features)), dtype=np.float64)
+        batch = np.array(features)
+        try:
+            values = np.asarray(self.fn(batch), dtype=np.float64)
+        except Exception as e:  # noqa: BLE001 - the user's function: say what it was given
+            raise ValueError(
+                f"potential {self.name!r} failed on a batch of {len(batch)} observations of "
+                f"shape {batch.shape} ({type(e).__name__}: {e}); a potential takes the whole "
+                "batch (N, ...) and returns (N,) floats, e.g. obs[:, 0], not obs[0]"
+            ) from e
         if values.shape != (len(features),):
             raise ValueError(
                 f"potential {self.name!r} returned shape {values.shape} for a batch of "

@@ -203,11 +203,10 @@ def expand(
                 for e in envs
                 for m, s in itertools.product(methods, given_seeds or DEFAULT_SEEDS)]  # fmt: skip
     have = available_envs()
-    missing_e = [e for e in envs if e not in have]
+    missing_e = [e for e in envs if e not in have and not any(c in e for c in ("-v", ":", "/"))]
     if missing_e:
-        raise ValueError(f"{where}: env(s) {missing_e} are not built-in envs (a preset takes "
-                         f"built-in names; without --preset a sweep takes any env); "
-                         f"available envs: {', '.join(have)}")  # fmt: skip
+        raise ValueError(f"{where}: env(s) {missing_e} are not built-in envs, Gymnasium ids or "
+                         f"MODULE:ATTR; built-in envs: {', '.join(have)}")  # fmt: skip
     return [
         RunSpec(e, m, int(s), int(steps) if steps is not None else p.env_steps.get(e, p.steps),
                 p.method_config_presets.get(m, p.config_preset),

@@ -59,7 +59,7 @@ def weights(model: Any) -> np.ndarray:
 
 
 def one_update(model: Any) -> None:
-    model.learn(model.num_timesteps + model.n_steps * model.env.num_envs)
+    model.learn(model.n_steps * model.env.num_envs, reset_num_timesteps=False)
 
 
 def check_method(method: str, device: str, obs: str, seed: int) -> tuple[float, float, bool]:

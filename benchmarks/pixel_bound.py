@@ -172,7 +172,7 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
     model._update = update
     try:
         t0 = time.perf_counter()
-        model.learn(per_update * (updates + 1))
+        model.learn(per_update * updates, reset_num_timesteps=False)
         wall = time.perf_counter() - t0
     finally:
         base_mod.collect = orig_collect

@@ -134,7 +134,7 @@ def train_benchmark(name: str, warm_steps: int, train_steps: int, reps: int,
     for _ in range(reps):  # alternate: training, raw stepping, training, ...
         start = model.num_timesteps
         t0 = time.perf_counter()
-        model.learn(start + train_steps)
+        model.learn(train_steps, reset_num_timesteps=False)
         dt = time.perf_counter() - t0
         train_rates.append((model.num_timesteps - start) / dt)
         raw_rates.append(raw.rate(raw.run()))
@@ -202,7 +202,7 @@ def games_benchmark(pairs: int, target_s: float, train_steps: dict[str, int]) ->
             model.learn(cfg.batch_size)  # warm-up: one update
             steps = train_steps["pixels" if opts["obs"] == "pixels" else "state"]
             t0 = time.perf_counter()
-            model.learn(cfg.batch_size + steps)
+            model.learn(steps, reset_num_timesteps=False)
             dt = time.perf_counter() - t0
             done = model.num_timesteps - cfg.batch_size
             train.append({"env": name, "obs": opts["obs"], "method": method,

@@ -422,7 +422,8 @@ def _ray_task(spec_dict: dict[str, Any], files: dict[str, bytes], kwargs: dict[s
         run_dir.mkdir(parents=True)
         for name, data in files.items():
             (run_dir / name).write_bytes(data)
-        status, error = _execute(spec_dict, str(scratch), kwargs)
+        # Ray stops its workers with signals of its own: no interruption handling there
+        status, error = _execute(spec_dict, str(scratch), {**kwargs, "handle_signals": False})
         out = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.name in RUN_FILES}
         return status, error, out, assigned
     finally:

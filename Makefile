@@ -8,7 +8,7 @@ TORCH_PIN := torch==2.13.0
 # 2-core machine 2 workers take the suite from ~15 to ~9.5 minutes.
 TEST_WORKERS ?= 2
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -33,6 +33,11 @@ demo: $(VENV)/.core
 
 test: $(VENV)/.dev
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS)
+
+# the edit-test loop: everything but the tests marked slow (golden records, learning runs,
+# subprocesses and signals), in about a minute here
+test-fast: $(VENV)/.dev
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 lint: $(VENV)/.dev
 	$(BIN)/ruff format --check src tests benchmarks

@@ -290,6 +290,7 @@ def test_cli_names_a_missing_mujoco(env, fragment, tmp_path, monkeypatch, capsys
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_cli_bad_input_in_a_real_process(tmp_path) -> None:
     """The same one line, and no traceback, from the installed entry point."""
     argv = [sys.executable, "-m", "asrl.cli", *TRAIN, "--set", "hidden=0", "--out", str(tmp_path)]

@@ -105,6 +105,7 @@ def test_envs_lists_every_env_with_its_rewards(capsys) -> None:
     assert "Acrobot" in out and "CartPole" in out
 
 
+@pytest.mark.slow
 def test_console_script_shows_a_progress_bar(tmp_path) -> None:
     cmd = [sys.executable, "-m", "asrl.cli", "train", "--env", "MountainCar", "--method", "lsrh",
            "--steps", "2048", "--out", str(tmp_path / "p")]  # fmt: skip

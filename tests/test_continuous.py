@@ -242,6 +242,7 @@ def test_lsrh_on_pendulum_through_the_gymnasium_adapter() -> None:
     assert model.act(np.zeros(3, np.float32)).shape == (1,)
 
 
+@pytest.mark.slow
 def test_shaping_lets_lsrh_solve_mountaincar_continuous_where_trpo_does_not() -> None:
     """The zoo's TRPO settings without gSDE never find the goal in 32k steps (the action cost
     teaches it to stand still); LSRH, the same learner on the uniform mix of the shaped columns,

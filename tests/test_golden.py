@@ -18,6 +18,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent / "golden"))
 import cases  # noqa: E402
 
+# the slow tier: `make test` runs it, `make test-fast` leaves it out
+pytestmark = pytest.mark.slow
+
 ALL = cases.load()
 PLATFORM = cases.platform()
 ONE_THREAD = os.environ.get("OMP_NUM_THREADS") == "1"  # as the records were made (make test)

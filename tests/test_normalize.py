@@ -159,6 +159,7 @@ def test_potentials_see_raw_observations() -> None:
 
 
 @pytest.mark.parametrize("method", ["trpo", "asr-selection", "ppo", "a2c", "ensemble-rank"])
+@pytest.mark.slow
 def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeypatch,
                                                                method) -> None:  # fmt: skip
     from asrl.experiments.runner import TrainingError
@@ -279,6 +280,7 @@ def test_normalisation_fields_are_checked(bad) -> None:
         TRPOConfig(**bad)
 
 
+@pytest.mark.slow
 def test_zoo_trpo_learns_mountaincar_fast() -> None:
     """The zoo preset reaches a last-20 mean of -150 well inside 80k steps on seed 0 (sb3-contrib
     with the zoo's settings: 33k-42k; Baselines' defaults need ~800k)."""

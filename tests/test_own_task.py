@@ -20,6 +20,9 @@ import pytest
 from asrl.cli import main
 from asrl.experiments.runner import train_run
 
+# the slow tier: `make test` runs it, `make test-fast` leaves it out
+pytestmark = pytest.mark.slow
+
 USER_MODULE = '''
 import gymnasium as gym
 import numpy as np

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -16,6 +18,7 @@ def test_readme_starts_with_the_two_commands() -> None:
         ["make", "demo"], ["make", "test"]]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_readme_python_examples_run(capsys) -> None:
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     assert blocks

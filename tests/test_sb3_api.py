@@ -73,6 +73,7 @@ def _asrl(algo: str) -> tuple[Any, Callable[[gym.Env], Any]]:
 
 @pytest.mark.filterwarnings("ignore")
 @pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo"])
+@pytest.mark.slow
 def test_an_sb3_script_runs_on_asrl_with_the_same_counts(algo: str, tmp_path: Path) -> None:
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.evaluation import evaluate_policy

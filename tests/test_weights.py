@@ -217,6 +217,7 @@ def test_shrinking_matches_brute_force(prob: tuple[int, int], kind: str) -> None
 
 @SETTINGS
 @given(problems, st.sampled_from(AB_KINDS))
+@pytest.mark.slow
 def test_maxgrad_matches_brute_force(prob: tuple[int, int], kind: str) -> None:
     k, seed = prob
     a, b = make_ab(kind, k, np.random.default_rng(seed))
@@ -281,6 +282,7 @@ def test_scale_invariance(k: int, seed: int, power: int, c: float) -> None:
 
 @SETTINGS
 @given(sizes, seeds)
+@pytest.mark.slow
 def test_symmetric_part_is_used(k: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     m, n = rng.normal(size=(2, k, k))
@@ -342,6 +344,7 @@ def multistart_pg(
 
 @pytest.mark.parametrize("k", [11, 14, 20])
 @pytest.mark.parametrize("seed", range(3))
+@pytest.mark.slow
 def test_large_k_feasible_and_no_worse_than_references(k: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
     g = rng.normal(size=(k, k))

@@ -190,6 +190,7 @@ def test_inactive_trust_region_gives_the_plain_gradient() -> None:
     assert not torch.allclose(next(c.actor.parameters()), next(d.actor.parameters()))
 
 
+@pytest.mark.slow
 def test_acer_learns_cartpole_on_a_small_budget() -> None:
     model = ACER("CartPole", ACERConfig(), seed=0).learn(60_000)
     returns = np.array([r[2] for r in model.logger.episode_rows])

@@ -161,6 +161,7 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert np.array_equal(loaded.act(obs), model.act(obs))
 
 
+@pytest.mark.slow
 def test_asr_improves_mountaincar_over_a_random_policy() -> None:
     """A random policy never leaves the valley in 200 steps (return -200); ASR learns to.
 

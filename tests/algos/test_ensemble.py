@@ -76,6 +76,7 @@ def test_sampled_actions_follow_mu(vote: str) -> None:
     assert np.all(np.abs(freq - mu) < 4 * sd), (freq, mu)
 
 
+@pytest.mark.slow
 def test_ensemble_learns_cartpole() -> None:
     cfg = EnsembleConfig.preset("tuned", vote="linear")
     model = Ensemble("CartPole", cfg, seed=0).learn(40_960)

@@ -9,6 +9,9 @@ import pytest
 from asrl.algos import METHODS
 from asrl.envs import env_names, make
 
+# the slow tier: `make test` runs it, `make test-fast` leaves it out
+pytestmark = pytest.mark.slow
+
 STATE_ENVS = [(name, {}) for name in env_names() if name != "Freeway"] + [
     ("Freeway", {"obs": "ram"})
 ]

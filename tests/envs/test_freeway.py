@@ -87,6 +87,7 @@ def test_seeds_beyond_int32_are_folded_and_the_rest_kept() -> None:
 
 
 @pytest.mark.parametrize("obs", ["pixels", "ram"])
+@pytest.mark.slow
 def test_gymnasium_env_checker_on_the_scalar_view(obs: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -21,6 +21,9 @@ from asrl.experiments.runner import RunExistsError, train_run
 from asrl.experiments.spec import RunSpec
 from asrl.experiments.sweep import run_sweep
 
+# the slow tier: `make test` runs it, `make test-fast` leaves it out
+pytestmark = pytest.mark.slow
+
 CLI = [sys.executable, "-m", "asrl.cli"]
 
 

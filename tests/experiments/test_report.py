@@ -210,6 +210,7 @@ DAMAGE = {  # what is written over lsrh/seed1/episodes.csv, and what the warning
 
 
 @pytest.mark.parametrize("damage", list(DAMAGE))
+@pytest.mark.slow
 def test_a_run_the_report_cannot_read_is_named_counted_and_left_out(
     damage: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -311,6 +312,7 @@ def test_a_wall_time_missing_from_every_run_is_a_dash(tmp_path) -> None:
     assert row.endswith("| – |"), row
 
 
+@pytest.mark.slow
 def test_sweep_report_and_eval_from_the_command_line(tmp_path, capsys) -> None:
     out = tmp_path / "q"
     code = main(["sweep", "--preset", "quick", "--methods", "trpo", "asr-shrinking",
@@ -335,6 +337,7 @@ def test_sweep_report_and_eval_from_the_command_line(tmp_path, capsys) -> None:
     assert "is not a run folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_eval_plays_the_policy_and_the_gif_is_one_episode(tmp_path) -> None:
     from asrl.experiments.evaluate import evaluate, record_gif
     from asrl.experiments.runner import train_run

@@ -20,6 +20,9 @@ from asrl.experiments.spec import PAPER_METHODS, PRESETS, RunSpec, expand
 from asrl.experiments.sweep import run_sweep
 from asrl.logger import cut_csv
 
+# the slow tier: `make test` runs it, `make test-fast` leaves it out
+pytestmark = pytest.mark.slow
+
 
 # --------------------------------------------------------------------------- specs
 def test_presets_expand_to_the_paper_grid() -> None:

@@ -5,7 +5,11 @@ problem in its error; the reward columns themselves are ``reward_sources``.)
 
 ``make_external(name, num_envs, seed, gamma, **options)`` (what ``asrl.envs.make`` calls for any
 name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (each with its own
-``TimeLimit``) and steps them one after another in Python, with same-step autoreset.
+``TimeLimit``), or, for ``MODULE:ATTR`` naming an env class or factory that Gymnasium has not
+registered, by calling it (``unregistered_factory``; a ``TimeLimit`` when
+``max_episode_steps`` is given), and steps them one after another in Python, with same-step
+autoreset. Envs that pickle are saved in checkpoints (``get_state``), so a resumed run goes on
+exactly; those that do not, or pickle only their constructor's arguments, restart episodes.
 
 - A scalar-reward id (``"CartPole-v1"``, ``"LunarLander-v3"``): the reward columns are
   ``("original", *potential names)``, the shaping of :mod:`asrl.envs.shaping` with your

@@ -14,7 +14,6 @@ BUILTIN_OPTIONS = ("scale", "potentials", "max_episode_steps")
 CATCHER_OPTIONS = ("obs", "frame_stack", "scale", "max_episode_steps")
 FREEWAY_OPTIONS = ("obs", "sticky", "noop_max", "frame_stack", "scale", "max_episode_steps",
                    "num_threads")  # fmt: skip
-
 MUJOCO = ("Hopper", "HalfCheetah", "Walker2d")
 
 

@@ -153,19 +153,10 @@ def test_tensorboard_sink_writes_events(tmp_path) -> None:
     assert {"weight/original", "weight/height", "train/kl", "rollout/ep_return"} <= tags
 
 
-def test_a_failure_during_training_keeps_what_was_written(tmp_path, monkeypatch, capsys) -> None:
+def test_a_failure_during_training_keeps_what_was_written(tmp_path, break_update, capsys) -> None:
     from asrl.algos.trpo import TRPO
 
-    real = TRPO._update
-    calls = []
-
-    def failing(self, roll):  # noqa: ANN001, ANN202
-        calls.append(1)
-        if len(calls) == 3:
-            raise FloatingPointError("non-finite loss")
-        return real(self, roll)
-
-    monkeypatch.setattr(TRPO, "_update", failing)
+    break_update(TRPO, 3, FloatingPointError("non-finite loss"))
     out = tmp_path / "run"
     code = main([*TRAIN, "--out", str(out)])
     assert code == 1

@@ -141,7 +141,7 @@ def test_relu_actor_has_no_numpy_snapshot() -> None:
 
 
 def test_unknown_activation_raises() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"unknown activation 'gelu'; valid: \['relu', 'tanh'\]"):
         Actor(NetSpec(3, 2, 1, activation="gelu"), torch.Generator().manual_seed(0))
 
 

@@ -160,7 +160,7 @@ def test_potentials_see_raw_observations() -> None:
 
 @pytest.mark.parametrize("method", ["trpo", "asr-selection", "ppo", "a2c", "ensemble-rank"])
 @pytest.mark.slow
-def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeypatch,
+def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, break_update,
                                                                method) -> None:  # fmt: skip
     from asrl.experiments.runner import TrainingError
 
@@ -172,19 +172,11 @@ def test_resume_with_normalisation_equals_an_uninterrupted_run(tmp_path, monkeyp
     steps = 2560 if method != "a2c" else 800
     kw = {"overrides": over, "checkpoint_updates": 3}
     train_run("MountainCar", method, 2, steps, tmp_path / "ref", **kw)
-    real, calls = cls._update, []
-
-    def crash(self, roll):  # noqa: ANN001, ANN202
-        calls.append(1)
-        if len(calls) == 5:
-            raise RuntimeError("simulated crash")
-        return real(self, roll)
-
-    monkeypatch.setattr(cls, "_update", crash)
+    repair = break_update(cls, 5, RuntimeError("simulated crash"))
     out = tmp_path / "run"
     with pytest.raises(TrainingError, match="simulated crash"):
         train_run("MountainCar", method, 2, steps, out, **kw)
-    monkeypatch.setattr(cls, "_update", real)
+    repair()
     summary = train_run("MountainCar", method, 2, steps, out, resume=True, **kw)
     assert summary["resumed_from_step"] > 0
     assert (out / "episodes.csv").read_bytes() == (tmp_path / "ref/episodes.csv").read_bytes()
@@ -228,10 +220,16 @@ def test_image_observations_are_not_normalised() -> None:
 
 
 def test_paper_runs_are_unchanged_by_the_normalisation_fields() -> None:
+    """With normalisation off (the paper's setting) its other fields change nothing; on, the
+    same seed gives another run (so the switch is not a no-op)."""
     a = TRPO("CartPole", TRPOConfig(batch_size=512), seed=4).learn(1024)
     assert a.obs_norm is None and a.reward_scaler is None
-    b = TRPO("CartPole", TRPOConfig(batch_size=512, normalize_obs=False), seed=4).learn(1024)
+    off = TRPOConfig(batch_size=512, norm_obs_clip=0.5, norm_reward_clip=0.5, norm_eps=0.1)
+    b = TRPO("CartPole", off, seed=4).learn(1024)
     assert a.logger.episode_rows == b.logger.episode_rows
+    on = TRPOConfig(batch_size=512, normalize_obs=True, normalize_reward=True)
+    c = TRPO("CartPole", on, seed=4).learn(1024)
+    assert c.obs_norm is not None and a.logger.episode_rows != c.logger.episode_rows
 
 
 # --------------------------------------------------------------------------- zoo presets

@@ -152,8 +152,27 @@ def test_cuda_without_gpu_is_a_clear_error(monkeypatch) -> None:
         TRPO("CartPole", TRPOConfig(device="cuda"), seed=0)
 
 
-def test_torch_path_matches_numpy_sampling_distributionally() -> None:
-    """The non-numpy (torch) sampler is used off the CPU fast path; it must also learn."""
+def test_the_torch_sampler_draws_what_the_numpy_sampler_draws() -> None:
+    """The same actor and action RNG on both paths: the numpy sampler (one draw of the whole
+    rollout's Gumbel noise) and the torch one (``fast=False``: a draw per step) give the same
+    actions step by step (the logits agree to float32 rounding, far below the gaps an argmax
+    over noisy logits turns on)."""
+    cfg = TRPOConfig.preset("tuned")
+    fast = TRPO("CartPole", cfg, seed=3)
+    ref = TRPO("CartPole", dataclasses.replace(cfg, fast=False), seed=3)
+    assert numpy_layers(fast.actor, fast.device) is not None
+    assert numpy_layers(ref.actor, ref.device, ref.config.fast) is None
+    steps, n = 64, fast.env.num_envs
+    obs = np.random.default_rng(0).normal(size=(steps, n, 4)).astype(np.float32)
+    a, b = fast._sampler(steps), ref._sampler(steps)
+    got = np.stack([a(o) for o in obs])
+    want = np.stack([b(o) for o in obs])
+    assert got.shape == (steps, n) and np.array_equal(got, want)
+    assert 0.3 < got.mean() < 0.7  # a sample, not an argmax: both actions drawn
+
+
+def test_the_torch_sampling_path_learns() -> None:
+    """The torch sampler is what ReLU networks use (no numpy kernels); it must also learn."""
     model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu"), seed=0)
     assert numpy_layers(model.actor, model.device) is None
     model.learn(20_480)

@@ -177,21 +177,13 @@ def _rows(path: Path, drop: tuple[str, ...] = ("time/wall",)) -> list[dict[str, 
         return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(f)]
 
 
-def test_a_failed_run_resumes_to_exactly_the_uninterrupted_run(tmp_path, monkeypatch) -> None:
+def test_a_failed_run_resumes_to_exactly_the_uninterrupted_run(tmp_path, break_update) -> None:
     from asrl.algos.asr import ASR
 
     kw = {"overrides": {"batch_size": 512, "num_envs": 8}, "checkpoint_updates": 3}
     train_run("MountainCar", "asr-maxgrad", 1, 8192, tmp_path / "ref", **kw)
 
-    real, calls = ASR._update, []
-
-    def crash_at_8(self, roll):  # noqa: ANN001, ANN202
-        calls.append(1)
-        if len(calls) == 8:
-            raise RuntimeError("simulated crash")
-        return real(self, roll)
-
-    monkeypatch.setattr(ASR, "_update", crash_at_8)
+    repair = break_update(ASR, 8, RuntimeError("simulated crash"))
     out = tmp_path / "run"
     with pytest.raises(TrainingError, match="stopped at step 4096: simulated crash.*step 3072"):
         train_run("MountainCar", "asr-maxgrad", 1, 8192, out, **kw)
@@ -199,7 +191,7 @@ def test_a_failed_run_resumes_to_exactly_the_uninterrupted_run(tmp_path, monkeyp
     assert failed["checkpoint_step"] == 3072 and "simulated crash" in failed["error"]
     assert torch.load(out / "checkpoint.pt", weights_only=True)["num_timesteps"] == 3072
     assert len(_rows(out / "updates.csv")) == 7  # rows past the checkpoint, cut on resume
-    monkeypatch.setattr(ASR, "_update", real)
+    repair()
     summary = train_run("MountainCar", "asr-maxgrad", 1, 8192, out, resume=True, **kw)
     assert summary["resumed_from_step"] == 3072 and not (out / "failed.json").exists()
     assert (out / "episodes.csv").read_bytes() == (tmp_path / "ref/episodes.csv").read_bytes()
@@ -211,20 +203,11 @@ def test_a_failed_run_resumes_to_exactly_the_uninterrupted_run(tmp_path, monkeyp
 
 
 def test_a_non_finite_loss_stops_the_run_keeping_the_last_good_checkpoint(
-    tmp_path, monkeypatch
+    tmp_path, break_update
 ) -> None:
     from asrl.algos.trpo import TRPO
 
-    real, calls = TRPO._update, []
-
-    def nan_at_5(self, roll):  # noqa: ANN001, ANN202
-        calls.append(1)
-        stats = real(self, roll)
-        if len(calls) == 5:
-            stats["train/value_loss"] = float("nan")
-        return stats
-
-    monkeypatch.setattr(TRPO, "_update", nan_at_5)
+    break_update(TRPO, 5, stats={"train/value_loss": float("nan")})
     out = tmp_path / "run"
     with pytest.raises(TrainingError, match=r"CartPole: non-finite train/value_loss at step 5120"):
         train_run("CartPole", "trpo", 0, 20_000, out, checkpoint_updates=2)
@@ -424,17 +407,14 @@ def test_a_folder_with_other_settings_is_an_error_not_a_skip(tmp_path) -> None:
     assert before == after  # nothing touched
 
 
-def test_a_run_stopped_before_its_first_update_resumes(tmp_path, monkeypatch) -> None:
+def test_a_run_stopped_before_its_first_update_resumes(tmp_path, break_update) -> None:
     from asrl.algos.trpo import TRPO
 
-    def fail(self, roll):  # noqa: ANN001, ANN202
-        raise MemoryError("simulated")
-
-    monkeypatch.setattr(TRPO, "_update", fail)
+    repair = break_update(TRPO, 1, MemoryError("simulated"))
     out = tmp_path / "run"
     with pytest.raises(TrainingError, match="stopped at step 1024: simulated.*step 0"):
         train_run("CartPole", "trpo", 0, 2048, out)
-    monkeypatch.undo()
+    repair()
     summary = train_run("CartPole", "trpo", 0, 2048, out, resume=True)
     assert summary["resumed_from_step"] == 0 and summary["updates"] == 2
     ref = tmp_path / "ref"

@@ -256,8 +256,13 @@ def test_shrinking_rank_one_nonnegative(k: int, seed: int) -> None:
 
 
 @SETTINGS
-@given(sizes, seeds, st.sampled_from(["psd", "indefinite", "nonsym"]))
+@given(st.integers(2, weights.EXACT_MAX_K), seeds, st.sampled_from(["psd", "indefinite", "nonsym"]))
 def test_maxgrad_with_identity_b_is_shrinking(k: int, seed: int, kind: str) -> None:
+    """Both exact (support enumeration) up to ``EXACT_MAX_K``, so both reach the global optimum
+    of wᵀAw on the sphere's non-negative part. Above it both are local searches, which may stop
+    at different local optima of an indefinite A (hypothesis found k=12, seed=2022: 6.159 vs
+    6.178), so the identity holds only here; large K is tested against references in
+    ``test_large_k_feasible_and_no_worse_than_references``."""
     a = make_m(kind, k, np.random.default_rng(seed))
     w_mg, w_sh = maximum_gradient(a, np.eye(k)), reward_shrinking(a)
     assert abs(quad(w_mg, a) - quad(w_sh, a)) <= 1e-9 * max(1.0, abs(quad(w_sh, a)))

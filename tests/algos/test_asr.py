@@ -53,7 +53,8 @@ def test_every_update_logs_weights_by_reward_name(strategy: str) -> None:
 
 
 def test_selection_picks_a_single_reward_when_cg_is_accurate() -> None:
-    """With M = Z'G close to G'F^-1 G (PSD), reward selection lands on a vertex (DESIGN sec. 4)."""
+    """With M = Z'G close to G'F^-1 G (PSD), reward selection lands on a vertex (a convex
+    quadratic's maximum over the simplex)."""
     cfg = ASRConfig(strategy="selection", batch_size=512, cg_iters=50, fvp_subsample=1)
     model = ASR(make("Acrobot", num_envs=8, scale=10.0), cfg, seed=0).learn(2048)
     for row in model.logger.update_rows:

@@ -1,6 +1,6 @@
 """ASR: TRPO whose step is a non-negative mix of the K natural-gradient directions (paper sec. 4).
 
-One update (DESIGN section 3):
+One update (section 4 of the paper, with the choices it leaves open made as below):
 
     GAE on all K columns at once (K critic heads)  -> advantages A (B, K), standardised per column
     G = [g_1 .. g_K]   gradients of L_k = mean(ratio * A_k) at theta_old, one batched backward

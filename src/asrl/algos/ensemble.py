@@ -1,7 +1,8 @@
 """ENSEMBLE-L/M/R: K TRPO learners, one per reward column, acting through a voting policy.
 
-DESIGN section 5's reading of the paper's ensembles (Brys et al. 2017 with TRPO base learners;
-voting rules of Wiering and van Hasselt 2008). Every state's vote gives a preference p(a):
+Our reading of the paper's ensembles, which it names but does not specify: Brys et al. 2017's
+ensembles of shaped learners, with TRPO base learners and the voting rules of Wiering and van
+Hasselt 2008. Every state's vote gives a preference p(a):
 
 - linear: mu(a|s) = (1/K) sum_k pi_k(a|s);
 - majority: p(a) = number of policies whose most probable action is a (a tie splits the vote);

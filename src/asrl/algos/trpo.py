@@ -1,8 +1,8 @@
 """TRPO (Schulman et al. 2015) on a fixed scalarisation of the K reward columns.
 
 ``TRPO`` optimises the original reward (column 0) by default; ``LSRH`` is TRPO on the uniform
-scalarisation (1/K) sum_k r_k (DESIGN section 5). The update follows OpenAI Baselines'
-``trpo_mpi.learn()``:
+scalarisation (1/K) sum_k r_k (the paper's linear-scalarisation baseline). The update follows
+OpenAI Baselines' ``trpo_mpi.learn()``:
 
 1. advantages by GAE(gamma, lambda), standardised over the batch;
 2. g = grad of the surrogate mean(ratio * A) at theta_old;
@@ -79,7 +79,7 @@ class TRPO(SeparateCritic):
 
 
 class LSRH(TRPO):
-    """TRPO on the uniform scalarisation (1/K) sum_k r_k of the K reward columns (DESIGN sec. 5)."""
+    """TRPO on the uniform scalarisation (1/K) sum_k r_k of the K reward columns (LSRH)."""
 
     method: ClassVar[str] = "lsrh"
     multi_reward: ClassVar[bool] = True

@@ -23,7 +23,7 @@ Actions in PLE's order: 0 left, 1 right, 2 no-op. Observations:
   PLE's (255, 120, 120)), ``frame_stack`` frames stacked on the first axis.
 
 Potential (column ``distance``): 1 - |player_x - fruit_x| / 64, in [0, 1], times ``scale``
-(the negative distance of DESIGN section 2, shifted to [0, 1]).
+(the negative player-fruit distance, shifted to [0, 1] like every built-in potential).
 
 Deviation: positions are floats; pygame's ``Rect`` holds integers, so PLE truncates the paddle
 and fruit positions every frame (a paddle moving slower than 1 px a frame can stall there). The

@@ -9,8 +9,8 @@ over all ``num_envs`` rows in one call, together with
 the time limit, the built-in potentials, the shaped rewards, autoreset and episode statistics.
 ``tests/envs/test_classic.py`` checks them against Gymnasium step by step.
 
-Built-in potentials (DESIGN section 2), each normalised to [0, 1] over the state bounds and then
-multiplied by ``scale``:
+Built-in potentials (the hints the paper describes for each task), each normalised to [0, 1]
+over the state bounds and then multiplied by ``scale``:
 
 - CartPole: ``position`` = 1 - |x| / 2.4, ``angle`` = 1 - |theta| / (12 degrees);
 - MountainCar and MountainCarContinuous: ``height`` = (sin(3x) + 1) / 2, ``speed`` = |v| / 0.07,

@@ -1,7 +1,7 @@
 """Potential-based reward shaping (Ng, Harada and Russell 1999) into a reward vector.
 
 Column 0 of the reward vector is the original reward R; column k >= 1 is R + F_k with
-F_k(s, s') = gamma * Phi_k(s') - Phi_k(s)  (ASR paper, section 4; DESIGN section 2).
+F_k(s, s') = gamma * Phi_k(s') - Phi_k(s)  (ASR paper, section 4; Ng, Harada and Russell 1999).
 
 Conventions at episode ends:
 - termination: Phi(s_terminal) = 0, so the shaping keeps the optimal policy (Ng et al.);

@@ -153,10 +153,17 @@ class _FunctionCallback(BaseCallback):
         return self.fn(self.model) is not False
 
 
+class _NoCallback(BaseCallback):
+    """No callback: nothing to call per step (``learn``'s default)."""
+
+    def on_update(self, before: int, n_steps: int, num_envs: int) -> bool:
+        return True
+
+
 def as_callback(callback: Any) -> BaseCallback:
     """What ``learn`` takes as its callback, as one ``BaseCallback``."""
     if callback is None:
-        return BaseCallback()
+        return _NoCallback()
     if isinstance(callback, BaseCallback):
         return callback
     if isinstance(callback, list | tuple):

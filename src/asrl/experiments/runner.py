@@ -91,7 +91,8 @@ def _check_empty(rd: RunDir, force: bool) -> None:
     existing = [name for name in RESULT_FILES if rd.exists(name)]
     if existing and not force:
         state = "a finished run" if DONE in existing else "an unfinished run"
-        hint = "" if DONE in existing else ", --resume to continue it"
+        hint = (", --resume --steps M (more) to extend it" if DONE in existing
+                else ", --resume to continue it")  # fmt: skip
         raise RunExistsError(
             f"{rd.path} already holds {state} ({', '.join(existing)}); choose another --out{hint} "
             "or pass --force to replace it"

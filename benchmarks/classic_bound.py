@@ -188,7 +188,7 @@ def phases(env: str, steps: int) -> dict[str, float]:
     model = spec.cls(env, spec.config("zoo", {}, env), seed=0)
     undo = [timed(base, "collect", "rollout"), timed(type(model.env), "step", "env.step"),
             timed(trpo, "trust_region_step", "policy step"),
-            timed(on_policy.SeparateCritic, "_fit_critic", "critic fit")]  # fmt: skip
+            timed(on_policy.TrustRegionAlgorithm, "_fit_critic", "critic fit")]  # fmt: skip
     t = time.perf_counter()
     try:
         model.learn(steps)

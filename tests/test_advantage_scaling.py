@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from asrl.advantage_scaling import batch_halves, min_fisher_cosine, scale_columns, snr_weights
-from asrl.algos.asr import ASR, ASRConfig, _half_gradients, asr_step
+from asrl.advantage_scaling import batch_halves, scale_columns, snr_weights
+from asrl.algos.asr import ASR, ASRConfig, asr_step, half_gradients, min_fisher_cosine
+from asrl.kernels import Kernels
 from asrl.nets import Actor, NetSpec
 
 
@@ -51,6 +52,7 @@ def _weights(mode: str, noise_std: float, seed: int, t: int, n: int = 8) -> np.n
     """ASR-shrinking's weights (noise, informative) on a constructed batch: column 1 rewards the
     action that matches the sign of obs[0] (plus noise), column 0 is independent noise."""
     spec = NetSpec(obs_dim=4, num_actions=2, num_heads=1)
+    kernels = Kernels.select(True, torch.device("cpu"), spec)
     rng = np.random.default_rng(seed)
     b = t * n
     obs = rng.normal(size=(b, 4)).astype(np.float32)
@@ -64,9 +66,10 @@ def _weights(mode: str, noise_std: float, seed: int, t: int, n: int = 8) -> np.n
     adv = scale_columns(raw, mode, 0.1)
     if mode == "snr":
         mask = torch.as_tensor(batch_halves(t, n))
-        adv = adv * snr_weights(*_half_gradients(actor, o, a, torch.as_tensor(adv).float(), mask))
-    _, w = asr_step(actor, o, a, torch.as_tensor(adv).float(),
-                    ASRConfig(strategy="shrinking", max_kl=0.01))  # fmt: skip
+        adv = adv * snr_weights(*half_gradients(kernels, actor, o, a,
+                                                torch.as_tensor(adv).float(), mask))  # fmt: skip
+    cfg = ASRConfig(strategy="shrinking", max_kl=0.01)
+    _, w = asr_step(actor, o, a, torch.as_tensor(adv).float(), cfg, kernels, ("noise", "signal"))
     assert w is not None
     return w
 

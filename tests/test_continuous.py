@@ -14,14 +14,14 @@ from gymnasium import spaces
 
 from asrl import ASR, LSRH, PPO, TRPO, ASRConfig, TRPOConfig
 from asrl.algos import METHODS
-from asrl.algos.asr import per_reward_gradients
 from asrl.distributions import DiagGaussian
 from asrl.envs import make
 from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.fast.linearization import mlp_gaussian_fvp, mlp_surrogate_gradients
+from asrl.kernels import Kernels
+from asrl.kernels.closed_form import mlp_gaussian_fvp, mlp_surrogate_gradients
 from asrl.nets import GaussianActor, NetSpec, action_kind
 from asrl.rollout import collect
-from asrl.trust_region import kl_fvp, policy_fvp
+from asrl.trust_region import kl_fvp, surrogate_gradients
 
 F64 = torch.float64
 
@@ -34,6 +34,12 @@ def _actor(seed: int = 0, obs_dim: int = 3, act_dim: int = 2) -> GaussianActor:
         for p in actor.parameters():
             p.copy_(0.5 * torch.randn(p.shape, generator=g, dtype=F64))
     return actor
+
+
+def _kernels() -> Kernels:
+    """The kernels of a Gaussian MLP policy with ``fast`` on: the closed forms apply."""
+    spec = NetSpec(3, 2, 1, hidden=(8, 8), actions="gaussian")
+    return Kernels.select(True, torch.device("cpu"), spec)
 
 
 def test_action_kind_follows_the_action_space() -> None:
@@ -60,7 +66,7 @@ def test_closed_form_fvp_of_the_actor_equals_autograd() -> None:
     obs = torch.randn(20, 3, generator=torch.Generator().manual_seed(5), dtype=F64)
     v = torch.randn(3, sum(p.numel() for p in actor.parameters()), dtype=F64,
                     generator=torch.Generator().manual_seed(6))  # fmt: skip
-    closed = policy_fvp(actor, obs, 0.1, closed_form=True)
+    closed = _kernels().fisher_product(actor, obs, 0.1)
     generic = kl_fvp(actor, obs, 0.1)
     assert mlp_gaussian_fvp(actor, obs, 0.1) is not None  # the closed form applies
     torch.testing.assert_close(closed(v), generic(v), rtol=1e-10, atol=1e-10)
@@ -79,8 +85,8 @@ def test_closed_form_surrogate_gradients_equal_autograd() -> None:
     actions = torch.randn(30, 2, generator=g, dtype=F64) * 1.5
     adv = torch.randn(30, 3, generator=g, dtype=F64)
     assert mlp_surrogate_gradients(actor, obs, actions, adv) is not None
-    closed, d1 = per_reward_gradients(actor, obs, actions, adv, closed_form=True)
-    auto, d2 = per_reward_gradients(actor, obs, actions, adv, closed_form=False)
+    closed, d1 = _kernels().surrogate_gradients(actor, obs, actions, adv)
+    auto, d2 = surrogate_gradients(actor, obs, actions, adv)
     torch.testing.assert_close(closed, auto, rtol=1e-10, atol=1e-12)
     assert isinstance(d1, DiagGaussian) and torch.equal(d1.mean, d2.mean)
 

@@ -13,7 +13,7 @@ from asrl.distributions import (
     gaussian_kl,
     gaussian_log_prob,
 )
-from asrl.fast.linearization import MLPLinearization
+from asrl.kernels.closed_form import MLPLinearization
 
 F64 = torch.float64
 
@@ -88,7 +88,7 @@ def test_closed_form_fvp_equals_the_explicit_fisher_and_the_kl_hessian() -> None
     fisher = _explicit_fisher(pol, obs)
     torch.testing.assert_close(fisher, _kl_hessian(pol, obs), rtol=0, atol=1e-10)
     p_mean = sum(p.numel() for p in pol.net.parameters())
-    # the mean network's products layer by layer (asrl.fast.linearization, tested against
+    # the mean network's products layer by layer (asrl.kernels.closed_form, tested against
     # autograd for the categorical policy); the Gaussian adds Sigma^-1 and the log-std block
     lin = MLPLinearization([pol.net[0], pol.net[2]], True, obs)
     damping = 0.1

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from asrl.fast import numpy_layers
-from asrl.fast.mlp import NumpyMLP
+from asrl.kernels import Kernels
+from asrl.kernels.numpy_mlp import MLPSnapshot
 from asrl.nets import (
     Actor,
     Critic,
@@ -19,6 +19,8 @@ from asrl.nets import (
     categorical_kl,
     gumbel_sample,
     mlp,
+    mlp_layers,
+    plain_mlp,
 )
 
 
@@ -84,10 +86,9 @@ def test_gumbel_sample_extreme_uniforms_and_dominant_logit() -> None:
     assert np.all(gumbel_sample(big, np.random.default_rng(1).random(big.shape)) == 1)
 
 
-# --------------------------------------------------------------------------- NumpyMLP snapshot
-def _snapshot(actor: Actor) -> NumpyMLP | None:
-    layers = numpy_layers(actor, torch.device("cpu"))
-    return None if layers is None else NumpyMLP.of(layers)
+# --------------------------------------------------------------------------- MLPSnapshot
+def _snapshot(actor: Actor) -> MLPSnapshot:
+    return MLPSnapshot.of(mlp_layers(actor))
 
 
 @pytest.mark.parametrize("hidden", [(), (16,), (16, 8), (32, 32, 7)])
@@ -102,7 +103,7 @@ def test_numpy_snapshot_matches_torch_logits(hidden: tuple[int, ...]) -> None:
     obs = np.random.default_rng(2).normal(size=(64, 5)).astype(np.float32)
     obs_copy = obs.copy()
     snap = _snapshot(actor)
-    assert isinstance(snap, NumpyMLP)
+    assert isinstance(snap, MLPSnapshot)
     out = snap(obs)
     with torch.no_grad():
         ref = actor(torch.from_numpy(obs)).numpy()
@@ -136,7 +137,8 @@ def test_numpy_snapshot_is_a_copy() -> None:
 def test_relu_actor_has_no_numpy_snapshot() -> None:
     spec = NetSpec(obs_dim=3, num_actions=2, num_heads=1, hidden=(8,), activation="relu")
     actor = Actor(spec, torch.Generator().manual_seed(0))
-    assert _snapshot(actor) is None
+    kernels = Kernels.select(True, torch.device("cpu"), spec)
+    assert not kernels.numpy and kernels.closed_form  # sampled by a torch forward pass
     assert isinstance(actor.net[1], torch.nn.ReLU)
 
 
@@ -265,7 +267,8 @@ def test_nature_cnn_shapes_layout_and_scaling() -> None:
     convs = [m for m in actor.net if isinstance(m, torch.nn.Conv2d)]
     assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [
         (32, (8, 8), (4, 4)), (64, (4, 4), (2, 2)), (64, (3, 3), (1, 1))]  # fmt: skip
-    assert _snapshot(actor) is None
+    assert plain_mlp(actor.net) is None
+    assert Kernels.select(True, torch.device("cpu"), first).name == "gauss-newton"
     x = torch.randint(0, 256, (5, 4, 64, 64)).float()
     assert actor(x.reshape(5, -1)).shape == (5, 3)
     critic = Critic(first, torch.Generator().manual_seed(0))

@@ -123,7 +123,7 @@ def test_the_learner_normalises_like_vecnormalize_step_by_step() -> None:
                                    rtol=1e-5, atol=1e-6)  # fmt: skip
     assert not roll.final_obs  # no time limit within these 64 steps
     ref.update(roll.next_raw_obs.astype(np.float64))
-    np.testing.assert_allclose(roll.last_obs, _gym_normalized(ref, roll.next_raw_obs), rtol=1e-5,
+    np.testing.assert_allclose(roll.next_obs, _gym_normalized(ref, roll.next_raw_obs), rtol=1e-5,
                                atol=1e-6)  # fmt: skip
     rms = model.obs_norm.rms
     assert rms.count == pytest.approx(4 * 65 + 1e-4)

@@ -10,15 +10,12 @@ import pytest
 import torch
 from torch import nn
 
-from asrl.fast.linearization import mlp_categorical_fvp
+from asrl.kernels import Kernels
+from asrl.kernels.closed_form import mlp_categorical_fvp
 from asrl.nets import Actor, NetSpec
-from asrl.trust_region import (
-    backtracking_line_search,
-    categorical_fvp,
-    conjugate_gradient,
-    flat_grad,
-    policy_fvp,
-)
+from asrl.trust_region import backtracking_line_search, conjugate_gradient, flat_grad, kl_fvp
+
+CPU = torch.device("cpu")
 
 F64 = torch.float64
 
@@ -233,7 +230,7 @@ def test_fvp_equals_explicit_fisher(damping: float) -> None:
     torch.testing.assert_close(fisher, fisher.T, rtol=0, atol=1e-12)
     assert float(torch.linalg.eigvalsh(fisher).min()) > -1e-10  # PSD
 
-    fvp = categorical_fvp(net, obs, damping)
+    fvp = kl_fvp(net, obs, damping)
     mat = fisher + damping * torch.eye(n_params, dtype=F64)
     g = torch.Generator().manual_seed(2)
     v1 = torch.randn(1, n_params, generator=g, dtype=F64)
@@ -263,7 +260,7 @@ def test_fvp_with_actor_and_frozen_parameter() -> None:
     n_train = sum(prm.numel() for prm in actor.parameters() if prm.requires_grad)
     assert fisher.shape == (n_train, n_train) == (3 * 5 + 5 * 4 + 4, 39)
     torch.testing.assert_close(fisher, hess, rtol=0, atol=1e-10)
-    fvp = categorical_fvp(actor, obs, damping=0.05)
+    fvp = kl_fvp(actor, obs, damping=0.05)
     v = torch.randn(3, n_train, generator=torch.Generator().manual_seed(4), dtype=F64)
     expected = v @ (fisher + 0.05 * torch.eye(n_train, dtype=F64))
     torch.testing.assert_close(fvp(v), expected, rtol=0, atol=1e-10)
@@ -388,7 +385,10 @@ def test_mlp_fvp_equals_explicit_fisher(activation: type[nn.Module], hidden: tup
     v = torch.randn(5, n_params, generator=g, dtype=F64)
     torch.testing.assert_close(fvp(v), v @ (fisher + 0.1 * torch.eye(n_params, dtype=F64)),
                                rtol=0, atol=1e-10)  # fmt: skip
-    torch.testing.assert_close(policy_fvp(net, obs, 0.1)(v), fvp(v), rtol=0, atol=0)
+    # the kernels of a plain MLP with fast on take exactly these products
+    kernels = Kernels.select(True, CPU, NetSpec(3, 2, 1, hidden=(4,)))
+    assert kernels.closed_form
+    torch.testing.assert_close(kernels.fisher_product(net, obs, 0.1)(v), fvp(v), rtol=0, atol=0)
 
 
 def test_mlp_fvp_declines_other_architectures() -> None:
@@ -420,7 +420,7 @@ def test_gauss_newton_fvp_equals_explicit_fisher_on_a_conv_net() -> None:
 
 
 def test_cnn_actor_takes_the_gauss_newton_products_unless_closed_forms_are_off() -> None:
-    from asrl.trust_region import gauss_newton_fvp, kl_fvp, policy_fvp
+    from asrl.trust_region import gauss_newton_fvp
 
     spec = NetSpec(36 * 36, 3, 1, trunk="cnn", obs_shape=(1, 36, 36))
     actor = Actor(spec, torch.Generator().manual_seed(0)).to(F64)
@@ -428,8 +428,10 @@ def test_cnn_actor_takes_the_gauss_newton_products_unless_closed_forms_are_off()
     n = sum(prm.numel() for prm in actor.parameters())
     v = torch.randn(2, n, generator=torch.Generator().manual_seed(2), dtype=F64)
     double_backward = kl_fvp(actor, obs, 0.01)(v)
-    torch.testing.assert_close(policy_fvp(actor, obs, 0.01)(v), double_backward, rtol=1e-9,
-                               atol=1e-12)  # fmt: skip
+    fast, reference = (Kernels.select(f, CPU, spec) for f in (True, False))
+    assert fast.gauss_newton and fast.name == "gauss-newton" and reference.name == "torch"
+    torch.testing.assert_close(fast.fisher_product(actor, obs, 0.01)(v), double_backward,
+                               rtol=1e-9, atol=1e-12)  # fmt: skip
     torch.testing.assert_close(gauss_newton_fvp(actor, obs, 0.01)(v), double_backward, rtol=1e-9,
                                atol=1e-12)  # fmt: skip
-    assert torch.equal(policy_fvp(actor, obs, 0.01, closed_form=False)(v), double_backward)
+    assert torch.equal(reference.fisher_product(actor, obs, 0.01)(v), double_backward)

@@ -2,15 +2,16 @@
 
 The paper is silent on it, and it matters: selection and shrinking compare the columns'
 natural gradients through M = Z'G, and any positive rescaling of column k multiplies row and
-column k of M (maximum gradient is immune: its cone {Zw : w >= 0} does not change). ``A`` is the
-(B, K) matrix of advantages, ``mu_k`` and ``sigma_k`` the mean and standard deviation of column k.
+column k of M (maximum gradient is immune: its cone {Zw : w >= 0} does not change). Â is the
+(N, K) matrix of advantages of a batch of N samples, Â_k its column k, ``mu_k`` and ``sigma_k``
+the column's mean and standard deviation.
 
-- ``column``: (A_k - mu_k) / sigma_k. Every column becomes a Baselines TRPO objective of unit
+- ``column``: (Â_k - mu_k) / sigma_k. Every column becomes a Baselines TRPO objective of unit
   scale, so a column of pure noise (MountainCar's original reward late in training: -1 per step,
   advantages from bootstrap error alone) is blown up to full strength.
-- ``joint``: (A_k - mu_k) / s with one pooled s = sqrt(mean_k,b (A - mu)^2): the rewards keep
+- ``joint``: (Â_k - mu_k) / s with one pooled s = sqrt(mean_k,n (Â - mu)^2): the rewards keep
   their relative scales, so the column of the largest potential wins.
-- ``floor``: (A_k - mu_k) / max(sigma_k, f * max_j sigma_j), f = ``advantage_floor`` (0.1): a
+- ``floor``: (Â_k - mu_k) / max(sigma_k, f * max_j sigma_j), f = ``advantage_floor`` (0.1): a
   column is standardised like ``column`` unless its spread is below f of the largest one, which
   keeps it at its small relative size instead of amplifying it (never by more than 1 / f relative
   to the largest column).
@@ -29,8 +30,9 @@ ADVANTAGE_NORMS = ("column", "joint", "floor", "snr")
 
 
 def scale_columns(adv: np.ndarray, mode: str, floor: float = 0.1) -> np.ndarray:
-    """Centre each column and divide as ``mode`` says (``snr`` first does ``column``; its
-    gradient factor is applied by ``apply_snr``). Returns float64 (B, K)."""
+    """Centre each column and divide as ``mode`` says (``snr`` first does ``column``; ASR's
+    update then multiplies by ``snr_weights`` of the half-batch gradients). Returns float64
+    (N, K)."""
     if mode not in ADVANTAGE_NORMS:
         raise ValueError(f"unknown advantage_norm {mode!r}; valid: {', '.join(ADVANTAGE_NORMS)}")
     a = np.asarray(adv, dtype=np.float64)
@@ -60,15 +62,3 @@ def batch_halves(num_steps: int, num_envs: int) -> np.ndarray:
     if num_envs >= 2:
         return (idx % num_envs) < num_envs // 2
     return idx < (num_steps * num_envs) // 2
-
-
-def min_fisher_cosine(b: np.ndarray) -> float:
-    """The smallest z_i'F z_j / sqrt(z_i'F z_i z_j'F z_j) over pairs i < j, from B = Z'FZ (nan for
-    K < 2 or a zero direction)."""
-    b = np.asarray(b, dtype=np.float64)
-    k = b.shape[0]
-    d = np.sqrt(np.clip(np.diag(b), 0.0, None))
-    if k < 2 or not np.all(d > 0):
-        return float("nan")
-    c = b / np.outer(d, d)
-    return float(np.min(c[np.triu_indices(k, 1)]))

@@ -1,13 +1,16 @@
 """One logger, several sinks: memory (always), CSV files, TensorBoard (optional).
 
 Episodes are logged as ``(step, episode, return, length)`` with the *original* return; updates as a
-flat dict of namespaced keys (``train/kl``, ``asr/weight/height``, ...), whose first row fixes the
-CSV header.
+flat dict of namespaced keys (``train/kl``, ``weight/height``, ...). The keys are declared before
+the first update (``Logger.declare``, from the method's ``stat_keys``): the declaration fixes the
+CSV columns and their order, an undeclared key is an error, a declared one missing from a row is
+nan, and each key says whether it must be finite.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
 from pathlib import Path
 from typing import Any, Protocol
@@ -15,6 +18,40 @@ from typing import Any, Protocol
 EPISODE_FIELDS = ("step", "episode", "return", "length")
 EPISODES_CSV = "episodes.csv"
 UPDATES_CSV = "updates.csv"
+
+
+FINITE = "finite"
+"""A statistic that must be finite (losses, weights): a non-finite value stops training."""
+FINITE_UNLESS_SKIPPED = "finite unless skipped"
+"""A reward weight: finite, except on an update that left the policy unchanged
+(``train/skipped``), which logs nan weights on purpose (ASR's degenerate updates)."""
+Schema = dict[str, str | None]
+"""Statistic key -> its check (``FINITE``, ``FINITE_UNLESS_SKIPPED`` or None), in column order."""
+
+
+def schema(*entries: str | tuple[str, str | None]) -> Schema:
+    """A schema from keys, or (key, check) pairs, in their column order."""
+    out: Schema = {}
+    for entry in entries:
+        key, check = (entry, None) if isinstance(entry, str) else entry
+        if key in out:
+            raise ValueError(f"statistic {key!r} is declared twice")
+        out[key] = check
+    return out
+
+
+def check_finite(declared: Schema, stats: dict[str, Any], where: str, step: int) -> None:
+    """A ``FloatingPointError`` naming the first statistic that its declaration says must be
+    finite and is not."""
+    skipped = bool(stats.get("train/skipped"))
+    for key, value in stats.items():
+        check = declared.get(key)
+        if check is None or (skipped and check == FINITE_UNLESS_SKIPPED):
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            what = (f"weight of reward column {key.split('/', 1)[-1]!r}"
+                    if check == FINITE_UNLESS_SKIPPED else key)  # fmt: skip
+            raise FloatingPointError(f"{where}: non-finite {what} at step {step}")
 
 
 class Sink(Protocol):
@@ -36,20 +73,26 @@ class CSVSink:
             self._ep.writerow(EPISODE_FIELDS)
         self._up_file = open(self.dir / UPDATES_CSV, "a", newline="")  # noqa: SIM115
         self._up: csv.DictWriter[str] | None = None
-        if self._up_file.tell() > 0:  # a resumed run keeps the file's columns and their order
+        self._header: list[str] | None = None
+        if self._up_file.tell() > 0:  # a resumed run: its rows must have the file's columns
             with open(self.dir / UPDATES_CSV, newline="") as f:
-                header = next(csv.reader(f), None)
-            if header:
-                self._up = csv.DictWriter(self._up_file, fieldnames=header, extrasaction="ignore")
+                self._header = next(csv.reader(f), None)
 
     def episodes(self, rows: list[tuple[int, int, float, int]]) -> None:
         for step, ep, ret, length in rows:
             self._ep.writerow((step, ep, repr(float(ret)), length))
 
     def update(self, step: int, stats: dict[str, Any]) -> None:
+        """A row of the declared statistics (``Logger`` passes every one, in order)."""
         row = {"step": step, **stats}
         if self._up is None:
-            self._up = csv.DictWriter(self._up_file, fieldnames=list(row), extrasaction="ignore")
+            if self._header and self._header != list(row):
+                raise ValueError(
+                    f"{self.dir / UPDATES_CSV} has the columns {self._header}, but this run "
+                    f"logs {list(row)}: it was written by another method or version; continue "
+                    "it with that version, or start the run in a new folder"
+                )
+            self._up = csv.DictWriter(self._up_file, fieldnames=list(row))
             if self._up_file.tell() == 0:
                 self._up.writeheader()
         self._up.writerow(row)
@@ -129,6 +172,15 @@ class Logger:
         self.episode_rows: list[tuple[int, int, float, int]] = []
         self.update_rows: list[dict[str, Any]] = []
         self._next_episode = episode_offset
+        self.declared: Schema | None = None
+        """The statistics of an update (``declare``); None until a model declares them."""
+
+    def declare(self, declared: Schema) -> None:
+        """The statistics every ``update`` logs, in column order, with their checks."""
+        if self.update_rows and self.declared is not None and declared != self.declared:
+            raise ValueError("this logger has logged updates with other statistics already: "
+                             "give each model its own logger")  # fmt: skip
+        self.declared = dict(declared)
 
     @classmethod
     def to_dir(cls, out_dir: str | os.PathLike[str], tensorboard: bool = False) -> Logger:
@@ -156,9 +208,17 @@ class Logger:
             s.episodes(numbered)
 
     def update(self, step: int, stats: dict[str, Any]) -> None:
-        self.update_rows.append({"step": step, **stats})
+        """Log one update's statistics: declared keys only (a missing one is nan)."""
+        if self.declared is None:
+            raise ValueError("Logger.update before declare(): a model declares its statistics "
+                             "when it is built")  # fmt: skip
+        unknown = [k for k in stats if k not in self.declared]
+        if unknown:
+            raise ValueError(f"undeclared statistics {unknown}; declared: {list(self.declared)}")
+        row = {k: stats.get(k, float("nan")) for k in self.declared}
+        self.update_rows.append({"step": step, **row})
         for s in self.sinks:
-            s.update(step, stats)
+            s.update(step, row)
             s.flush()
 
     def recent_return(self, n: int = 20) -> float:

@@ -38,9 +38,10 @@ from asrl.distributions import (
 
 __all__ = ["Actor", "Critic", "GaussianActor", "NetSpec", "Policy", "QNet", "action_kind",
            "actor_for", "categorical_entropy", "categorical_kl", "gumbel_noise", "gumbel_sample",
-           "trunk_for"]  # fmt: skip
+           "mlp_layers", "plain_mlp", "trunk_for"]  # fmt: skip
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
+ACTIVATION_NAMES: dict[type[nn.Module], str] = {v: k for k, v in ACTIVATIONS.items()}
 
 
 def _linear(in_dim: int, out_dim: int, gain: float, gen: torch.Generator) -> nn.Linear:
@@ -74,6 +75,30 @@ def mlp(
         d = h
     layers.append(_linear(d, out_dim, out_gain, gen))
     return nn.Sequential(*layers)
+
+
+def plain_mlp(net: nn.Module) -> tuple[tuple[nn.Linear, ...], str] | None:
+    """The Linear layers and the activation of ``Linear (act Linear)*`` with one activation
+    type (Tanh or ReLU), or None for any other network (a CNN, mixed activations, ...)."""
+    if not isinstance(net, nn.Sequential) or len(net) % 2 == 0:
+        return None
+    layers, acts = list(net)[0::2], list(net)[1::2]
+    if not all(type(m) is nn.Linear for m in layers):
+        return None
+    kinds = {type(m) for m in acts}
+    if len(kinds) > 1 or not kinds <= set(ACTIVATION_NAMES):
+        return None
+    activation = ACTIVATION_NAMES[kinds.pop()] if kinds else "none"
+    return tuple(m for m in layers if isinstance(m, nn.Linear)), activation
+
+
+def mlp_layers(module: nn.Module) -> list[nn.Linear]:
+    """The Linear layers of an ``asrl.nets`` network (or a bare Sequential) that is a plain
+    MLP; a ValueError for any other (the kernel selection never hands one over)."""
+    found = plain_mlp(getattr(module, "net", module))
+    if found is None:
+        raise ValueError(f"{type(module).__name__} is not a plain MLP")
+    return list(found[0])
 
 
 @dataclass(frozen=True)

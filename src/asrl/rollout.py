@@ -97,11 +97,12 @@ class Rollout:
     rewards: np.ndarray  # (T, N, K) float32
     terminated: np.ndarray  # (T, N) bool
     truncated: np.ndarray  # (T, N) bool
-    last_obs: np.ndarray  # (N, *obs_shape): the observation after the last step (as ``obs``)
+    next_obs: np.ndarray  # (N, *obs_shape): the observation after the last step, as ``obs``
     final_obs: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)  # (t, n) -> obs
     episodes: list[tuple[int, float, int]] = field(default_factory=list)  # (step, return, length)
     raw_obs: np.ndarray | None = None  # (T, N, *obs_shape) the env's, where obs are normalised
-    next_raw_obs: np.ndarray | None = None  # (N, *obs_shape) the env's observation after the last
+    next_raw_obs: np.ndarray | None = None  # (N, *obs_shape): the env's observation after the
+    # last step (``next_obs`` before normalisation): where the next rollout starts
 
     @property
     def num_steps(self) -> int:
@@ -118,7 +119,7 @@ def collect(
 ) -> Rollout:
     """Step ``env`` ``num_steps`` times from ``obs`` with ``actions = sample(obs)``.
 
-    With ``normalize`` the policy, ``obs``, ``last_obs`` and ``final_obs`` see normalised
+    With ``normalize`` the policy, ``obs``, ``next_obs`` and ``final_obs`` see normalised
     observations and ``raw_obs`` keeps the env's; each step's returned observations join the
     statistics before they are normalised (``obs`` itself must already be in them), and a final
     observation is normalised with the statistics of its step, as VecNormalize does.
@@ -169,7 +170,7 @@ def collect(
                 roll.final_obs[(t, int(i))] = final if normalize is None else normalize(
                     final[None])[0]  # fmt: skip
     _check_finite(env, obs_buf if raw_buf is None else raw_buf, rew_buf, step_offset)
-    roll.last_obs = x
+    roll.next_obs = x
     roll.next_raw_obs = obs
     return roll
 

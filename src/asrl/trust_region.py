@@ -1,6 +1,9 @@
 """Trust-region machinery shared by TRPO, LSRH, ASR and the ensembles: batched conjugate
-gradient, Fisher-vector products, the backtracking line search, the surrogate and the whole
-fixed-KL policy step.
+gradient, Fisher-vector products, the backtracking line search, the surrogate with its
+gradients and the whole fixed-KL policy step.
+
+The Fisher products and surrogate gradients here are the torch references; a model calls them
+through its kernels (``asrl.kernels.Kernels``), which use the closed forms where they apply.
 
 Free functions, so that they can be tested against closed forms (``tests/test_trust_region.py``):
 CG against a direct solve, the FVP against the explicit Fisher matrix of a tiny network, the line
@@ -20,8 +23,7 @@ from torch import nn
 from torch.nn.utils import parameters_to_vector
 
 from asrl.distributions import Categorical, Distribution
-from asrl.fast.linearization import mlp_policy_fvp
-from asrl.nets import Actor, Policy
+from asrl.nets import Policy
 
 
 def conjugate_gradient(
@@ -119,10 +121,6 @@ def kl_fvp(
     return fvp
 
 
-categorical_fvp = kl_fvp
-"""The name of ``kl_fvp`` from when every policy was categorical."""
-
-
 def policy_dist(policy: nn.Module, obs: torch.Tensor) -> Distribution:
     """``policy.dist(obs)`` for an ``asrl.nets`` actor; a bare network is taken to output the
     logits of a categorical policy."""
@@ -170,22 +168,6 @@ def gauss_newton_fvp(
     return fvp
 
 
-def policy_fvp(
-    policy: Policy, obs: torch.Tensor, damping: float, closed_form: bool = True
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """Where ``closed_form`` allows: the closed-form MLP products (``asrl.fast.linearization``),
-    or for another categorical network (the CNN) the Gauss-Newton ones; else, and for a
-    Gaussian policy that is not an MLP, the generic double-backward ones."""
-    if not closed_form:
-        return kl_fvp(policy, obs, damping)
-    fast = mlp_policy_fvp(policy, obs, damping)
-    if fast is not None:
-        return fast
-    if isinstance(policy, Actor):
-        return gauss_newton_fvp(policy, obs, damping)
-    return kl_fvp(policy, obs, damping)
-
-
 @dataclass(frozen=True)
 class LineSearchResult:
     """Outcome of a backtracking line search: the accepted step fraction (0 if none)."""
@@ -222,6 +204,14 @@ def backtracking_line_search(
     return LineSearchResult(False, 0.0, gain, kl, max_backtracks)
 
 
+class FisherProducts(Protocol):
+    """Where a step gets its Fisher-vector products (``asrl.kernels.Kernels``)."""
+
+    def fisher_product(
+        self, actor: nn.Module, obs: torch.Tensor, damping: float
+    ) -> Callable[[torch.Tensor], torch.Tensor]: ...
+
+
 class TrustRegionSettings(Protocol):
     """The config fields a trust-region step reads (``asrl.algos.trpo_config.TRPOConfig``)."""
 
@@ -249,14 +239,12 @@ class TrustRegionSettings(Protocol):
     @property
     def line_search_shrink(self) -> float: ...
 
-    @property
-    def fast(self) -> bool: ...
-
 
 # --------------------------------------------------------------------------- the policy step
 
-SKIPPED = {"train/kl": 0.0, "train/gain": 0.0, "train/step_frac": 0.0, "train/backtracks": 0.0,
-           "train/skipped": 1.0}  # fmt: skip
+STEP_STATS = ("train/kl", "train/gain", "train/step_frac", "train/backtracks", "train/skipped")
+"""The statistics of ``search_step``, in its order."""
+SKIPPED = dict(zip(STEP_STATS, (0.0, 0.0, 0.0, 0.0, 1.0), strict=True))
 """The statistics of a step that left the policy unchanged (same keys as an accepted one)."""
 
 
@@ -281,15 +269,35 @@ def surrogate_of(
     return gain
 
 
+def surrogate_gradients(
+    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+) -> tuple[torch.Tensor, Distribution]:
+    """G (K, P): the gradients of the K surrogates mean(pi/pi_old * A_k) at theta_old (the K
+    columns of ``adv``, (B, K)), in one batched backward pass; and pi_old's distribution at
+    ``obs`` (detached). The reference of ``asrl.kernels.closed_form.mlp_surrogate_gradients``."""
+    params = [p for p in actor.parameters() if p.requires_grad]
+    dist = actor.dist(obs)
+    la = dist.log_prob(actions)
+    ratio = torch.exp(la - la.detach())  # == 1 at theta_old, with the gradient of pi/pi_old
+    surr = (ratio[:, None] * adv).mean(0)  # (K,)
+    k = adv.shape[1]
+    eye = torch.eye(k, dtype=surr.dtype, device=surr.device)
+    grads = torch.autograd.grad(surr, params, grad_outputs=eye, is_grads_batched=True)
+    g = torch.cat([x.reshape(k, -1) for x in grads], dim=1)
+    return g, dist.detach()
+
+
 def trust_region_step(
     actor: Policy,
     obs: torch.Tensor,
     actions: torch.Tensor,
     adv: torch.Tensor,
     cfg: TrustRegionSettings,
+    kernels: FisherProducts,
 ) -> dict[str, float]:
-    """One TRPO policy step in place; returns its statistics (the policy is left unchanged if the
-    gradient is zero, non-finite, or no step passes the line search)."""
+    """One TRPO policy step in place, its Fisher products from ``kernels``; returns its
+    statistics (the policy is left unchanged if the gradient is zero, non-finite, or no step
+    passes the line search)."""
     params = [p for p in actor.parameters() if p.requires_grad]
     dist = actor.dist(obs)  # one pass at theta_old gives pi_old and the surrogate's graph
     dist_old = dist.detach()
@@ -300,7 +308,7 @@ def trust_region_step(
              "train/entropy": float(dist.detach().entropy().mean())}  # fmt: skip
     if not torch.isfinite(g).all() or float(g.abs().max()) == 0.0:
         return {**stats, **SKIPPED}
-    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping, cfg.fast)
+    fvp = kernels.fisher_product(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
     s = conjugate_gradient(fvp, g[None], cfg.cg_iters)
     shs = float((s * fvp(s)).sum())
     if not np.isfinite(shs) or shs <= 0:

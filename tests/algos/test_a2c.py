@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from asrl import A2C, A2CConfig
+from asrl.algos.a2c import TorchA2CStep
 from asrl.envs import make
 from asrl.rollout import gae
 
@@ -68,13 +69,12 @@ def test_a2c_resumes_exactly(tmp_path) -> None:
 
 
 def test_numpy_update_equals_torch_update() -> None:
-    # the fast path (asrl.fast) against the autograd path, 20 updates
+    # the numpy step (asrl.kernels.numpy_steps) against the torch reference, 20 updates
     cfg = A2CConfig(num_envs=4)
     fast = A2C("CartPole", cfg, seed=5)
     ref = A2C("CartPole", cfg, seed=5)
-    assert type(fast.optim).__name__ == "NumpyJointOptimizer"
-    ref.optim = torch.optim.RMSprop(ref._joint_params(), lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
-    ref.numpy_update = False
+    assert type(fast.step).__name__ == "NumpyA2CStep"
+    ref.step = TorchA2CStep(ref.actor, ref.critic, cfg)
     fast.learn(400)
     ref.learn(400)
     start = A2C("CartPole", cfg, seed=5)._joint_params()

@@ -9,23 +9,26 @@ import torch
 import asrl.algos.asr as asr_module
 import asrl.trust_region as trust_region_module
 from asrl import ASR, ASRConfig
-from asrl.algos.asr import per_reward_gradients, solve_weights
+from asrl.algos.asr import solve_weights
 from asrl.envs import make
+from asrl.kernels import Kernels
 from asrl.nets import Actor, NetSpec
 from asrl.rollout import Rollout
 from asrl.trust_region import LineSearchResult
 
 
 @pytest.mark.parametrize("closed_form", [True, False])
-def test_per_reward_gradients_equal_separate_backward_passes(closed_form: bool) -> None:
+def test_surrogate_gradients_equal_separate_backward_passes(closed_form: bool) -> None:
     gen = torch.Generator().manual_seed(0)
-    actor = Actor(NetSpec(obs_dim=3, num_actions=4, num_heads=1, hidden=(8,)), gen)
-    if not closed_form:  # a frozen parameter sends it down the batched-autograd path
-        actor.net[0].bias.requires_grad_(False)
+    spec = NetSpec(obs_dim=3, num_actions=4, num_heads=1, hidden=(8,))
+    actor = Actor(spec, gen)
+    # closed form, or the batched-autograd reference (trust_region.surrogate_gradients)
+    kernels = Kernels.select(closed_form, torch.device("cpu"), spec)
+    assert kernels.closed_form == closed_form
     obs = torch.randn(50, 3, generator=gen)
     actions = torch.randint(0, 4, (50,), generator=gen)
     adv = torch.randn(50, 3, generator=gen)
-    g, _ = per_reward_gradients(actor, obs, actions, adv)
+    g, _ = kernels.surrogate_gradients(actor, obs, actions, adv)
     params = [p for p in actor.parameters() if p.requires_grad]
     assert g.shape == (3, sum(p.numel() for p in params))
     for k in range(3):

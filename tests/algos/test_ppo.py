@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from asrl import PPO, PPOConfig
-from asrl.algos.ppo import clipped_surrogate_loss, clipped_value_loss
+from asrl.algos.ppo import TorchPPOStep, clipped_surrogate_loss, clipped_value_loss
 
 
 def test_clipped_surrogate_on_hand_worked_numbers() -> None:
@@ -79,13 +79,12 @@ def test_ppo_config_errors() -> None:
 
 
 def test_numpy_update_equals_torch_update() -> None:
-    # the fast path (asrl.fast) against the autograd path on the same rollout
+    # the numpy step (asrl.kernels.numpy_steps) against the torch reference on the same rollout
     cfg = PPOConfig(batch_size=512, num_envs=8)
     fast = PPO("CartPole", cfg, seed=4)
     ref = PPO("CartPole", cfg, seed=4)
-    assert type(fast.optim).__name__ == "NumpyJointOptimizer"
-    ref.optim = torch.optim.Adam(ref._joint_params(), lr=cfg.lr, eps=cfg.adam_eps)
-    ref.numpy_update = False
+    assert type(fast.step).__name__ == "NumpyPPOStep"
+    ref.step = TorchPPOStep(ref.actor, ref.critic, cfg)
     fast.learn(512)
     ref.learn(512)
     assert fast.logger.episode_rows == ref.logger.episode_rows

@@ -12,7 +12,6 @@ import torch
 from asrl import LSRH, TRPO, TRPOConfig
 from asrl.algos import load_checkpoint
 from asrl.envs import make
-from asrl.fast import numpy_layers
 from asrl.rollout import Rollout
 
 
@@ -153,18 +152,17 @@ def test_cuda_without_gpu_is_a_clear_error(monkeypatch) -> None:
 
 
 def test_the_torch_sampler_draws_what_the_numpy_sampler_draws() -> None:
-    """The same actor and action RNG on both paths: the numpy sampler (one draw of the whole
-    rollout's Gumbel noise) and the torch one (``fast=False``: a draw per step) give the same
-    actions step by step (the logits agree to float32 rounding, far below the gaps an argmax
-    over noisy logits turns on)."""
+    """The same actor and action RNG on both paths: the numpy sampler with one draw of the
+    whole rollout's Gumbel noise and the torch one (``fast=False``) drawing per step (a sampler
+    made without a length) give the same actions step by step (the logits agree to float32
+    rounding, far below the gaps an argmax over noisy logits turns on)."""
     cfg = TRPOConfig.preset("tuned")
     fast = TRPO("CartPole", cfg, seed=3)
     ref = TRPO("CartPole", dataclasses.replace(cfg, fast=False), seed=3)
-    assert numpy_layers(fast.actor, fast.device) is not None
-    assert numpy_layers(ref.actor, ref.device, ref.config.fast) is None
+    assert fast.kernels.numpy and ref.kernels.name == "torch"
     steps, n = 64, fast.env.num_envs
     obs = np.random.default_rng(0).normal(size=(steps, n, 4)).astype(np.float32)
-    a, b = fast._sampler(steps), ref._sampler(steps)
+    a, b = fast._sampler(steps), ref._sampler()
     got = np.stack([a(o) for o in obs])
     want = np.stack([b(o) for o in obs])
     assert got.shape == (steps, n) and np.array_equal(got, want)
@@ -174,7 +172,7 @@ def test_the_torch_sampler_draws_what_the_numpy_sampler_draws() -> None:
 def test_the_torch_sampling_path_learns() -> None:
     """The torch sampler is what ReLU networks use (no numpy kernels); it must also learn."""
     model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu"), seed=0)
-    assert numpy_layers(model.actor, model.device) is None
+    assert not model.kernels.numpy and model.kernels.closed_form
     model.learn(20_480)
     returns = _episode_returns(model)
     assert returns[-20:].mean() > returns[:20].mean()

@@ -6,9 +6,9 @@ which is the same sum, plus bootstrapping from V(final obs) at time limits); one
 (lr 7e-4 decaying linearly to 0 over the ``learn`` call, alpha 0.99, eps 1e-5) on
 mean(-log pi(a|s) A) + 0.5 mean((V - R)^2) - 0.01 entropy, gradient norm clipped to 0.5.
 
-The torch step below is the reference. For tanh MLPs on the CPU the same step runs in numpy
-(``asrl.fast.a2c``): the same loss, clipping and RMSprop, without autograd's per-call cost
-(``config.fast=False`` turns it off).
+The update body below is the only one; its step is a kernel (``TorchA2CStep``, the reference;
+for tanh MLPs on the CPU ``asrl.kernels.numpy_steps.NumpyA2CStep``: the same loss, clipping and
+RMSprop in numpy, without autograd's per-call cost; ``config.fast=False`` turns it off).
 
 Deviations: separate actor and critic networks; torch's RMSProp puts eps outside the square root
 and starts its square average at 0 (TensorFlow's inside and at 1; SB3 offers a TF-like variant).
@@ -25,8 +25,9 @@ import torch
 from asrl.algos.config import AlgoConfig, check_range
 from asrl.algos.on_policy import JointActorCritic, explained_variance
 from asrl.distributions import Distribution
-from asrl.fast.a2c import a2c_step
-from asrl.fast.mlp import NumpyRMSprop
+from asrl.kernels.numpy_steps import NumpyA2CStep
+from asrl.logger import FINITE, Schema, schema
+from asrl.nets import Critic, Policy
 from asrl.rollout import Rollout
 
 
@@ -71,6 +72,50 @@ def policy_loss(
     return -(dist.log_prob(actions) * adv).mean(), dist.entropy().mean()
 
 
+class TorchA2CStep:
+    """A2C's step in torch, the reference (``asrl.kernels.numpy_steps.NumpyA2CStep`` is the same
+    in numpy): one RMSprop step on the policy loss, the value loss and the entropy bonus, the
+    global gradient norm clipped. Its state is the RMSprop's."""
+
+    state_format: ClassVar[str] = "torch"
+
+    def __init__(self, actor: Policy, critic: Critic, cfg: A2CConfig) -> None:
+        self.actor, self.critic, self.cfg = actor, critic, cfg
+        self.params = [*actor.parameters(), *critic.parameters()]
+        self.optim = torch.optim.RMSprop(self.params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+        self.device = next(actor.parameters()).device
+
+    def __call__(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
+                 lr: float) -> dict[str, Any]:  # fmt: skip
+        """The step on flat float32 ``obs``, (B,) or (B, A) ``actions``, ``adv`` and ``ret``."""
+        cfg = self.cfg
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        acts = torch.as_tensor(actions, dtype=torch.int64 if actions.ndim == 1 else torch.float32,
+                               device=self.device)  # fmt: skip
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+        # -- policy loss -mean(log pi(a|s) A), value loss mean((V - R)^2), entropy bonus --------
+        adv_t = torch.as_tensor(adv, dtype=torch.float32, device=self.device)
+        pg, ent = policy_loss(self.actor.dist(x), acts, adv_t)
+        v = self.critic(x)[:, 0]
+        vf = ((v - torch.as_tensor(ret, dtype=torch.float32, device=self.device)) ** 2).mean()
+        loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
+        # -- one RMSprop step, the global gradient norm clipped -----------------------------------
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        self.optim.step()
+        return {"train/policy_loss": float(pg.detach()),
+                "train/value_loss": float(vf.detach()), "train/entropy": float(ent.detach()),
+                "train/grad_norm": float(grad_norm)}  # fmt: skip
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.optim.state_dict()
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        self.optim.load_state_dict(sd)
+
+
 class A2C(JointActorCritic):
     """A2C on the original reward (column 0).
 
@@ -83,11 +128,14 @@ class A2C(JointActorCritic):
     config_cls: ClassVar[type] = A2CConfig
     method: ClassVar[str] = "a2c"
     config: A2CConfig
+    reference_step: ClassVar[type] = TorchA2CStep
+    numpy_step: ClassVar[type] = NumpyA2CStep
+    step: TorchA2CStep
 
-    def _optim_factories(self) -> Any:
-        lr, alpha, eps = self.config.lr, self.config.alpha, self.config.eps
-        return (lambda ps: NumpyRMSprop(ps, lr, alpha=alpha, eps=eps),
-                lambda ps: torch.optim.RMSprop(ps, lr=lr, alpha=alpha, eps=eps))  # fmt: skip
+    def stat_keys(self) -> Schema:
+        return schema(("train/policy_loss", FINITE), ("train/value_loss", FINITE),
+                      "train/entropy", "train/grad_norm", "train/lr", "train/explained_variance",
+                      ("weight/original", FINITE))  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
@@ -95,35 +143,9 @@ class A2C(JointActorCritic):
         adv, ret, values = self._advantages(roll, roll.rewards[..., :1].astype(np.float64), lam=1.0)
         adv, ret, values = adv[:, 0], ret[:, 0], values[:, 0]
         lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
-        if self.numpy_update:  # asrl.fast: the same step in numpy (tanh MLPs on the CPU)
-            n = roll.num_steps
-            st = a2c_step(self.optim, roll.obs.reshape(n, -1).astype(np.float32, copy=False),
-                          roll.actions.reshape(-1), adv, ret, lr, ent_coef=cfg.ent_coef,
-                          vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm)  # fmt: skip
-        else:
-            st = self._step(roll, adv, ret, lr)
+        # -- one optimiser step on the whole batch (self.step: the kernel) ----------------------
+        st = self.step(self._flat_obs(roll), self._flat_actions(roll), adv, ret, lr)
         st["train/lr"] = lr
         st["train/explained_variance"] = explained_variance(values, ret)
         st["weight/original"] = 1.0
         return st
-
-    def _step(self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, lr: float) -> dict[str, Any]:
-        cfg = self.config
-        n = roll.num_steps
-        obs = self._tensor(roll.obs.reshape(n, -1))
-        actions = self._actions(roll)
-        for group in self.optim.param_groups:
-            group["lr"] = lr
-        # -- policy loss -mean(log pi(a|s) A), value loss mean((V - R)^2), entropy bonus --------
-        pg, ent = policy_loss(self.actor.dist(obs), actions, self._tensor(adv))
-        v = self.critic(obs)[:, 0]
-        vf = ((v - self._tensor(ret)) ** 2).mean()
-        loss = pg + cfg.vf_coef * vf - cfg.ent_coef * ent
-        # -- one RMSprop step, the global gradient norm clipped -----------------------------------
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)
-        self.optim.step()
-        return {"train/policy_loss": float(pg.detach()),
-                "train/value_loss": float(vf.detach()), "train/entropy": float(ent.detach()),
-                "train/grad_norm": float(grad_norm)}  # fmt: skip

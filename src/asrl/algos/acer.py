@@ -36,6 +36,7 @@ import torch
 
 from asrl.algos.base import Algorithm
 from asrl.algos.config import AlgoConfig, check_range
+from asrl.logger import FINITE, Schema, schema
 from asrl.nets import Actor, QNet
 from asrl.replay import Trajectories, TrajectoryBuffer
 from asrl.rollout import Rollout
@@ -196,6 +197,12 @@ class ACER(Algorithm):
     def _optimizers(self) -> dict[str, Any]:
         return {"optim": self.optim}
 
+    def stat_keys(self) -> Schema:
+        return schema(("train/policy_loss", FINITE), ("train/q_loss", FINITE), "train/entropy",
+                      "train/grad_norm", "train/trust_region_adj", "train/mean_rho",
+                      "train/explained_variance", "train/replay_steps", "train/buffer",
+                      "train/lr", ("weight/original", FINITE))  # fmt: skip
+
     def _extra_state(self) -> dict[str, Any]:
         return {"buffer": self.buffer.state_dict()}
 
@@ -214,7 +221,7 @@ class ACER(Algorithm):
         raw_bytes = space_dtype == np.uint8 and self.obs_norm is None
         obs_dtype = np.uint8 if raw_bytes else roll.obs.dtype
         tr = Trajectories(
-            obs=np.concatenate([roll.obs, roll.last_obs[None]]).astype(obs_dtype, copy=False),
+            obs=np.concatenate([roll.obs, roll.next_obs[None]]).astype(obs_dtype, copy=False),
             actions=roll.actions, rewards=roll.rewards[..., 0], terminated=roll.terminated,
             truncated=roll.truncated, mu=mu, final_obs=dict(roll.final_obs),
         )  # fmt: skip

@@ -1,14 +1,16 @@
 """ASR: TRPO whose step is a non-negative mix of the K natural-gradient directions (paper sec. 4).
 
-One update (section 4 of the paper, with the choices it leaves open made as below):
+One update on a batch of N samples (section 4 of the paper, with the choices it leaves open
+made as below); F is the policy's Fisher matrix (the KL's Hessian, the paper's H):
 
-    GAE on all K columns at once (K critic heads)  -> advantages A (B, K), standardised per column
-    G = [g_1 .. g_K]   gradients of L_k = mean(ratio * A_k) at theta_old, one batched backward
+    GAE on all K columns at once (K critic heads)  -> advantages Â (N, K), scaled per column
+                                                      (``asrl.advantage_scaling``)
+    G = [g_1 .. g_K]   gradients of L_k = mean(ratio * Â_k) at theta_old   (kernels)
     Z = CG(F, G)       the K natural-gradient directions from one batched CG   (eq. 4)
     M = Z'G, A = Z'Z, B = Z'FZ                                                  (K x K)
-    w = strategy(M) or strategy(A, B)                                           (eqs. 9, 10, 12)
-    d = Z w; beta = sqrt(2 delta / d'Fd)                                        (eqs. 5, 6)
-    backtracking line search on the weighted surrogate L'w under the KL bound
+    w = strategy(M) or strategy(A, B)      (``asrl.weight_strategies``, eqs. 9, 10, 12)
+    d = Z w; beta = sqrt(2 delta / d'Fd) = sqrt(2 delta / w'Bw)                (eqs. 5, 6)
+    backtracking line search on the weighted surrogate mean(ratio * Â w) under the KL bound
     critic: every head regresses to its own returns
 
 Degenerate updates (all gradients zero, a non-finite matrix or direction, no acceptable step)
@@ -23,21 +25,15 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from asrl import weights as weight_solvers
-from asrl.advantage_scaling import (
-    ADVANTAGE_NORMS,
-    batch_halves,
-    min_fisher_cosine,
-    scale_columns,
-    snr_weights,
-)
-from asrl.algos.on_policy import SeparateCritic, explained_variance
+from asrl import weight_strategies
+from asrl.advantage_scaling import ADVANTAGE_NORMS, batch_halves, scale_columns, snr_weights
+from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
-from asrl.distributions import Distribution
-from asrl.fast.linearization import mlp_surrogate_gradients
+from asrl.kernels import Kernels
+from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.nets import Policy
 from asrl.rollout import Rollout
-from asrl.trust_region import SKIPPED, conjugate_gradient, flat_grad, policy_fvp, search_step
+from asrl.trust_region import SKIPPED, STEP_STATS, conjugate_gradient, flat_grad, search_step
 
 STRATEGIES = ("selection", "shrinking", "maxgrad")
 
@@ -71,36 +67,23 @@ class ASRConfig(TrustRegionConfig):
 def solve_weights(strategy: str, m: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The weights of one update from the K x K matrices M = Z'G, A = Z'Z, B = Z'FZ."""
     if strategy == "selection":
-        return weight_solvers.reward_selection(m)
+        return weight_strategies.reward_selection(m)
     if strategy == "shrinking":
-        return weight_solvers.reward_shrinking(m)
-    return weight_solvers.maximum_gradient(a, b)
+        return weight_strategies.reward_shrinking(m)
+    return weight_strategies.maximum_gradient(a, b)
 
 
-def per_reward_gradients(
-    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
-    closed_form: bool = True,
-) -> tuple[torch.Tensor, Distribution]:  # fmt: skip
-    """G (K, P): the gradients of the K surrogates at theta_old, in one batched backward pass.
-
-    Closed form for MLP policies (``mlp_surrogate_gradients``) if ``closed_form``, else autograd
-    with ``is_grads_batched``. Also returns pi_old's distribution at ``obs`` (detached).
-    """
-    fast = mlp_surrogate_gradients(actor, obs, actions, adv) if closed_form else None
-    if fast is not None:
-        with torch.no_grad():
-            dist_old = actor.dist(obs).detach()
-        return fast, dist_old
-    params = [p for p in actor.parameters() if p.requires_grad]
-    dist = actor.dist(obs)
-    la = dist.log_prob(actions)
-    ratio = torch.exp(la - la.detach())  # == 1 at theta_old, with the gradient of pi/pi_old
-    surr = (ratio[:, None] * adv).mean(0)  # (K,)
-    k = adv.shape[1]
-    eye = torch.eye(k, dtype=surr.dtype, device=surr.device)
-    grads = torch.autograd.grad(surr, params, grad_outputs=eye, is_grads_batched=True)
-    g = torch.cat([x.reshape(k, -1) for x in grads], dim=1)
-    return g, dist.detach()
+def min_fisher_cosine(b: np.ndarray) -> float:
+    """A diagnostic of how far apart the K directions are in the policy's own metric: the
+    smallest z_i'F z_j / sqrt(z_i'F z_i z_j'F z_j) over pairs i < j, from B = Z'FZ (nan for
+    K < 2 or a zero direction)."""
+    b = np.asarray(b, dtype=np.float64)
+    k = b.shape[0]
+    d = np.sqrt(np.clip(np.diag(b), 0.0, None))
+    if k < 2 or not np.all(d > 0):
+        return float("nan")
+    c = b / np.outer(d, d)
+    return float(np.min(c[np.triu_indices(k, 1)]))
 
 
 def asr_step(
@@ -109,22 +92,23 @@ def asr_step(
     actions: torch.Tensor,
     adv: torch.Tensor,
     cfg: ASRConfig,
+    kernels: Kernels,
+    names: tuple[str, ...],
 ) -> tuple[dict[str, float], np.ndarray | None]:
-    """One ASR policy step in place. Returns the statistics and the weights (None if degenerate)."""
+    """One ASR policy step in place on the K advantage columns ``adv`` (N, K) of the rewards
+    ``names``. Returns the statistics and the weights (None if degenerate)."""
     params = [p for p in actor.parameters() if p.requires_grad]
-    g, dist_old = per_reward_gradients(actor, obs, actions, adv, cfg.fast)
+    g, dist_old = kernels.surrogate_gradients(actor, obs, actions, adv)
     entropy = dist_old.entropy()
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
         ent = actor.dist(obs).entropy().mean()
         g = g + cfg.ent_coef * flat_grad(ent, params)[None]
-    # every row has each key (the CSV's header is the first row's): nan until computed
-    stats: dict[str, float] = {"train/entropy": float(entropy.mean()),
-                               "asr/min_fisher_cosine": float("nan")}  # fmt: skip
+    stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
     grad_norms = g.norm(dim=1)
-    stats.update({f"grad_norm/{i}": float(n) for i, n in enumerate(grad_norms)})
+    stats.update({f"grad_norm/{n}": float(x) for n, x in zip(names, grad_norms, strict=True)})
     if not torch.isfinite(g).all() or float(grad_norms.max()) == 0.0:
         return {**stats, **SKIPPED}, None
-    fvp = policy_fvp(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping, cfg.fast)
+    fvp = kernels.fisher_product(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
     z = conjugate_gradient(fvp, g, cfg.cg_iters)
     fz = fvp(z)
     m, a, b = (x.detach().cpu().double().numpy() for x in (z @ g.T, z @ z.T, z @ fz.T))
@@ -132,27 +116,27 @@ def asr_step(
         return {**stats, **SKIPPED}, None
     stats["asr/min_fisher_cosine"] = min_fisher_cosine(b)
     w = solve_weights(cfg.strategy, m, a, b)
-    dfd = float(w @ b @ w)
-    if not np.isfinite(dfd) or dfd <= 0:
+    wbw = float(w @ b @ w)  # d'Fd for d = Zw
+    if not np.isfinite(wbw) or wbw <= 0:
         return {**stats, **SKIPPED}, None
     wt = torch.as_tensor(w, dtype=z.dtype, device=z.device)
-    fullstep = (wt @ z * np.sqrt(2 * cfg.max_kl / dfd)).detach()
-    adv_w = adv @ wt  # the weighted surrogate L'w = mean(ratio * A w)
+    fullstep = (wt @ z * np.sqrt(2 * cfg.max_kl / wbw)).detach()
+    adv_w = adv @ wt  # the weighted surrogate mean(ratio * Â w)
     step = search_step(actor, params, fullstep, obs, actions, dist_old, adv_w, cfg)
     return {**stats, **step}, w
 
 
-def _half_gradients(
-    actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, mask: torch.Tensor,
-    closed_form: bool = True,
+def half_gradients(
+    kernels: Kernels, actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
+    mask: torch.Tensor,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The K surrogate gradients on the two halves of the batch that ``mask`` splits."""
-    g1 = per_reward_gradients(actor, obs[mask], actions[mask], adv[mask], closed_form)[0]
-    g2 = per_reward_gradients(actor, obs[~mask], actions[~mask], adv[~mask], closed_form)[0]
+    g1, g2 = (kernels.surrogate_gradients(actor, obs[m], actions[m], adv[m])[0]
+              for m in (mask, ~mask))  # fmt: skip
     return g1.detach().cpu().double().numpy(), g2.detach().cpu().double().numpy()
 
 
-class ASR(SeparateCritic):
+class ASR(TrustRegionAlgorithm):
     """Automatic Successive Reinforcement learning (Fu et al. 2019) with a TRPO base learner.
 
     Example:
@@ -178,13 +162,24 @@ class ASR(SeparateCritic):
     def _load_extra_state(self, extra: dict[str, Any]) -> None:
         self.num_degenerate = int(extra.get("num_degenerate", 0))
 
+    def stat_keys(self) -> Schema:
+        names = self.env.reward_names
+        snr = self.config.normalize_advantages and self.config.advantage_norm == "snr"
+        return schema(*(f"adv_std/{n}" for n in names),
+                      *(f"snr/{n}" for n in names if snr),
+                      *((f"weight/{n}", FINITE_UNLESS_SKIPPED) for n in names),
+                      "train/entropy", "asr/min_fisher_cosine",
+                      *(f"grad_norm/{n}" for n in names), *STEP_STATS,
+                      "asr/degenerate_total", ("train/value_loss", FINITE),
+                      "train/explained_variance")  # fmt: skip
+
     def _gradient_snr(self, obs: torch.Tensor, actions: torch.Tensor, adv: np.ndarray,
                       roll: Rollout) -> np.ndarray:  # fmt: skip
+        """rho_k of ``advantage_norm="snr"``: the cosine of column k's surrogate gradients on
+        two halves of the batch (``advantage_scaling.snr_weights``)."""
         t, n = roll.actions.shape[:2]
         mask = torch.as_tensor(batch_halves(t, n), device=self.device)
-        g1, g2 = _half_gradients(
-            self.actor, obs, actions, self._tensor(adv), mask, self.config.fast
-        )
+        g1, g2 = half_gradients(self.kernels, self.actor, obs, actions, self._tensor(adv), mask)
         return snr_weights(g1, g2)
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
@@ -193,7 +188,7 @@ class ASR(SeparateCritic):
         names = self.env.reward_names
         stats: dict[str, Any] = {f"adv_std/{n}": float(s) for n, s in zip(names, adv.std(0),
                                                                          strict=True)}  # fmt: skip
-        obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
+        obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
         if cfg.normalize_advantages:
             adv = scale_columns(adv, cfg.advantage_norm, cfg.advantage_floor)
@@ -201,18 +196,14 @@ class ASR(SeparateCritic):
                 rho = self._gradient_snr(obs, actions, adv, roll)
                 adv = adv * rho
                 stats.update({f"snr/{n}": float(r) for n, r in zip(names, rho, strict=True)})
-        step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg)
+        step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg, self.kernels,
+                                 names)  # fmt: skip
         if w is None or step_stats["train/skipped"]:
             self.num_degenerate += 1
         weights = np.full(len(names), np.nan) if w is None else w
-        for name, wi in zip(names, weights, strict=True):
-            stats[f"weight/{name}"] = float(wi)
-        for key, value in step_stats.items():
-            if key.startswith("grad_norm/"):
-                stats[f"grad_norm/{names[int(key.split('/')[1])]}"] = value
-            else:
-                stats[key] = value
+        stats.update({f"weight/{n}": float(wi) for n, wi in zip(names, weights, strict=True)})
+        stats.update(step_stats)
         stats["asr/degenerate_total"] = self.num_degenerate
-        stats["train/value_loss"] = self._fit_critic(roll.obs.reshape(roll.num_steps, -1), ret)
+        stats["train/value_loss"] = self._fit_critic(self._flat_obs(roll), ret)
         stats["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
         return stats

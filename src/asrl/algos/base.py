@@ -1,10 +1,13 @@
 """The learn loop every method shares: seeding, rollout, update, logging, acting, save/load.
 
 A method is a subclass that builds its networks and optimisers in ``_build``, declares them in
-``_modules`` and ``_optimizers`` (the checkpoint walks these), and implements
-``_update(rollout)``; the math it uses lives in free functions (``rollout.gae``,
-``trust_region.*``, ``weights.*``). The checkpoint format is ``asrl.algos.checkpoint``; the V
-critic and GAE of the on-policy methods are ``asrl.algos.on_policy``.
+``_modules`` and ``_optimizers`` (``state_dict`` walks these), declares its statistics in
+``stat_keys`` and implements ``_update(rollout)``; the math it uses lives in free functions
+(``rollout.gae``, ``trust_region.*``, ``weight_strategies.*``), its hot steps in the kernels
+chosen once here (``self.kernels``, ``asrl.kernels``). Two parts of the class have their own
+modules: sampling and ``predict`` (``asrl.algos.acting``), ``state_dict`` and save / load
+(``asrl.algos.state``; the file format is ``asrl.algos.checkpoint``). The V critic and GAE of
+the on-policy methods are ``asrl.algos.on_policy``.
 
 Seeding: one ``seed`` derives, through ``numpy.random.SeedSequence``, every generator of the run —
 network initialisation (a ``torch.Generator``), the envs' resets, action sampling and minibatch
@@ -13,57 +16,30 @@ shuffling. The global RNGs of numpy and torch are never used.
 
 from __future__ import annotations
 
-import dataclasses
-import os
 import time
-from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
 
-from asrl.algos import checkpoint
+from asrl.algos.acting import Acting
+from asrl.algos.checkpoint import check_same_env
 from asrl.algos.config import AlgoConfig
+from asrl.algos.state import Persistence
+from asrl.device import resolve_device
 from asrl.envs.core import MultiRewardVecEnv
-from asrl.fast import numpy_layers
-from asrl.fast.mlp import NumpyMLP
-from asrl.logger import Logger
-from asrl.nets import (
-    GaussianActor,
-    NetSpec,
-    Policy,
-    action_kind,
-    gumbel_noise,
-    gumbel_sample,
-    trunk_for,
-)
+from asrl.kernels import Kernels
+from asrl.logger import Logger, Schema, check_finite
+from asrl.nets import NetSpec, Policy, action_kind, trunk_for
 from asrl.normalize import ObsNormalizer, ReturnScaler
-from asrl.rollout import Rollout, clip_actions, collect
+from asrl.rollout import Rollout, collect
+
+__all__ = ["Algorithm", "resolve_device"]
 
 Self = TypeVar("Self", bound="Algorithm")
-Callback = Callable[["Algorithm"], bool | None]
 
 
-def resolve_device(device: str) -> torch.device:
-    """``"cpu"``, ``"cuda"`` (error if there is none) or ``"auto"``."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as e:
-        raise ValueError(f"unknown device {device!r}; valid: cpu, cuda, cuda:N, auto") from e
-    # other torch device types (mps, meta, xpu, ...) are not supported; the cpu is cpu or cpu:0
-    if dev.type not in ("cpu", "cuda") or (dev.type == "cpu" and dev.index not in (None, 0)):
-        raise ValueError(f"unsupported device {device!r}; valid: cpu, cuda, cuda:N, auto")
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
-    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
-        raise ValueError(f"device {device!r} was asked for but torch sees "
-                         f"{torch.cuda.device_count()} CUDA device(s)")  # fmt: skip
-    return dev
-
-
-class Algorithm:
+class Algorithm(Acting, Persistence):
     """Rollout -> update loop over a ``MultiRewardVecEnv`` with a categorical actor (discrete
     actions) or a diagonal Gaussian one (a Box of actions; sampled unclipped, clipped to the
     bounds only when sent to the env, so log-probabilities are those of the sample).
@@ -169,7 +145,12 @@ class Algorithm:
                          cfg.norm_eps) if cfg.normalize_reward else None
         )  # fmt: skip
         """Running std of each reward column's discounted return (None: off)."""
+        self.kernels = Kernels.select(cfg.fast, self.device, self.net_spec)
+        """The implementations of the hot steps, chosen once (``asrl.kernels``)."""
         self._build()
+        self.stat_schema: Schema = {**self.stat_keys(), "time/wall": None}
+        """The statistics of every update, declared to the logger (``asrl.logger``)."""
+        self.logger.declare(self.stat_schema)
 
     @classmethod
     def check_env(cls, env: MultiRewardVecEnv) -> None:
@@ -190,6 +171,11 @@ class Algorithm:
         raise NotImplementedError
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def stat_keys(self) -> Schema:
+        """The statistics ``_update`` returns, in the column order of ``updates.csv``, with
+        the ones that must be finite marked (``asrl.logger.schema``)."""
         raise NotImplementedError
 
     # -- rollout length and schedules ---------------------------------------------------------
@@ -272,6 +258,8 @@ class Algorithm:
             self._obs, _ = self.env.reset(seed=self._reset_seed())
             if self.obs_norm is not None:  # VecNormalize counts the reset observations too
                 self.obs_norm.update(self._obs)
+        if self.logger.declared != self.stat_schema:  # a logger given after the model was built
+            self.logger.declare(self.stat_schema)
         cb = as_callback(callback)
         cb.init_callback(self)
         show = progress_bar if progress is None else progress
@@ -306,13 +294,13 @@ class Algorithm:
         sampler = self._sampler(self.n_steps)
         roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
                        self.obs_norm)  # fmt: skip
-        self._obs = roll.last_obs if roll.next_raw_obs is None else roll.next_raw_obs
+        self._obs = roll.next_obs if roll.next_raw_obs is None else roll.next_raw_obs
         self._scale_rewards(roll)
         before = self.num_timesteps
         self.num_timesteps += roll.num_steps
         self.logger.episodes(roll.episodes)
         stats = self._update(roll)
-        _check_finite_stats(self.env, stats, self.num_timesteps)
+        check_finite(self.stat_schema, stats, self.env.name, self.num_timesteps)
         self.num_updates += 1
         self.wall_time = wall0 + time.perf_counter() - t0
         stats["time/wall"] = round(self.wall_time, 4)
@@ -326,119 +314,6 @@ class Algorithm:
         if self.reward_scaler is not None:
             roll.rewards = self.reward_scaler(roll.rewards, roll.terminated | roll.truncated)
 
-    def policy_input(self, obs: np.ndarray) -> np.ndarray:
-        """Raw observations ``(B, *obs_shape)`` as the networks take them: normalised with the
-        current statistics (frozen: this never updates them), float32."""
-        if self.obs_norm is not None:
-            return self.obs_norm(obs)
-        return np.asarray(obs, dtype=np.float32)
-
-    def _sampler(self, num_steps: int | None = None) -> Callable[[np.ndarray], np.ndarray]:
-        """A function obs -> actions, sampling from the current policy (fixed for the rollout).
-
-        ``num_steps``: the rollout's length; the noise of all its steps (Gumbel for a
-        categorical policy, standard normal for a Gaussian one) is then drawn at once (the same
-        numbers, in the same order, as one draw per step), and the sampler must be called
-        exactly that many times with a batch of every env. A Gaussian policy's actions are
-        mean + std * noise, unclipped (``rollout.collect`` clips what it sends to the env).
-        """
-        layers = self._numpy_layers(self.actor)
-        snap = NumpyMLP.of(layers) if layers is not None else None
-        rng = self.action_rng
-        num_actions = self.net_spec.num_actions
-        gaussian = self.net_spec.actions == "gaussian"
-        if gaussian:
-            std = self._action_std()
-
-        def act(out: np.ndarray, noise: np.ndarray) -> np.ndarray:
-            if gaussian:
-                return (out + std * noise).astype(np.float32)
-            return np.argmax(out + noise, axis=-1)
-
-        def draw(b: int) -> np.ndarray:
-            if gaussian:
-                return rng.standard_normal((b, num_actions))
-            return gumbel_noise(rng.random((b, num_actions)))
-
-        if snap is not None and num_steps:
-            noise = draw(num_steps * self.env.num_envs).reshape(num_steps, self.env.num_envs, -1)
-            steps = iter(range(num_steps))
-
-            def sample_drawn(obs: np.ndarray) -> np.ndarray:
-                out = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
-                return act(out, noise[next(steps)])
-
-            return sample_drawn
-
-        if snap is not None:
-
-            def sample(obs: np.ndarray) -> np.ndarray:
-                out = snap(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
-                return act(out, draw(obs.shape[0]))
-
-            return sample
-
-        def sample_torch(obs: np.ndarray) -> np.ndarray:
-            with torch.inference_mode():
-                x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-                x = x.reshape(obs.shape[0], -1)
-                out = self.actor(x).float().cpu().numpy()
-            return act(out, draw(obs.shape[0]))
-
-        return sample_torch
-
-    def _action_std(self) -> np.ndarray:
-        """The Gaussian policy's std, exp(log_std), float64 (A,)."""
-        assert isinstance(self.actor, GaussianActor)
-        return np.exp(self.actor.log_std.detach().cpu().numpy().astype(np.float64))
-
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, None]:
-        """``(actions, None)`` for a batch ``(B, *obs_shape)`` or a single observation, as
-        Stable-Baselines3's ``predict`` (``state`` and ``episode_start`` are for recurrent
-        policies, which asrl has not: ignored, and the returned state is None).
-
-        ``deterministic``: the most probable action (categorical) or the mean (Gaussian); else
-        (the default, as in SB3) a sample, from ``predict_rng``, so acting never changes
-        training. Continuous actions are clipped to the action space's bounds, as every action
-        sent to the env is."""
-        return self.act(observation, deterministic=deterministic), None
-
-    def act(self, obs: Any, deterministic: bool = True) -> np.ndarray:
-        """The actions alone (``predict`` without the state; deterministic by default)."""
-        obs, single = self._check_obs(obs)
-        x = self.policy_input(obs[None] if single else obs)
-        with torch.inference_mode():
-            out = self.actor(torch.as_tensor(x, device=self.device).reshape(x.shape[0], -1))
-            out_np = out.float().cpu().numpy()
-        if self.net_spec.actions == "gaussian":
-            a = out_np
-            if not deterministic:
-                a = out_np + self._action_std() * self.predict_rng.standard_normal(out_np.shape)
-            a = clip_actions(self.env.single_action_space, a)
-        elif deterministic:
-            a = np.argmax(out_np, axis=-1)
-        else:
-            a = gumbel_sample(out_np, self.predict_rng.random(out_np.shape))
-        return a[0] if single else a
-
-    def _check_obs(self, obs: Any) -> tuple[np.ndarray, bool]:
-        """``obs`` as float32 and whether it is a single observation; a clear error for any
-        shape other than ``obs_shape`` or ``(B, *obs_shape)``."""
-        x = np.asarray(obs, dtype=np.float32)
-        shape = self.env_obs_shape
-        if x.shape == shape:
-            return x, True
-        if x.ndim == len(shape) + 1 and x.shape[1:] == shape:
-            return x, False
-        raise ValueError(f"predict: an observation of shape {x.shape}; this model takes "
-                         f"{shape} or a batch {('B', *shape)}")  # fmt: skip
-
     def set_env(self, env: Any) -> None:
         """Train or act on ``env`` from now on (as SB3's ``set_env``): same spaces and reward
         columns as the model's, made from anything the constructor takes; its episodes start
@@ -450,7 +325,7 @@ class Algorithm:
 
             n = 1 if isinstance(env, gym.Env) else self.env.num_envs
             env = make(env, num_envs=n, gamma=self.config.gamma)
-        checkpoint.check_same_env("set_env", {"reward_names": list(self.env.reward_names)}, env)
+        check_same_env("set_env", {"reward_names": list(self.env.reward_names)}, env)
         for what, mine, theirs in (
             ("observation", self.env.single_observation_space, env.single_observation_space),
             ("action", self.env.single_action_space, env.single_action_space),
@@ -465,91 +340,25 @@ class Algorithm:
                              f"{env.num_envs}")  # fmt: skip
         self.env, self._obs = env, None
 
-    @property
-    def env_obs_shape(self) -> tuple[int, ...]:
-        return tuple(self.env.single_observation_space.shape or ())
-
     # -- helpers ------------------------------------------------------------------------------
     def _tensor(self, x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         return torch.as_tensor(x, dtype=dtype, device=self.device)
 
-    def _actions(self, roll: Rollout) -> torch.Tensor:
-        """The rollout's actions as the actor's ``dist`` takes them: int64 (B,) indices, or
-        float32 (B, A) vectors (the unclipped samples)."""
+    def _flat_obs(self, roll: Rollout) -> np.ndarray:
+        """The rollout's observations as the networks take them: float32 (B, obs_dim)."""
+        return roll.obs.reshape(roll.num_steps, -1).astype(np.float32, copy=False)
+
+    def _flat_actions(self, roll: Rollout) -> np.ndarray:
+        """The rollout's actions: int64 (B,) indices, or float32 (B, A) vectors (the unclipped
+        samples)."""
         if self.net_spec.actions == "gaussian":
-            return self._tensor(roll.actions.reshape(roll.num_steps, -1))
-        return self._tensor(roll.actions.reshape(-1), torch.int64)
+            return roll.actions.reshape(roll.num_steps, -1)
+        return roll.actions.reshape(-1)
 
-    def _numpy_layers(self, net: torch.nn.Module) -> list[torch.nn.Linear] | None:
-        """``net``'s Linear layers when the numpy kernels apply to it in this run, else None."""
-        return numpy_layers(net, self.device, self.config.fast)
-
-    # -- what a method owns, and persistence ------------------------------------------------------
-    def _modules(self) -> dict[str, torch.nn.Module]:
-        """The networks this method owns, by checkpoint key (``save``/``load`` walk these)."""
-        raise NotImplementedError
-
-    def _optimizers(self) -> dict[str, Any]:
-        """Its optimisers (torch, or ``asrl.fast``'s), by checkpoint key."""
-        raise NotImplementedError
-
-    def _extra_state(self) -> dict[str, Any]:
-        """Method-specific state to save besides modules and optimisers (ASR: its
-        degenerate-update count; ACER: its replay buffer)."""
-        return {}
-
-    def _load_extra_state(self, extra: dict[str, Any]) -> None:
-        """Restore what ``_extra_state`` returned."""
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Everything needed to continue exactly (``asrl.algos.checkpoint``): state dicts,
-        config, counters, every RNG and, for envs that expose ``get_state`` (the built-in ones),
-        the envs' state. Loadable with ``torch.load(weights_only=True)``."""
-        checkpoint.write(checkpoint.payload(self), checkpoint.with_suffix(path))
-
-    @classmethod
-    def load(
-        cls: type[Self],
-        path: str | os.PathLike[str],
-        env: MultiRewardVecEnv | str | None = None,
-        device: str | None = None,
-        logger: Logger | None = None,
-        restore_env: bool = True,
-    ) -> Self:
-        """Rebuild from ``save`` and continue where it stopped.
-
-        ``env`` defaults to the saved built-in env with its saved options (an env made with your
-        own potentials must be passed again); ``device`` overrides the saved config's;
-        ``restore_env=False`` keeps ``env`` as it is (to evaluate the policy on other envs).
-        """
-        path = checkpoint.existing(path)
-        data = checkpoint.read(path)
-        if data["method"] != cls.method:
-            raise ValueError(
-                f"{path}: checkpoint is of method {data['method']!r}, not {cls.method!r}"
-            )
-        config = checkpoint.config_from_dict(cls.config_cls, data["config"])
-        if device is not None:
-            config = dataclasses.replace(config, device=device)
-        env = env if env is not None else checkpoint.saved_env(path, data, config)
-        model = cls(env, config, seed=data["seed"], logger=logger)
-        checkpoint.check_same_env(path, data, model.env)
-        checkpoint.restore(model, data, restore_env)
-        return model
-
-
-def _check_finite_stats(env: MultiRewardVecEnv, stats: dict[str, Any], step: int) -> None:
-    """Losses and reward weights must be finite (other statistics, such as the explained
-    variance of a constant target, may legitimately be nan). A step that left the policy
-    unchanged (``train/skipped``, e.g. ASR's degenerate updates) logs nan weights on purpose."""
-    skipped = bool(stats.get("train/skipped"))
-    for key, value in stats.items():
-        if skipped and key.startswith("weight/"):
-            continue
-        if ("loss" in key or key.startswith("weight/")) and isinstance(value, float):
-            if not np.isfinite(value):
-                what = f"weight of reward column {key[7:]!r}" if key.startswith("weight/") else key
-                raise FloatingPointError(f"{env.name}: non-finite {what} at step {step}")
+    def _actions(self, roll: Rollout) -> torch.Tensor:
+        """``_flat_actions`` as the actor's ``dist`` takes them (a tensor on the device)."""
+        kind = torch.float32 if self.net_spec.actions == "gaussian" else torch.int64
+        return self._tensor(self._flat_actions(roll), kind)
 
 
 def _progress_bar(total: int, initial: int) -> Any:

@@ -1,75 +1,25 @@
-"""The checkpoint format (``asrl/1``): what ``Algorithm.save`` writes and ``load`` reads.
+"""The checkpoint file (format ``asrl/1``): what ``Algorithm.save`` writes and ``load`` reads.
 
-A checkpoint is one ``torch.save`` of a dict of tensors, numbers, strings, lists and dicts only,
-so ``torch.load(weights_only=True)`` reads it. It holds the config, the network shapes, the
-env's identity and (for the built-in envs) its state, every counter and RNG, the normalisation
-statistics, and the state dict of every network and optimiser the method declares
-(``Algorithm._modules`` / ``_optimizers``, by key), so that a resumed run equals an
-uninterrupted one. Written to a temporary file, fsynced, then renamed over the last one.
+A checkpoint is one ``torch.save`` of ``Algorithm.state_dict()`` (``asrl.algos.state``): a
+dict of tensors, numbers, strings, lists and dicts only, so ``torch.load(weights_only=True)``
+reads it. Here: writing it atomically (a temporary file, fsynced, then renamed over the last
+one), reading it with errors that say what is wrong, the config fields retired since older
+checkpoints were written, and the env a checkpoint names (rebuilt, or checked against).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
-from asrl.envs.core import MultiRewardVecEnv, SpacesOnly, space_from_dict, space_to_dict
-from asrl.normalize import ReturnScaler
-
-if TYPE_CHECKING:
-    from asrl.algos.base import Algorithm
+from asrl.envs.core import MultiRewardVecEnv, SpacesOnly, space_from_dict
 
 FORMAT = "asrl/1"
-
-
-def payload(model: Algorithm) -> dict[str, Any]:
-    """Everything needed to continue ``model`` exactly."""
-    get_env_state = getattr(model.env, "get_state", None)
-    state = {k: m.state_dict() for k, m in model._modules().items()}
-    state.update({k: o.state_dict() for k, o in model._optimizers().items()})
-    return {
-        "format": FORMAT,
-        "method": model.method,
-        "config": dataclasses.asdict(model.config),
-        "net_spec": dataclasses.asdict(model.net_spec),
-        "reward_names": list(model.env.reward_names),
-        "env_name": model.env.name,
-        "env_options": getattr(model.env, "options", None),
-        "num_envs": model.env.num_envs,
-        "spaces": {"observation": space_to_dict(model.env.single_observation_space),
-                   "action": space_to_dict(model.env.single_action_space)},
-        "seed": model.seed,
-        "num_timesteps": model.num_timesteps,
-        "num_updates": model.num_updates,
-        "num_episodes": model.logger.num_episodes,
-        "wall_time": model.wall_time,
-        "state": state,
-        "optim_format": optim_format(model),
-        "rng": {"action": model.action_rng.bit_generator.state,
-                "shuffle": model.shuffle_rng.bit_generator.state,
-                "predict": model.predict_rng.bit_generator.state},  # fmt: skip
-        "obs": None if model._obs is None else torch.from_numpy(np.array(model._obs)),
-        "env_state": _to_tensors(get_env_state()) if get_env_state and model._obs is not None
-        else None,
-        "extra": model._extra_state(),
-        "normalization": {
-            "obs": None if model.obs_norm is None else model.obs_norm.state_dict(),
-            "reward": None if model.reward_scaler is None else model.reward_scaler.state_dict(),
-        },
-    }  # fmt: skip
-
-
-def optim_format(model: Algorithm) -> str:
-    """``numpy`` when any optimiser is one of ``asrl.fast``'s, else ``torch`` (their states do
-    not convert: a checkpoint moved between the two restarts its optimisers)."""
-    mods = {type(o).__module__ for o in model._optimizers().values()}
-    return "numpy" if any(m.startswith("asrl.fast") for m in mods) else "torch"
 
 
 SUFFIX = ".pt"
@@ -142,62 +92,6 @@ def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
     return cls(**kwargs)
 
 
-def restore(model: Algorithm, data: dict[str, Any], restore_env: bool = True) -> None:
-    """Put a checkpoint's state into ``model`` (built with the checkpoint's config)."""
-    state = dict(data["state"])
-    modules, optims = model._modules(), model._optimizers()
-    for key, module in modules.items():
-        try:
-            module.load_state_dict(state[key])
-        except RuntimeError as e:  # missing / unexpected keys, other shapes
-            first = str(e).strip().splitlines()[-1].strip()
-            raise ValueError(
-                f"the checkpoint's {key} network (saved on {data.get('env_name')!r}) does not "
-                f"fit the env {model.env.name!r} (other observations or actions): {first}"
-            ) from None
-    current = optim_format(model)
-    same_format = data.get("optim_format", current) == current
-    for key, optim in optims.items():
-        if key not in state:
-            continue
-        if same_format:
-            optim.load_state_dict(state[key])
-            continue
-        # saved on another device: the optimiser's moments start afresh
-        warnings.warn(f"{key} state saved on another device; restarting it", stacklevel=3)
-        if hasattr(optim, "pull"):
-            optim.pull()
-    model.num_timesteps = int(data["num_timesteps"])
-    model.num_updates = int(data["num_updates"])
-    model.wall_time = float(data.get("wall_time", 0.0))
-    model.logger.resume(int(data.get("num_episodes", 0)))
-    rng = data.get("rng") or {}
-    if "action" in rng:
-        model.action_rng.bit_generator.state = rng["action"]
-        model.shuffle_rng.bit_generator.state = rng["shuffle"]
-    if "predict" in rng:
-        model.predict_rng.bit_generator.state = rng["predict"]
-    set_env_state = getattr(model.env, "set_state", None)
-    # an env that cannot be put back (envpool, Gymnasium ids) starts fresh episodes on resume
-    env_restored = (restore_env and data.get("env_state") is not None
-                    and set_env_state is not None)  # fmt: skip
-    if env_restored and set_env_state is not None:
-        set_env_state(_to_numpy(data["env_state"]))
-        model._obs = data["obs"].numpy()
-    model._load_extra_state(data.get("extra") or {})
-    norm = data.get("normalization") or {}
-    for key, part in (("obs", model.obs_norm), ("reward", model.reward_scaler)):
-        if part is None:
-            continue
-        if norm.get(key) is None:
-            raise ValueError(f"the checkpoint has no {key} normalisation statistics, but "
-                             f"the config asks for them")  # fmt: skip
-        if isinstance(part, ReturnScaler):  # the envs' running returns: only to go on
-            part.load_state_dict(norm[key], returns=env_restored)
-        else:
-            part.load_state_dict(norm[key])
-
-
 def saved_env(path: Any, data: dict[str, Any], config: Any) -> MultiRewardVecEnv:
     """The env a checkpoint was saved with, rebuilt from its name and options (potentials
     recorded as ``MODULE:ATTR`` are imported again); where it cannot be (an env given as an
@@ -234,17 +128,19 @@ def check_same_env(path: Any, data: dict[str, Any], env: MultiRewardVecEnv) -> N
         raise ValueError(f"{path}: saved with env options {saved}, this env has {now}")
 
 
-def _to_tensors(obj: Any) -> Any:
+def to_tensors(obj: Any) -> Any:
+    """numpy arrays (in nested dicts) as tensors, as a checkpoint stores an env's state."""
     if isinstance(obj, np.ndarray):
         return torch.from_numpy(obj.copy())
     if isinstance(obj, dict):
-        return {k: _to_tensors(v) for k, v in obj.items()}
+        return {k: to_tensors(v) for k, v in obj.items()}
     return obj
 
 
-def _to_numpy(obj: Any) -> Any:
+def to_numpy(obj: Any) -> Any:
+    """``to_tensors`` undone."""
     if isinstance(obj, torch.Tensor):
         return obj.numpy()
     if isinstance(obj, dict):
-        return {k: _to_numpy(v) for k, v in obj.items()}
+        return {k: to_numpy(v) for k, v in obj.items()}
     return obj

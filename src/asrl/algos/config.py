@@ -69,8 +69,9 @@ class AlgoConfig(NormalizationConfig):
     device: str = "cpu"
     """``cpu``, ``cuda`` or ``auto``."""
     fast: bool = True
-    """Use ``asrl.fast`` (numpy kernels and closed-form products) where the networks allow it;
-    False: torch autograd throughout (the reference path; the same results up to rounding)."""
+    """Use the accelerated kernels (``asrl.kernels``: numpy and closed-form products) where the
+    networks and the device allow it, as ``Kernels.select`` decides once per model; False:
+    torch autograd throughout (the reference; the same results up to rounding)."""
 
     def steps_per_env(self, num_envs: int) -> int:
         """Env steps per env in one rollout (one update's data) with ``num_envs`` envs."""

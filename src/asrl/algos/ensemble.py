@@ -32,9 +32,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl.algos.on_policy import SeparateCritic, explained_variance
+from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.distributions import DiagGaussian
+from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.nets import Actor, GaussianActor, Policy, actor_for, gumbel_sample
 from asrl.rollout import Rollout, clip_actions
 from asrl.trust_region import trust_region_step
@@ -79,7 +80,7 @@ def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -
     return torch.softmax(prefs.to(probs.dtype) / temperature, -1)
 
 
-class Ensemble(SeparateCritic):
+class Ensemble(TrustRegionAlgorithm):
     """K TRPO policies, policy k trained on reward column k, acting through a vote.
 
     Example:
@@ -114,6 +115,14 @@ class Ensemble(SeparateCritic):
 
     def _modules(self) -> dict[str, torch.nn.Module]:
         return {"actors": self.actors, "critic": self.critic}
+
+    def stat_keys(self) -> Schema:
+        per_member = (
+            (f"train/kl/{n}", f"train/skipped/{n}", f"train/mean_ratio/{n}",
+             (f"weight/{n}", FINITE_UNLESS_SKIPPED)) for n in self.env.reward_names
+        )  # fmt: skip
+        return schema(*(key for keys in per_member for key in keys), "train/kl",
+                      ("train/value_loss", FINITE), "train/explained_variance")  # fmt: skip
 
     def _mu(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
@@ -186,7 +195,7 @@ class Ensemble(SeparateCritic):
         adv, ret, values = self._advantages(roll, roll.rewards, cfg.lam)
         if cfg.normalize_advantages:
             adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
-        obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
+        obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
         if self.gaussian:
             log_mu_a = self._mixture_log_prob(obs, actions)
@@ -200,12 +209,13 @@ class Ensemble(SeparateCritic):
                 rho = torch.clamp(torch.exp(logp_a - log_mu_a), max=cfg.ratio_cap)
             else:
                 rho = torch.clamp(logp_a.exp() / mu_a, max=cfg.ratio_cap)
-            step = trust_region_step(actor, obs, actions, rho * self._tensor(adv[:, k]), cfg)
+            step = trust_region_step(actor, obs, actions, rho * self._tensor(adv[:, k]), cfg,
+                                     self.kernels)  # fmt: skip
             stats[f"train/kl/{name}"] = step["train/kl"]
             stats[f"train/skipped/{name}"] = step["train/skipped"]
             stats[f"train/mean_ratio/{name}"] = float(rho.mean())
             stats[f"weight/{name}"] = 1.0 / len(self.members)  # each member's share of the vote
         stats["train/kl"] = max(v for key, v in stats.items() if key.startswith("train/kl/"))
-        stats["train/value_loss"] = self._fit_critic(roll.obs.reshape(roll.num_steps, -1), ret)
+        stats["train/value_loss"] = self._fit_critic(self._flat_obs(roll), ret)
         stats["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
         return stats

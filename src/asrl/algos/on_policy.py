@@ -1,23 +1,23 @@
 """``OnPolicyAlgorithm``: the methods that learn from each rollout alone with a state-value
-critic V(s) (one head per reward column): TRPO, LSRH, ASR, the ensembles (``SeparateCritic``),
-PPO and A2C (``JointActorCritic``).
+critic V(s) (one head per reward column): TRPO, LSRH, ASR, the ensembles
+(``TrustRegionAlgorithm``), PPO and A2C (``JointActorCritic``).
 
 What they share sits here: the critic's values of a rollout (bootstrapping from V(final obs) at
-time limits), GAE advantages, and the critic's optimisers and fitting (numpy ``asrl.fast`` where
-it applies, else torch). The loop, acting and persistence are ``Algorithm``'s.
+time limits), GAE advantages, and the critic's fit (``TorchCriticTrainer``, the reference; the
+kernels' numpy version where it applies). The loop, acting and persistence are ``Algorithm``'s.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
 from asrl.algos.base import Algorithm
 from asrl.algos.trpo_config import TrustRegionConfig
-from asrl.fast.mlp import NumpyCriticTrainer, NumpyJointOptimizer, NumpyTwin
+from asrl.kernels.numpy_mlp import NumpyCriticTrainer
 from asrl.nets import Critic, Policy, actor_for
 from asrl.rollout import Rollout, gae, next_state_values
 
@@ -41,7 +41,7 @@ class OnPolicyAlgorithm(Algorithm):
         """Critic values of the rollout's states and of the true next states, (T, N, H) each."""
         t, n = roll.actions.shape[:2]
         keys = list(roll.final_obs)
-        batch = [roll.obs.reshape(t * n, -1), roll.last_obs.reshape(n, -1)]
+        batch = [roll.obs.reshape(t * n, -1), roll.next_obs.reshape(n, -1)]
         if keys:
             batch.append(np.stack([roll.final_obs[k] for k in keys]).reshape(len(keys), -1))
         with torch.no_grad():
@@ -67,23 +67,22 @@ class OnPolicyAlgorithm(Algorithm):
         return adv.reshape(-1, h), ret.reshape(-1, h), values.reshape(-1, h)
 
 
-class SeparateCritic(OnPolicyAlgorithm):
+class TrustRegionAlgorithm(OnPolicyAlgorithm):
     """The trust-region family (TRPO, LSRH, ASR, the ensembles): after the policy's step, the
-    critic is fitted on its own by Adam (``vf_optim``: numpy ``asrl.fast`` where it applies)."""
+    critic is fitted on its own by Adam (``vf_optim``: the kernels' critic trainer)."""
 
     config: TrustRegionConfig
-    vf_optim: Any
+    vf_optim: TorchCriticTrainer
 
     def _optimizers(self) -> dict[str, Any]:
         return {"vf_optim": self.vf_optim}
 
-    def _make_vf_optim(self) -> Any:
-        """The critic's trainer: numpy Adam (``asrl.fast``) where it applies, else torch's."""
+    def _make_vf_optim(self) -> TorchCriticTrainer:
+        """The critic's trainer: ``TorchCriticTrainer`` or its numpy version, as the kernels
+        choose."""
         cfg = self.config
-        layers = self._numpy_layers(self.critic)
-        if layers is not None:
-            return NumpyCriticTrainer(layers, cfg.vf_stepsize, cfg.vf_eps)
-        return TorchCriticTrainer(self.critic, cfg.vf_stepsize, cfg.vf_eps)
+        trainer = self.kernels.choose(TorchCriticTrainer, NumpyCriticTrainer)
+        return trainer(self.critic, cfg.vf_stepsize, cfg.vf_eps)
 
     def _fit_critic(self, obs: np.ndarray, returns: np.ndarray) -> float:
         """Adam (``self.vf_optim``, from ``_make_vf_optim``) on the squared error of every
@@ -96,8 +95,11 @@ class SeparateCritic(OnPolicyAlgorithm):
 
 
 class TorchCriticTrainer:
-    """The critic's Adam and its minibatch loop in torch (``fast.mlp.NumpyCriticTrainer`` is
-    the same in numpy). Its state is the Adam's, as a checkpoint stores it."""
+    """The critic's Adam and its minibatch loop in torch, the reference
+    (``asrl.kernels.numpy_mlp.NumpyCriticTrainer`` is the same in numpy). Its state is the
+    Adam's, as a checkpoint stores it."""
+
+    state_format: ClassVar[str] = "torch"
 
     def __init__(self, critic: Critic, lr: float, eps: float) -> None:
         self.critic = critic
@@ -137,39 +139,25 @@ class TorchCriticTrainer:
 class JointActorCritic(OnPolicyAlgorithm):
     """Actor and critic trained together by one optimiser, on the original reward (PPO, A2C).
 
-    A subclass gives its optimiser twice in ``_optim_factories``: for ``asrl.fast``'s flat numpy
-    weights and for torch's parameters; which one runs is decided once, in ``_build``.
+    A subclass names its step twice: ``reference_step`` (torch, beside its loss) and
+    ``numpy_step`` (``asrl.kernels.numpy_steps``); the kernels choose one in ``_build``, and
+    the step owns the optimiser.
     """
 
-    optim: Any
-    numpy_update: bool
-    """The update runs in numpy (``asrl.fast``): actor and critic are tanh MLPs on the CPU and
-    the policy is categorical."""
+    reference_step: ClassVar[type]
+    numpy_step: ClassVar[type]
+    step: Any
 
     def _num_heads(self) -> int:
         return 1
 
-    def _optim_factories(
-        self,
-    ) -> tuple[Callable[[list[np.ndarray]], Any],
-               Callable[[list[torch.nn.Parameter]], torch.optim.Optimizer]]:  # fmt: skip
-        raise NotImplementedError
-
     def _build(self) -> None:
         self.actor, self.critic = self._make_nets()
-        numpy_optim, torch_optim = self._optim_factories()
-        layers = [self._numpy_layers(net) for net in (self.actor, self.critic)]
-        # the numpy update bodies are the categorical policy's; a Gaussian one runs in torch
-        self.numpy_update = self.net_spec.actions == "categorical" and all(
-            lay is not None for lay in layers)  # fmt: skip
-        if self.numpy_update:
-            twins = [NumpyTwin(lay) for lay in layers if lay is not None]
-            self.optim = NumpyJointOptimizer(twins, numpy_optim)
-        else:
-            self.optim = torch_optim(self._joint_params())
+        step: type = self.kernels.choose(self.reference_step, self.numpy_step)
+        self.step = step(self.actor, self.critic, self.config)
 
     def _optimizers(self) -> dict[str, Any]:
-        return {"optim": self.optim}
+        return {"optim": self.step}
 
     def _joint_params(self) -> list[torch.nn.Parameter]:
         return [*self.actor.parameters(), *self.critic.parameters()]

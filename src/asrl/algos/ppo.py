@@ -5,9 +5,10 @@ Per update: GAE(gamma 0.99, lambda 0.95) advantages of column 0; ``epochs`` pass
 the entropy bonus, one Adam step (eps 1e-5) after clipping the global gradient norm to 0.5.
 Advantages are standardised per minibatch, as ``ppo2`` does.
 
-The torch update below is the reference. For tanh MLPs on the CPU the same minibatch steps run
-in numpy (``asrl.fast.ppo``): the same losses, gradients, clipping and Adam, without autograd's
-per-call cost (``config.fast=False`` turns it off).
+The update body below is the only one; its minibatch step is a kernel (``TorchPPOStep``, the
+reference; for tanh MLPs on the CPU ``asrl.kernels.numpy_steps.NumpyPPOStep``: the same losses,
+gradients, clipping and Adam in numpy, without autograd's per-call cost; ``config.fast=False``
+turns it off).
 
 Deviation: separate actor and critic networks (2 x 64 tanh each, as SB3's PPO); Baselines'
 ``ppo2`` shares the MLP trunk between them for classic control.
@@ -23,8 +24,9 @@ import torch
 
 from asrl.algos.config import AlgoConfig, check_range, split_batch
 from asrl.algos.on_policy import JointActorCritic, explained_variance
-from asrl.fast.mlp import NumpyAdam
-from asrl.fast.ppo import ppo_epochs
+from asrl.kernels.numpy_steps import NumpyPPOStep
+from asrl.logger import FINITE, Schema, schema
+from asrl.nets import Critic, Policy
 from asrl.rollout import Rollout
 
 
@@ -111,6 +113,75 @@ def clipped_value_loss(
     return 0.5 * torch.max((values - returns) ** 2, (clipped - returns) ** 2).mean()
 
 
+class TorchPPOStep:
+    """PPO's minibatch step in torch, the reference (``asrl.kernels.numpy_steps.NumpyPPOStep``
+    is the same in numpy): ``prepare`` the update's batch, ``step`` each minibatch (one Adam
+    step on the clipped surrogate, the value loss and the entropy bonus, the global gradient
+    norm clipped), ``finish``. Its state is the Adam's."""
+
+    state_format: ClassVar[str] = "torch"
+
+    def __init__(self, actor: Policy, critic: Critic, cfg: PPOConfig) -> None:
+        self.actor, self.critic, self.cfg = actor, critic, cfg
+        self.params = [*actor.parameters(), *critic.parameters()]
+        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.adam_eps)
+        self.device = next(actor.parameters()).device
+
+    def set_lr(self, lr: float) -> None:
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+
+    def prepare(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
+                old_values: np.ndarray) -> None:  # fmt: skip
+        """The update's batch (flat float32 observations, (B,) or (B, A) actions, (B,)
+        advantages, returns and old values) and pi_old's log-probabilities of its actions."""
+
+        def tensor(x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+            return torch.as_tensor(x, dtype=dtype, device=self.device)
+
+        self.obs = tensor(obs)
+        self.actions = tensor(actions, torch.int64 if actions.ndim == 1 else torch.float32)
+        self.adv, self.ret, self.old_v = tensor(adv), tensor(ret), tensor(old_values)
+        with torch.no_grad():
+            self.logp_old = self.actor.dist(self.obs).log_prob(self.actions)
+
+    def step(self, idx: np.ndarray, clip: float, value_clip: float | None) -> list[float]:
+        """One Adam step on minibatch ``idx``; its policy loss, value loss, entropy, approximate
+        KL and clip fraction."""
+        cfg = self.cfg
+        i = torch.as_tensor(idx, device=self.device)
+        # -- advantages standardised per minibatch (Baselines ppo2) -----------------------------
+        a = self.adv[i]
+        a = (a - a.mean()) / (a.std() + 1e-8)
+        # -- policy loss: the clipped surrogate ------------------------------------------------
+        dist = self.actor.dist(self.obs[i])
+        logp = dist.log_prob(self.actions[i])
+        pg, clipfrac, kl = clipped_surrogate_loss(logp, self.logp_old[i], a, clip)
+        # -- value loss: clipped around the old values, or plain squared error ------------------
+        v = self.critic(self.obs[i])[:, 0]
+        if value_clip is not None:
+            vf = clipped_value_loss(v, self.old_v[i], self.ret[i], value_clip)
+        else:
+            vf = 0.5 * ((v - self.ret[i]) ** 2).mean()
+        # -- one Adam step on the total loss, its global gradient norm clipped -----------------
+        ent = dist.entropy().mean()
+        loss = pg - cfg.ent_coef * ent + cfg.vf_coef * vf
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        self.optim.step()
+        return [float(x.detach()) for x in (pg, vf, ent, kl, clipfrac)]
+
+    def finish(self) -> None:
+        """Nothing to do: the torch networks were trained in place."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.optim.state_dict()
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        self.optim.load_state_dict(sd)
+
+
 class PPO(JointActorCritic):
     """PPO on the original reward (column 0).
 
@@ -123,11 +194,15 @@ class PPO(JointActorCritic):
     config_cls: ClassVar[type] = PPOConfig
     method: ClassVar[str] = "ppo"
     config: PPOConfig
+    reference_step: ClassVar[type] = TorchPPOStep
+    numpy_step: ClassVar[type] = NumpyPPOStep
+    step: TorchPPOStep
 
-    def _optim_factories(self) -> Any:
-        cfg = self.config
-        return (lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
-                lambda ps: torch.optim.Adam(ps, lr=cfg.lr, eps=cfg.adam_eps))  # fmt: skip
+    def stat_keys(self) -> Schema:
+        return schema("train/lr", "train/clip_range", ("train/policy_loss", FINITE),
+                      ("train/value_loss", FINITE), "train/entropy", "train/kl",
+                      "train/clip_fraction", "train/explained_variance",
+                      ("weight/original", FINITE))  # fmt: skip
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
@@ -137,19 +212,19 @@ class PPO(JointActorCritic):
         # -- this update's learning rate and clip range (linear decay if asked) -----------------
         lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
         clip = self._decayed(cfg.clip, cfg.clip_decay, roll)
-        if self.numpy_update:  # asrl.fast: the same update in numpy (tanh MLPs on the CPU)
-            self.optim.optim.lr = lr
-            means = ppo_epochs(
-                self.optim, roll.obs.reshape(roll.num_steps, -1).astype(np.float32, copy=False),
-                roll.actions.reshape(-1), adv, ret, values, clip,
-                clip if cfg.clip_value else None, epochs=cfg.epochs,
-                minibatches=cfg.minibatches, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
-                max_grad_norm=cfg.max_grad_norm, permutation=self.shuffle_rng.permutation,
-            )  # fmt: skip
-        else:
-            for group in self.optim.param_groups:
-                group["lr"] = lr
-            means = self._epochs(roll, adv, ret, values, clip)
+        # -- epochs of shuffled minibatches, one optimiser step each (self.step: the kernel) ----
+        n = roll.num_steps
+        self.step.set_lr(lr)
+        self.step.prepare(self._flat_obs(roll), self._flat_actions(roll), adv, ret, values)
+        mb = n // cfg.minibatches
+        sums = np.zeros(5)
+        for _ in range(cfg.epochs):
+            perm = self.shuffle_rng.permutation(n)
+            for start in range(0, n, mb):
+                sums += self.step.step(perm[start : start + mb], clip,
+                                       clip if cfg.clip_value else None)  # fmt: skip
+        self.step.finish()
+        means = sums / (cfg.epochs * cfg.minibatches)
         return {
             "train/lr": lr, "train/clip_range": clip,
             "train/policy_loss": means[0], "train/value_loss": means[1],
@@ -157,44 +232,3 @@ class PPO(JointActorCritic):
             "train/explained_variance": explained_variance(values, ret),
             "weight/original": 1.0,
         }  # fmt: skip
-
-    def _epochs(
-        self, roll: Rollout, adv: np.ndarray, ret: np.ndarray, values: np.ndarray, clip: float
-    ) -> np.ndarray:
-        """``epochs`` passes of shuffled minibatches; the mean of each statistic."""
-        cfg = self.config
-        n = roll.num_steps
-        obs = self._tensor(roll.obs.reshape(n, -1))
-        actions = self._actions(roll)
-        adv_t, ret_t, old_v = self._tensor(adv), self._tensor(ret), self._tensor(values)
-        with torch.no_grad():
-            logp_old = self.actor.dist(obs).log_prob(actions)
-        params = self._joint_params()
-        mb = n // cfg.minibatches
-        sums = np.zeros(5)
-        for _ in range(cfg.epochs):
-            perm = torch.as_tensor(self.shuffle_rng.permutation(n), device=self.device)
-            for start in range(0, n, mb):
-                idx = perm[start : start + mb]
-                # -- advantages standardised per minibatch (Baselines ppo2) ---------------------
-                a = adv_t[idx]
-                a = (a - a.mean()) / (a.std() + 1e-8)
-                # -- policy loss: the clipped surrogate ----------------------------------------
-                dist = self.actor.dist(obs[idx])
-                logp = dist.log_prob(actions[idx])
-                pg, clipfrac, kl = clipped_surrogate_loss(logp, logp_old[idx], a, clip)
-                # -- value loss: clipped around the old values, or plain squared error ----------
-                v = self.critic(obs[idx])[:, 0]
-                if cfg.clip_value:
-                    vf = clipped_value_loss(v, old_v[idx], ret_t[idx], clip)
-                else:
-                    vf = 0.5 * ((v - ret_t[idx]) ** 2).mean()
-                # -- one Adam step on the total loss, its global gradient norm clipped ---------
-                ent = dist.entropy().mean()
-                loss = pg - cfg.ent_coef * ent + cfg.vf_coef * vf
-                self.optim.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-                self.optim.step()
-                sums += [float(x.detach()) for x in (pg, vf, ent, kl, clipfrac)]
-        return sums / (cfg.epochs * cfg.minibatches)

@@ -19,13 +19,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from asrl.algos.on_policy import SeparateCritic, explained_variance
+from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TRPOConfig
+from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.rollout import Rollout
-from asrl.trust_region import trust_region_step
+from asrl.trust_region import STEP_STATS, trust_region_step
 
 
-class TRPO(SeparateCritic):
+class TRPO(TrustRegionAlgorithm):
     """TRPO on ``reward_weights`` (default: the original reward, column 0).
 
     Example:
@@ -61,6 +62,12 @@ class TRPO(SeparateCritic):
         self.actor, self.critic = self._make_nets()
         self.vf_optim = self._make_vf_optim()
 
+    def stat_keys(self) -> Schema:
+        return schema("train/grad_norm", "train/entropy", *STEP_STATS,
+                      ("train/value_loss", FINITE), "train/explained_variance",
+                      *((f"weight/{n}", FINITE_UNLESS_SKIPPED)
+                        for n in self.env.reward_names))  # fmt: skip
+
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
         rewards = (roll.rewards.astype(np.float64) @ self.reward_weights)[..., None]
@@ -68,10 +75,10 @@ class TRPO(SeparateCritic):
         a = adv[:, 0]
         if cfg.normalize_advantages:
             a = (a - a.mean()) / (a.std() + 1e-8)
-        obs = self._tensor(roll.obs.reshape(roll.num_steps, -1))
+        obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
-        stats = trust_region_step(self.actor, obs, actions, self._tensor(a), cfg)
-        stats["train/value_loss"] = self._fit_critic(roll.obs.reshape(roll.num_steps, -1), ret)
+        stats = trust_region_step(self.actor, obs, actions, self._tensor(a), cfg, self.kernels)
+        stats["train/value_loss"] = self._fit_critic(self._flat_obs(roll), ret)
         stats["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
         for name, w in zip(self.env.reward_names, self.reward_weights, strict=True):
             stats[f"weight/{name}"] = float(w)

@@ -1,4 +1,4 @@
-"""asrl.fast.mlp and the choice of path (asrl.fast.kernels): numpy forward/backward against
+"""asrl.kernels.numpy_mlp and the choice of kernels (Kernels.select): numpy forward/backward against
 torch autograd, NumpyAdam against torch.optim.Adam, NumpyRMSprop against torch.optim.RMSprop,
 clip_global_norm against clip_grad_norm_, NumpyCriticTrainer against a torch minibatch loop,
 NumpyJointOptimizer against a torch optimiser over two networks."""
@@ -6,6 +6,7 @@ NumpyJointOptimizer against a torch optimiser over two networks."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import io
 
 import numpy as np
@@ -13,18 +14,19 @@ import pytest
 import torch
 from torch import nn
 
-from asrl.fast import kernels, numpy_layers, plain_mlp
-from asrl.fast.mlp import (
+from asrl.kernels import Kernels
+from asrl.kernels.numpy_mlp import (
+    MLPMirror,
     NumpyAdam,
     NumpyCriticTrainer,
     NumpyJointOptimizer,
     NumpyRMSprop,
-    NumpyTwin,
     clip_global_norm,
     mlp_backward,
     mlp_forward,
 )
-from asrl.nets import Critic, NetSpec
+from asrl.kernels.numpy_steps import NumpyPPOStep
+from asrl.nets import Critic, NetSpec, mlp_layers, plain_mlp
 
 F64 = torch.float64
 CPU = torch.device("cpu")
@@ -97,20 +99,38 @@ def test_mlp_backward_arbitrary_output_gradient() -> None:
         np.testing.assert_allclose(db, lin.bias.grad.numpy(), rtol=1e-11, atol=1e-13)
 
 
-def test_one_function_decides_where_the_accelerator_applies() -> None:
+def test_one_decision_chooses_the_kernels() -> None:
+    """``Kernels.select``: from the config's switch, the device and the networks' spec."""
+    tanh = NetSpec(3, 2, 1, hidden=(8, 8))
+    k = Kernels.select(True, CPU, tanh)
+    assert (k.numpy, k.closed_form, k.gauss_newton, k.name) == (True, True, False, "numpy")
+    # off by the config switch: torch autograd throughout, the reference
+    off = Kernels.select(False, CPU, tanh)
+    assert (off.numpy, off.closed_form, off.gauss_newton, off.name) == (False, False, False,
+                                                                        "torch")  # fmt: skip
+    # off the CPU: the closed-form products (torch) still apply, the numpy kernels do not
+    assert Kernels.select(True, torch.device("cuda"), tanh).name == "closed-form"
+    # ReLU: the closed-form products apply, the numpy kernels (tanh only) do not
+    assert Kernels.select(True, CPU, NetSpec(3, 2, 1, activation="relu")).name == "closed-form"
+    # no hidden layer: one Linear layer, numpy whatever the activation
+    assert Kernels.select(True, CPU, NetSpec(3, 2, 1, hidden=(), activation="relu")).numpy
+    # a CNN: Gauss-Newton products for a categorical policy, the reference for a Gaussian one
+    cnn = NetSpec(36 * 36, 3, 1, trunk="cnn", obs_shape=(1, 36, 36))
+    assert Kernels.select(True, CPU, cnn).name == "gauss-newton"
+    assert Kernels.select(True, CPU, dataclasses.replace(cnn, actions="gaussian")).name == "torch"
+    # a step's numpy version is chosen only where it takes the action kind
+    assert k.choose(nn.Linear, NumpyPPOStep) is NumpyPPOStep
+    gaussian = Kernels.select(True, CPU, dataclasses.replace(tanh, actions="gaussian"))
+    assert gaussian.numpy and gaussian.choose(nn.Linear, NumpyPPOStep) is nn.Linear
+    assert off.choose(nn.Linear, NumpyCriticTrainer) is nn.Linear
+
+
+def test_plain_mlp_recognises_the_networks_the_kernels_take() -> None:
     net = random_tanh_mlp([3, 4, 2], seed=0)
     assert plain_mlp(net) == ((net[0], net[2]), "tanh")
-    assert numpy_layers(net, CPU) == [net[0], net[2]]
-    # off by the config switch, or off the CPU: no numpy kernels
-    assert numpy_layers(net, CPU, enabled=False) is None
-    assert kernels(net, CPU, enabled=False) is None
-    on_gpu = kernels(net, torch.device("cuda"))
-    assert on_gpu is not None and not on_gpu.numpy  # the closed-form products still apply
-    # ReLU: the closed-form products (torch) apply, the numpy kernels (tanh only) do not
+    assert mlp_layers(net) == [net[0], net[2]]
     relu = nn.Sequential(nn.Linear(2, 2), nn.ReLU(), nn.Linear(2, 1))
-    k = kernels(relu, CPU)
-    assert k is not None and k.activation == "relu" and not k.numpy
-    assert numpy_layers(relu, CPU) is None
+    assert plain_mlp(relu) == ((relu[0], relu[2]), "relu")
     # not a plain MLP: a bare layer, an activation alone, mixed activations, a CNN, a trailing
     # activation
     for other in (nn.Linear(2, 2), nn.Sequential(nn.Tanh()),
@@ -119,10 +139,12 @@ def test_one_function_decides_where_the_accelerator_applies() -> None:
                   nn.Sequential(nn.Conv2d(1, 2, 3), nn.ReLU(), nn.Linear(2, 2)),
                   nn.Sequential(nn.Linear(2, 2), nn.Tanh(), nn.Linear(2, 2),
                                 nn.Tanh())):  # fmt: skip
-        assert plain_mlp(other) is None and kernels(other, CPU) is None
+        assert plain_mlp(other) is None
+        with pytest.raises(ValueError, match="is not a plain MLP"):
+            mlp_layers(other)
     # the networks asrl builds: through their ``net``
     critic = Critic(NetSpec(3, 2, 2, hidden=(8, 8)), torch.Generator().manual_seed(0))
-    assert numpy_layers(critic, CPU) == [critic.net[0], critic.net[2], critic.net[4]]
+    assert mlp_layers(critic) == [critic.net[0], critic.net[2], critic.net[4]]
 
 
 # --------------------------------------------------------------------------- Adam
@@ -252,9 +274,8 @@ def test_critic_trainer_fit_equals_torch_adam_loop(n: int, batch: int, epochs: i
     loss0 = full_loss(critic, obs, ret)
     ref = copy.deepcopy(critic)
     before = [p.detach().clone() for p in critic.parameters()]
-    layers = numpy_layers(critic, CPU)
-    assert layers is not None
-    trainer = NumpyCriticTrainer(layers, lr=1e-3)
+    layers = mlp_layers(critic)
+    trainer = NumpyCriticTrainer(critic, lr=1e-3)
     perms = FixedPerms(1)
     loss = trainer.fit(obs, ret, epochs=epochs, batch=batch, permutation=perms)
     assert len(perms.used) == epochs
@@ -280,7 +301,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
     # run A: 2 epochs, checkpoint, 2 more epochs
     critic_a = make_critic(0)
-    trainer_a = NumpyCriticTrainer(numpy_layers(critic_a, CPU), lr)
+    trainer_a = NumpyCriticTrainer(critic_a, lr)
     trainer_a.fit(obs, ret, epochs=2, batch=8, permutation=FixedPerms(10))
     buf = io.BytesIO()
     torch.save({"critic": critic_a.state_dict(), "vf_optim": trainer_a.state_dict()}, buf)
@@ -289,7 +310,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
     # run B: a differently initialised critic whose trainer was built before the load
     critic_b = make_critic(99)
-    trainer_b = NumpyCriticTrainer(numpy_layers(critic_b, CPU), lr)
+    trainer_b = NumpyCriticTrainer(critic_b, lr)
     buf.seek(0)
     ckpt = torch.load(buf)
     critic_b.load_state_dict(ckpt["critic"])
@@ -307,7 +328,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
     # without the Adam state the continuation differs (the state matters)
     critic_c = make_critic(99)
     critic_c.load_state_dict(ckpt["critic"])
-    trainer_c = NumpyCriticTrainer(numpy_layers(critic_c, CPU), lr)
+    trainer_c = NumpyCriticTrainer(critic_c, lr)
     trainer_c.fit(obs, ret, epochs=2, batch=8, permutation=FixedPerms(11))
     assert any(
         not torch.equal(pa, pc)
@@ -317,8 +338,7 @@ def test_critic_trainer_state_dict_round_trip_resumes_identically() -> None:
 
 def test_critic_trainer_pull_and_push() -> None:
     critic = make_critic(0)
-    layers = numpy_layers(critic, CPU)
-    trainer = NumpyCriticTrainer(layers, 1e-3)
+    trainer = NumpyCriticTrainer(critic, 1e-3)
     first = critic.net[0].weight
     # the numpy copy is a copy, not a view of the torch storage
     with torch.no_grad():
@@ -402,7 +422,7 @@ def test_clip_global_norm_equals_torch(scale: float) -> None:
 def test_joint_optimizer_equals_torch_over_two_networks() -> None:
     nets = [random_tanh_mlp([3, 6, 2], seed=7), random_tanh_mlp([3, 5, 1], seed=8)]
     ref = copy.deepcopy(nets)
-    twins = [NumpyTwin(numpy_layers(n, CPU)) for n in nets]
+    twins = [MLPMirror(mlp_layers(n)) for n in nets]
     opt = NumpyJointOptimizer(twins, lambda ps: NumpyAdam(ps, 1e-2, eps=1e-5))
     # the twins' weights are now views of one flat vector, with the values kept
     assert all(np.shares_memory(w, opt.flat) for tw in twins for w in tw.weights)
@@ -439,10 +459,8 @@ def test_the_config_switch_turns_every_accelerated_path_off() -> None:
         off = spec.cls("CartPole", spec.config("paper", {"fast": False}), seed=0)
         (optim_on,) = on._optimizers().values()
         (optim_off,) = off._optimizers().values()
-        assert type(optim_on).__module__ == "asrl.fast.mlp", method
-        assert not type(optim_off).__module__.startswith("asrl.fast"), method
-        assert on._numpy_layers(on.actor) is not None
-        assert (
-            off._numpy_layers(off.actor) is None
-            and kernels(off.actor, off.device, off.config.fast) is None
-        )
+        assert type(optim_on).__module__.startswith("asrl.kernels.numpy"), method
+        assert optim_on.state_format == "numpy" and on.optim_format() == "numpy", method
+        assert not type(optim_off).__module__.startswith("asrl.kernels"), method
+        assert optim_off.state_format == "torch" and off.optim_format() == "torch", method
+        assert on.kernels.name == "numpy" and off.kernels.name == "torch", method

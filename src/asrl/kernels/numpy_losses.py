@@ -3,7 +3,8 @@
 Each function returns the loss and dL/d(output) of the mean over the batch, matching torch
 autograd of ``asrl.algos.ppo.clipped_surrogate_loss`` / ``clipped_value_loss`` and of A2C's loss,
 including torch's convention at ties of ``min``/``max`` (half the gradient to each side) and
-``clamp`` (gradient passes at the bounds). ``tests/test_pg_grads.py`` checks them against autograd.
+``clamp`` (gradient passes at the bounds). ``tests/test_numpy_losses.py`` checks them against
+autograd.
 """
 
 from __future__ import annotations

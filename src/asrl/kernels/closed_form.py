@@ -1,11 +1,12 @@
-"""Closed-form Jacobian products of a tanh or ReLU MLP policy, in torch (``asrl.fast``).
+"""Closed-form Jacobian products of a tanh or ReLU MLP policy, in torch (``asrl.kernels``).
 
 The Fisher-vector products of TRPO's conjugate gradient and ASR's K surrogate gradients, written
 out layer by layer instead of autograd's double backward, for the categorical policy (an MLP of
 logits) and the diagonal Gaussian one (an MLP of the mean and a state-independent log std): one
 call costs about what one autograd product does, whatever the number K of vectors.
-``asrl.trust_region.policy_fvp`` and ``asrl.algos.asr`` use them when the config's ``fast`` is
-on; ``tests/test_trust_region.py`` checks them against autograd and an explicit Fisher matrix.
+``Kernels.fisher_product`` and ``Kernels.surrogate_gradients`` use them for MLP policies when
+the config's ``fast`` is on; ``tests/test_trust_region.py`` checks them against autograd (the
+references in ``asrl.trust_region``) and an explicit Fisher matrix.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import torch
 from torch import nn
 
 from asrl.distributions import gaussian_fvp_closed_form
-from asrl.fast import plain_mlp
+from asrl.nets import plain_mlp
 
 
 class MLPLinearization:

@@ -1,4 +1,4 @@
-"""asrl.fast.pg_grads against torch autograd of the losses the torch updates use
+"""asrl.kernels.numpy_losses against torch autograd of the losses the torch updates use
 (asrl.algos.ppo's and asrl.algos.a2c's loss functions), on random batches that cross the
 clipping bounds, and at ties."""
 
@@ -11,7 +11,7 @@ import torch
 from asrl.algos.a2c import policy_loss as a2c_policy_loss
 from asrl.algos.ppo import clipped_surrogate_loss, clipped_value_loss
 from asrl.distributions import Categorical
-from asrl.fast.pg_grads import (
+from asrl.kernels.numpy_losses import (
     a2c_policy_grad,
     entropy_and_grad,
     log_softmax,

@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from asrl import weights
-from asrl.weights import maximum_gradient, reward_selection, reward_shrinking
+from asrl import weight_strategies as weights
+from asrl.weight_strategies import maximum_gradient, reward_selection, reward_shrinking
 
 Arr = NDArray[np.float64]
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -29,7 +29,7 @@ BRUTE_DEN_RTOL = 1e-9  # brute force only trusts w'Bw above this * |w|'|B||w| (s
 
 
 # --------------------------------------------------------------------------------------------
-# objectives and feasibility, written independently of asrl.weights
+# objectives and feasibility, written independently of asrl.weight_strategies
 # --------------------------------------------------------------------------------------------
 
 

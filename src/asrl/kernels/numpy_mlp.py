@@ -1,22 +1,25 @@
-"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd (``asrl.fast``).
+"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd (``asrl.kernels``).
 
 The critic's minibatch steps dominate a TRPO update on classic control (48 Adam steps per 1024
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
 dispatch and autograd bookkeeping; these few numpy calls take ~80 us
 (``benchmarks/throughput.py``). PPO and A2C take whole actor-critic steps here for the same
-reason (``asrl.fast.pg_grads`` gives the loss gradients at the network outputs).
-``tests/test_fast_mlp.py`` checks the gradients against autograd and the optimisers against
+reason (``numpy_losses`` gives the loss gradients at the network outputs, ``numpy_steps`` the
+steps).
+``tests/test_numpy_mlp.py`` checks the gradients against autograd and the optimisers against
 ``torch.optim.Adam``, ``torch.optim.RMSprop`` and ``clip_grad_norm_``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
+
+from asrl.nets import NetSpec, mlp_layers
 
 
 def mlp_forward(
@@ -31,7 +34,7 @@ def mlp_forward(
     return h @ weights[-1] + biases[-1], hs
 
 
-class NumpyMLP:
+class MLPSnapshot:
     """A frozen numpy copy of a tanh MLP's weights, for the rollout's action sampling: ~3x
     cheaper than torch for a batch of 16 rows."""
 
@@ -40,7 +43,7 @@ class NumpyMLP:
         self.biases = biases
 
     @classmethod
-    def of(cls, layers: list[nn.Linear]) -> NumpyMLP:
+    def of(cls, layers: list[nn.Linear]) -> MLPSnapshot:
         """A snapshot of the current weights of ``layers``."""
         return cls([m.weight.detach().cpu().numpy().T.copy() for m in layers],
                    [m.bias.detach().cpu().numpy().copy() for m in layers])  # fmt: skip
@@ -138,8 +141,9 @@ class NumpyAdam:
                     off += a.size
 
 
-class NumpyTwin:
-    """A numpy copy of a tanh MLP's Linear layers (W stored (in, out)), synced with torch.
+class MLPMirror:
+    """A numpy copy of a tanh MLP's Linear layers (W stored (in, out)) that is trained in numpy
+    and copied back to torch (``push``; ``MLPSnapshot`` is a frozen copy, for sampling).
 
     ``params`` interleaves weights and biases in the order of ``module.parameters()``.
     """
@@ -231,14 +235,14 @@ def clip_global_norm(grads: list[np.ndarray], max_norm: float) -> float:
 
 
 class NumpyJointOptimizer:
-    """One optimiser over several ``NumpyTwin``s (PPO and A2C: actor and critic together).
+    """One optimiser over several ``MLPMirror``s (PPO and A2C: actor and critic together).
 
     The twins' weights live in one flat vector, so that clipping and the optimiser's update are
     a few whole-vector operations. ``step`` takes the gradients of each twin, clips their global
     norm and updates in place; ``push`` copies the weights to torch (once per update).
     """
 
-    def __init__(self, twins: list[NumpyTwin], make_optim: Callable[[list[np.ndarray]], Any]):
+    def __init__(self, twins: list[MLPMirror], make_optim: Callable[[list[np.ndarray]], Any]):
         self.twins = twins
         params = [p for tw in twins for p in tw.params]
         self.flat = np.empty(sum(p.size for p in params), dtype=params[0].dtype)
@@ -272,10 +276,18 @@ class NumpyJointOptimizer:
 
 
 class NumpyCriticTrainer:
-    """Keeps a numpy copy of a tanh-MLP critic and its Adam state; syncs weights with torch."""
+    """``asrl.algos.on_policy.CriticTrainer`` in numpy: keeps a copy of a tanh-MLP critic and its
+    Adam state; syncs weights with torch."""
 
-    def __init__(self, layers: list[nn.Linear], lr: float, eps: float = 1e-8) -> None:
-        self.twin = NumpyTwin(layers)
+    state_format: ClassVar[str] = "numpy"
+
+    @classmethod
+    def applies(cls, spec: NetSpec) -> bool:
+        return True
+
+    def __init__(self, critic: nn.Module, lr: float, eps: float = 1e-8) -> None:
+        layers = mlp_layers(critic)
+        self.twin = MLPMirror(layers)
         self.layers = layers
         # weights, gradients and Adam's moments each in one vector: a few whole-vector
         # operations per step (elementwise the same arithmetic as per layer)

@@ -1,0 +1,133 @@
+"""The kernels a model runs, chosen once: numpy and closed-form versions of its hot steps.
+
+Every method is written once, in torch, each step's reference beside the loss it computes:
+the surrogate's gradients and the KL's Fisher-vector products in ``asrl.trust_region``, the
+critic's fit in ``asrl.algos.on_policy``, PPO's and A2C's minibatch steps in ``asrl.algos.ppo``
+and ``asrl.algos.a2c``. For the small networks of classic control torch's per-call cost
+dominates, so where the networks allow it the same arithmetic runs here instead:
+
+- ``numpy_mlp``: tanh MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's sampling
+  network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``);
+- ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs;
+- ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
+- ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
+  policy, layer by layer in torch, without double backward.
+
+``Kernels.select`` decides, once per model (``Algorithm.__init__``), from the config's ``fast``
+switch, the device and the networks (``NetSpec``); the methods call ``model.kernels`` and pass
+no flag. ``fast=False`` runs torch autograd throughout, the reference. The versions agree up to
+float32 rounding: ``tests/test_numpy_mlp.py``, ``tests/test_numpy_losses.py``,
+``tests/test_trust_region.py`` and the methods' tests state the tolerances (1e-5 relative on
+gradients, 2e-5 on a whole PPO or A2C update).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from asrl import trust_region
+from asrl.distributions import Distribution
+from asrl.kernels.closed_form import mlp_policy_fvp, mlp_surrogate_gradients
+from asrl.kernels.numpy_mlp import MLPSnapshot
+from asrl.nets import NetSpec, mlp_layers
+
+T = TypeVar("T")
+FisherProduct = Callable[[torch.Tensor], torch.Tensor]
+
+
+class NumpyVersion(Protocol):
+    """A numpy implementation of a step (the class ``Kernels.choose`` may return)."""
+
+    @classmethod
+    def applies(cls, spec: NetSpec) -> bool: ...
+
+
+@dataclass(frozen=True)
+class Kernels:
+    """The implementations one model uses (``Kernels.select`` chooses them)."""
+
+    spec: NetSpec
+    """The networks' description (trunk, activation, action kind)."""
+    device: torch.device
+    numpy: bool
+    """Tanh MLPs on the CPU: sampling, the critic's fit and PPO's / A2C's minibatch steps run in
+    numpy (``numpy_mlp``, ``numpy_steps``)."""
+    closed_form: bool
+    """Plain MLP policies (tanh or ReLU): Fisher products and surrogate gradients in closed
+    form (``closed_form``)."""
+    gauss_newton: bool
+    """Another categorical network (the NatureCNN): Fisher products in the Gauss-Newton form."""
+
+    @classmethod
+    def select(cls, fast: bool, device: torch.device, spec: NetSpec) -> Kernels:
+        """The one decision: ``fast`` (the config's switch) off gives torch autograd
+        throughout; on, each kernel applies where the networks and the device allow it."""
+        mlp = fast and spec.trunk == "mlp" and spec.activation in ("tanh", "relu")
+        tanh = not spec.hidden or spec.activation == "tanh"
+        return cls(spec, device, numpy=mlp and tanh and device.type == "cpu", closed_form=mlp,
+                   gauss_newton=fast and not mlp and spec.actions == "categorical")  # fmt: skip
+
+    @property
+    def name(self) -> str:
+        """``numpy``, ``closed-form``, ``gauss-newton`` or ``torch`` (the fastest that applies)."""
+        for name, on in (("numpy", self.numpy), ("closed-form", self.closed_form),
+                         ("gauss-newton", self.gauss_newton)):  # fmt: skip
+            if on:
+                return name
+        return "torch"
+
+    def choose(self, reference: type[T], numpy_version: type[NumpyVersion]) -> type[T]:
+        """The class of a step that has a numpy version: ``numpy_version`` where the numpy
+        kernels apply to these networks (and the version takes their action kind), else the
+        torch ``reference``; both take the same arguments and have the same methods."""
+        if self.numpy and numpy_version.applies(self.spec):
+            return numpy_version  # type: ignore[return-value]
+        return reference
+
+    # -- the rollout's sampling network -------------------------------------------------------
+    def policy_outputs(self, actor: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
+        """``actor``'s outputs (logits, or the Gaussian's mean) for flat float32 observations
+        (B, obs_dim), frozen at its current weights: numpy for a tanh MLP on the CPU, else a
+        torch forward pass."""
+        if self.numpy:
+            return MLPSnapshot.of(mlp_layers(actor))
+        device = self.device
+
+        def outputs(obs: np.ndarray) -> np.ndarray:
+            with torch.inference_mode():
+                x = torch.as_tensor(obs, dtype=torch.float32, device=device)
+                return actor(x).float().cpu().numpy()  # type: ignore[no-any-return]
+
+        return outputs
+
+    # -- the trust-region family --------------------------------------------------------------
+    def fisher_product(self, actor: nn.Module, obs: torch.Tensor, damping: float) -> FisherProduct:
+        """``V -> (F + damping I) V`` for the K rows of V, F the policy's Fisher at its current
+        weights on ``obs``: closed form for an MLP, Gauss-Newton for another categorical
+        network, else the double-backward reference (``trust_region.kl_fvp``)."""
+        if self.closed_form:
+            fvp = mlp_policy_fvp(actor, obs, damping)
+            if fvp is not None:  # None only for a network with frozen parameters
+                return fvp
+        if self.gauss_newton:
+            return trust_region.gauss_newton_fvp(actor, obs, damping)
+        return trust_region.kl_fvp(actor, obs, damping)
+
+    def surrogate_gradients(
+        self, actor: Any, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+    ) -> tuple[torch.Tensor, Distribution]:
+        """G (K, P): the gradients of the K surrogates mean(pi/pi_old * A_k) at theta_old, and
+        pi_old's distribution at ``obs`` (detached): closed form for an MLP, else one batched
+        backward pass (``trust_region.surrogate_gradients``)."""
+        if self.closed_form:
+            g = mlp_surrogate_gradients(actor, obs, actions, adv)
+            if g is not None:
+                with torch.no_grad():
+                    return g, actor.dist(obs).detach()
+        return trust_region.surrogate_gradients(actor, obs, actions, adv)

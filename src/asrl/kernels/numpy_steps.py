@@ -1,0 +1,116 @@
+"""PPO's and A2C's optimiser steps in numpy: ``asrl.algos.ppo.TorchPPOStep`` and
+``asrl.algos.a2c.TorchA2CStep``, step for step.
+
+The same minibatches (the update body in ``asrl.algos.ppo`` draws them), the same
+per-minibatch advantage standardisation (torch's unbiased std), the losses' gradients in closed
+form (``numpy_losses``, tested against autograd of the torch losses), torch's global-norm
+clipping, Adam and RMSprop (``numpy_mlp.NumpyJointOptimizer``). The policy must be categorical
+(``applies``); a Gaussian one runs the torch step. ``tests/algos/test_ppo.py`` and
+``tests/algos/test_a2c.py`` compare whole updates with the torch steps.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from torch import nn
+
+from asrl.kernels.numpy_losses import a2c_policy_grad, log_softmax, ppo_policy_grad, ppo_value_grad
+from asrl.kernels.numpy_mlp import MLPMirror, NumpyAdam, NumpyJointOptimizer, NumpyRMSprop
+from asrl.nets import NetSpec, mlp_layers
+
+
+class _NumpyJointStep:
+    """Actor and critic mirrored in numpy, trained by one optimiser over both."""
+
+    state_format: ClassVar[str] = "numpy"
+
+    @classmethod
+    def applies(cls, spec: NetSpec) -> bool:
+        return spec.actions == "categorical"  # the closed-form loss gradients are softmax's
+
+    def __init__(self, actor: nn.Module, critic: nn.Module, optim: Any) -> None:
+        twins = [MLPMirror(mlp_layers(net)) for net in (actor, critic)]
+        self.opt = NumpyJointOptimizer(twins, optim)
+        self.actor, self.critic = twins
+
+    def set_lr(self, lr: float) -> None:
+        self.opt.optim.lr = lr
+
+    def state_dict(self) -> dict[str, object]:
+        return self.opt.state_dict()
+
+    def load_state_dict(self, sd: dict[str, object]) -> None:
+        self.opt.load_state_dict(sd)
+
+    def pull(self) -> None:
+        """Copy the torch weights in (a checkpoint whose optimiser state is not loaded)."""
+        self.opt.pull()
+
+
+class NumpyPPOStep(_NumpyJointStep):
+    """PPO's minibatch step (``prepare`` a batch, ``step`` each minibatch, ``finish``)."""
+
+    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any) -> None:
+        super().__init__(actor, critic, lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps))
+        self.cfg = cfg
+
+    def prepare(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
+                old_values: np.ndarray) -> None:  # fmt: skip
+        """The update's batch (flat float32 observations, (B,) actions, float64 (B,) advantages,
+        returns and old values) and pi_old's log-probabilities of its actions."""
+        self.obs, self.actions = obs, actions
+        self.adv, self.ret, self.old_v = (x.astype(np.float32) for x in (adv, ret, old_values))
+        n = obs.shape[0]
+        self.logp_old = log_softmax(self.actor.forward(obs)[0])[np.arange(n), actions]
+
+    def step(self, idx: np.ndarray, clip: float, value_clip: float | None) -> list[float]:
+        """One Adam step on minibatch ``idx``; its policy loss, value loss, entropy, approximate
+        KL and clip fraction."""
+        cfg = self.cfg
+        x = self.obs[idx]
+        a = self.adv[idx]
+        a = a - a.mean()
+        a /= np.sqrt(np.dot(a, a) / (a.size - 1)) + 1e-8  # torch's std: unbiased
+        logits, ha = self.actor.forward(x)
+        st, dlogits = ppo_policy_grad(logits, self.actions[idx], self.logp_old[idx], a, clip,
+                                      cfg.ent_coef)  # fmt: skip
+        v, hc = self.critic.forward(x)
+        vf, dv = ppo_value_grad(v[:, 0], self.old_v[idx], self.ret[idx], value_clip)
+        grads = [self.actor.backward(ha, x, dlogits),
+                 self.critic.backward(hc, x, (cfg.vf_coef * dv)[:, None])]  # fmt: skip
+        self.opt.step(grads, cfg.max_grad_norm)
+        return [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
+
+    def finish(self) -> None:
+        """Copy the trained weights to torch (once per update)."""
+        self.opt.push()
+
+
+class NumpyA2CStep(_NumpyJointStep):
+    """A2C's step: one RMSprop step of actor and critic on the whole batch."""
+
+    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any) -> None:
+        def optim(ps: list[np.ndarray]) -> NumpyRMSprop:
+            return NumpyRMSprop(ps, cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+
+        super().__init__(actor, critic, optim)
+        self.cfg = cfg
+
+    def __call__(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
+                 lr: float) -> dict[str, Any]:  # fmt: skip
+        """The step on flat float32 ``obs``, (B,) ``actions``, float64 ``adv`` and ``ret``."""
+        cfg = self.cfg
+        n = obs.shape[0]
+        logits, ha = self.actor.forward(obs)
+        st, dlogits = a2c_policy_grad(logits, actions, adv.astype(np.float32), cfg.ent_coef)
+        v, hc = self.critic.forward(obs)
+        err = v[:, 0] - ret.astype(np.float32)
+        dv = (cfg.vf_coef * 2.0 / n) * err
+        self.set_lr(lr)
+        grads = [self.actor.backward(ha, obs, dlogits), self.critic.backward(hc, obs, dv[:, None])]
+        grad_norm = self.opt.step(grads, cfg.max_grad_norm)
+        self.opt.push()
+        return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
+                "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip

@@ -293,11 +293,12 @@ def test_the_static_tables_match_the_code() -> None:
     specs and the classes say."""
     from asrl.algos import METHODS
     from asrl.envs import catalog, registry
+    from asrl.envs.specs import SPECS
     from asrl.methods_info import METHOD_INFO
 
-    assert catalog.list_envs() == registry.list_envs()
-    assert set(catalog.NAMES) == set(registry.env_names())
-    assert catalog.CLASSIC == registry.classic_names()
+    assert catalog.list_envs() == registry.list_envs() == [s.listing() for s in SPECS.values()]
+    assert [name for name, _, _ in catalog.ENVS] == list(catalog.NAMES) == list(SPECS)
+    assert registry.env_names() == catalog.NAMES
     assert set(METHOD_INFO) == set(METHODS)
     for name, info in METHOD_INFO.items():
         cls = METHODS[name].cls

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
 from asrl.algos.zoo import zoo_fields
+from asrl.envs.specs import is_continuous
 from asrl.nets import ACTIVATIONS
 from asrl.normalize import NormalizationConfig
 
@@ -117,11 +118,12 @@ class AlgoConfig(NormalizationConfig):
     @classmethod
     def preset(cls: type[C], name: str, env: str | None = None, **overrides: Any) -> C:
         """The preset ``name`` (``zoo`` needs ``env``), then ``overrides``. ``paper`` on a
-        continuous-action env (``CONTINUOUS_ENVS``) is ``paper_continuous`` where the method has
-        one (Baselines' ``mujoco`` defaults)."""
+        built-in continuous-action env (by name or Gymnasium id: its env spec's action kind is
+        ``box``) is ``paper_continuous`` where the method has one (Baselines' ``mujoco``
+        defaults)."""
         if name == "zoo":
             fields = zoo_fields(cls.zoo, cls.__name__, env)
-        elif name == "paper" and cls.paper_continuous is not None and env in CONTINUOUS_ENVS:
+        elif name == "paper" and cls.paper_continuous is not None and is_continuous(env):
             fields = {**cls.presets["paper"], **cls.paper_continuous}
         elif name in cls.presets:
             fields = cls.presets[name]
@@ -130,19 +132,6 @@ class AlgoConfig(NormalizationConfig):
             raise ValueError(f"unknown preset {name!r} for {cls.__name__}; valid: "
                              f"{', '.join(valid)}")  # fmt: skip
         return dataclasses.replace(cls(**fields), **overrides)
-
-
-CONTINUOUS_ENVS = (
-    "MountainCarContinuous",
-    "MountainCarContinuous-v0",
-    "Hopper",
-    "Hopper-v5",
-    "HalfCheetah",
-    "HalfCheetah-v5",
-    "Walker2d",
-    "Walker2d-v5",
-)
-"""The envs whose ``paper`` preset is Baselines' ``mujoco`` one (our names and Gymnasium ids)."""
 
 
 def split_batch(batch_size: int, num_envs: int) -> int:

@@ -141,6 +141,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from asrl.envs.specs import SPECS
+
 # fmt: off
 _NORMALIZE = {"normalize_obs": True, "normalize_reward": True}
 _TRPO_COMMON = {"num_envs": 2, "vf_stepsize": 1e-3, "vf_eps": 1e-5, "gamma": 0.99, "lam": 0.95,
@@ -215,13 +217,13 @@ ZOO: dict[str, dict[str, dict[str, Any]]] = {
 # fmt: on
 # ZOO: algorithm -> our env name -> config fields.
 
-GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1",
-           "MountainCarContinuous": "MountainCarContinuous-v0", "Hopper": "Hopper-v5",
-           "HalfCheetah": "HalfCheetah-v5", "Walker2d": "Walker2d-v5",
-           "Pendulum": "Pendulum-v1", "LunarLander": "LunarLander-v3"}  # fmt: skip
-"""Our env names (and the zoo's names for Pendulum and LunarLander, which run as Gymnasium ids)
-and the Gymnasium ids the zoo's entries are for (LunarLander: the zoo tuned v2, the same task
-before Gymnasium 1.0 renamed it v3)."""
+GYMNASIUM_ZOO_IDS = {"Pendulum": "Pendulum-v1", "LunarLander": "LunarLander-v3"}
+"""The zoo's entries for Gymnasium envs that are not built in (run as their Gymnasium ids) and
+those ids (LunarLander: the zoo tuned v2, the same task before Gymnasium 1.0 renamed it v3)."""
+GYM_IDS = {**{s.zoo_key: s.gym_id for s in SPECS.values() if s.zoo_key and s.gym_id},
+           **GYMNASIUM_ZOO_IDS}  # fmt: skip
+"""The keys of the zoo's entries and the Gymnasium ids they are for: the built-in envs' from
+their env specs (``asrl.envs.specs``), then ``GYMNASIUM_ZOO_IDS``."""
 
 
 ZOO_BUDGETS: dict[str, dict[str, int]] = {

@@ -1,7 +1,7 @@
 """Multi-reward vector environments: ``make(name, num_envs, seed, gamma, **options)``.
 
 The names are imported on first use (``asrl envs`` lists the built-in envs from
-``asrl.envs.catalog`` without loading Gymnasium or numba)."""
+``asrl.envs.specs``, one spec per env, without loading Gymnasium or numba)."""
 
 from __future__ import annotations
 

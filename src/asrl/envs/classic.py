@@ -55,6 +55,7 @@ from asrl.envs.shaping import (
     potentials_from_mapping,
     shaped_rewards,
 )
+from asrl.envs.specs import SPECS
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ class ClassicSpec:
     potential_names: tuple[str, ...]
     env_id: int
     default_scale: float = 1.0
-    """Potentials' scale unless given: chosen by the sweeps in benchmarks/learning.py (README)."""
+    """Potentials' scale unless given (``EnvSpec.default_scale``)."""
     continuous: bool = False
     """Actions are a Box(-1, 1, (1,)) of floats (MountainCarContinuous), not ``num_actions``."""
 
@@ -93,30 +94,24 @@ def _acrobot_space() -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float32)
 
 
-CLASSIC_SPECS: dict[str, ClassicSpec] = {
-    "CartPole": ClassicSpec(
-        "CartPole", "CartPole-v1", 4, _cartpole_space(), 2, 500, ("position", "angle"),
-        CARTPOLE,
-    ),
-    "MountainCar": ClassicSpec(
-        "MountainCar", "MountainCar-v0", 2, _mountaincar_space(),
-        3, 200, ("height", "speed", "position"),
-        MOUNTAINCAR,
-        100.0,
-    ),
-    "Acrobot": ClassicSpec(
-        "Acrobot", "Acrobot-v1", 4, _acrobot_space(), 3, 500, ("height",),
-        ACROBOT,
-        10.0,
-    ),
-    "MountainCarContinuous": ClassicSpec(
-        "MountainCarContinuous", "MountainCarContinuous-v0", 2, _mountaincar_space(),
-        0, 999, ("height", "speed", "position"),
-        MOUNTAINCAR_CONTINUOUS,
-        10.0,
-        continuous=True,
-    ),
-}  # fmt: skip
+def _spec(name: str, state_dim: int, observation_space: spaces.Box, num_actions: int,
+          max_episode_steps: int, env_id: int) -> ClassicSpec:  # fmt: skip
+    """The dynamics of ``name``, with its Gymnasium id, potentials, scale and action kind from
+    its env spec (``asrl.envs.specs``)."""
+    env = SPECS[name]
+    assert env.gym_id is not None
+    return ClassicSpec(name, env.gym_id, state_dim, observation_space, num_actions,
+                       max_episode_steps, env.potentials, env_id, env.default_scale,
+                       env.continuous)  # fmt: skip
+
+
+CLASSIC_SPECS: dict[str, ClassicSpec] = {s.name: s for s in (
+    _spec("CartPole", 4, _cartpole_space(), 2, 500, CARTPOLE),
+    _spec("MountainCar", 2, _mountaincar_space(), 3, 200, MOUNTAINCAR),
+    _spec("Acrobot", 4, _acrobot_space(), 3, 500, ACROBOT),
+    _spec("MountainCarContinuous", 2, _mountaincar_space(), 0, 999, MOUNTAINCAR_CONTINUOUS),
+)}  # fmt: skip
+"""The envs of the ``classic`` group (``asrl.envs.specs``) by name."""
 
 
 class ClassicVecEnv(SavableState, MultiRewardVecEnv):

@@ -39,8 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 from asrl.envs.adapters import ExternalVecEnv
-
-MUJOCO_OPTIONS = ("scale", "potentials", "reward_terms", "max_episode_steps", "env_kwargs")
+from asrl.envs.specs import SPECS
 
 
 # The potentials run every env step: ufuncs (``np.minimum(np.maximum(x, lo), hi)``, the same
@@ -63,7 +62,8 @@ def _speed(column: int, limit: float) -> Callable[[np.ndarray], np.ndarray]:
 
 @dataclass(frozen=True)
 class MujocoSpec:
-    """One locomotion task: its Gymnasium id, built-in potentials and reward terms."""
+    """One locomotion task: its Gymnasium id (its env spec's, ``asrl.envs.specs``), built-in
+    potentials and reward terms."""
 
     gym_id: str
     potentials: Mapping[str, Callable[[np.ndarray], np.ndarray]]
@@ -71,23 +71,24 @@ class MujocoSpec:
     """``info`` keys of Gymnasium's reward terms (column names drop the ``reward_``)."""
 
 
-MUJOCO_SPECS: dict[str, MujocoSpec] = {
-    "Hopper": MujocoSpec(
-        "Hopper-v5",
-        {"height": _height(0.7, 0.55), "upright": _upright(0.2), "speed": _speed(5, 3.0)},
-        ("reward_forward", "reward_ctrl", "reward_survive"),
-    ),
-    "Walker2d": MujocoSpec(
-        "Walker2d-v5",
-        {"height": _height(0.8, 0.45), "upright": _upright(1.0), "speed": _speed(8, 3.0)},
-        ("reward_forward", "reward_ctrl", "reward_survive"),
-    ),
-    "HalfCheetah": MujocoSpec(
-        "HalfCheetah-v5",
-        {"upright": _upright(float(np.pi)), "speed": _speed(8, 10.0)},
-        ("reward_forward", "reward_ctrl"),
-    ),
-}
+def _task(name: str, potentials: Mapping[str, Callable[[np.ndarray], np.ndarray]],
+          terms: tuple[str, ...]) -> tuple[str, MujocoSpec]:  # fmt: skip
+    gym_id = SPECS[name].gym_id
+    assert gym_id is not None
+    return name, MujocoSpec(gym_id, potentials, terms)
+
+
+MUJOCO_SPECS: dict[str, MujocoSpec] = dict((
+    _task("Hopper",
+          {"height": _height(0.7, 0.55), "upright": _upright(0.2), "speed": _speed(5, 3.0)},
+          ("reward_forward", "reward_ctrl", "reward_survive")),
+    _task("Walker2d",
+          {"height": _height(0.8, 0.45), "upright": _upright(1.0), "speed": _speed(8, 3.0)},
+          ("reward_forward", "reward_ctrl", "reward_survive")),
+    _task("HalfCheetah", {"upright": _upright(float(np.pi)), "speed": _speed(8, 10.0)},
+          ("reward_forward", "reward_ctrl")),
+))  # fmt: skip
+"""The envs of the ``mujoco`` group (``asrl.envs.specs``) by name."""
 
 
 class RewardTerms(gym.Wrapper):  # type: ignore[misc]

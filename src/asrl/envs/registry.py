@@ -2,48 +2,23 @@
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from typing import Any
 
-from asrl.envs.catalog import GAMES
-from asrl.envs.classic import CLASSIC_SPECS, ClassicVecEnv
 from asrl.envs.core import MultiRewardVecEnv
+from asrl.envs.specs import SPECS, list_envs, names
 
-BUILTIN_OPTIONS = ("scale", "potentials", "max_episode_steps")
-CATCHER_OPTIONS = ("obs", "frame_stack", "scale", "max_episode_steps")
-FREEWAY_OPTIONS = ("obs", "sticky", "noop_max", "frame_stack", "scale", "max_episode_steps",
-                   "num_threads")  # fmt: skip
-MUJOCO = ("Hopper", "HalfCheetah", "Walker2d")
+__all__ = ["classic_names", "env_names", "list_envs", "make"]
 
 
 def env_names() -> tuple[str, ...]:
     """The built-in env names."""
-    return (*CLASSIC_SPECS, *GAMES, *MUJOCO)
+    return names()
 
 
 def classic_names() -> tuple[str, ...]:
     """The paper's classic-control env names (discrete actions, with the paper's thresholds)."""
-    return tuple(n for n, s in CLASSIC_SPECS.items() if not s.continuous)
-
-
-def list_envs() -> list[tuple[str, tuple[str, ...], str]]:
-    """(name, reward names, description) for every built-in env."""
-    out = []
-    for name, spec in CLASSIC_SPECS.items():
-        desc = f"{spec.gym_id} dynamics, potentials x{spec.default_scale:g}"
-        out.append((name, ("original", *spec.potential_names), desc))
-    out.append(("Catcher", ("original", "distance"),
-                "PLE's Catcher (64x64, 3 lives), obs=state|pixels, potential x1"))  # fmt: skip
-    out.append(("Freeway", ("original", "height"),
-                "ALE Freeway-v5 (atari extra), obs=pixels|ram, potential x1"))  # fmt: skip
-    from asrl.envs.mujoco import MUJOCO_SPECS
-
-    for name, mj in MUJOCO_SPECS.items():
-        out.append((name, ("original", *mj.potentials),
-                    f"{mj.gym_id} (mujoco extra), potentials x1; reward_terms=True for "
-                    "Gymnasium's terms"))  # fmt: skip
-    return out
+    return names("paper-classic")
 
 
 def make(
@@ -99,24 +74,10 @@ def make(
 def _make_named(
     name: str, num_envs: int, seed: int | None, gamma: float, options: dict[str, Any]
 ) -> MultiRewardVecEnv:
-    if name in CLASSIC_SPECS:
-        _check_options(name, options, BUILTIN_OPTIONS)
-        return ClassicVecEnv(CLASSIC_SPECS[name], num_envs, seed, gamma, **options)
-    if name == "Catcher":
-        from asrl.envs.catcher import CatcherVecEnv
-
-        _check_options(name, options, CATCHER_OPTIONS)
-        return CatcherVecEnv(num_envs, seed, gamma, **options)
-    if name == "Freeway":
-        from asrl.envs.freeway import FreewayVecEnv
-
-        _check_options(name, options, FREEWAY_OPTIONS)
-        return FreewayVecEnv(num_envs, seed, gamma, **options)
-    if name in MUJOCO:
-        from asrl.envs.mujoco import MUJOCO_OPTIONS, make_mujoco
-
-        _check_options(name, options, MUJOCO_OPTIONS)
-        return make_mujoco(name, num_envs, seed, gamma, **options)
+    spec = SPECS.get(name)
+    if spec is not None:
+        _check_options(name, options, spec.options())
+        return spec.factory()(num_envs, seed, gamma, **options)
     from asrl.envs import adapters
 
     try:
@@ -134,8 +95,3 @@ def _check_options(name: str, options: dict[str, Any], valid: tuple[str, ...]) -
         raise ValueError(
             f"unknown option(s) {unknown} for env {name!r}; valid options: {list(valid)}"
         )
-
-
-def signature_options(fn: Any) -> tuple[str, ...]:
-    """The keyword options a factory takes (for error messages)."""
-    return tuple(p for p in inspect.signature(fn).parameters if p not in ("self",))

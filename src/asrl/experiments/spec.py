@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from asrl.algos.zoo import ZOO_BUDGETS as ZOO_TABLE_BUDGETS
+from asrl.envs.specs import SPECS, names, thresholds
 
 PAPER_METHODS = (
     "trpo", "lsrh", "asr-selection", "asr-shrinking", "asr-maxgrad", "ppo", "a2c", "acer",
@@ -86,45 +87,45 @@ class Preset:
 ASR_WITH_SNR = {m: {"advantage_norm": "snr"} for m in ASR_METHODS}
 """The column scaling the scaling study chose (``benchmarks/results/scaling_study``), as the
 sweep presets that follow it set it."""
-CLASSIC_THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
-GAME_THRESHOLDS = {"Catcher": 250.0, "Freeway": 20.0}
-"""The games' (ours: neither PLE nor ALE defines one). Catcher: a 10,000-frame episode drops
-about 285 fruit and perfect play scores about that; 250 is most of them caught and at most two
-lives lost. Freeway: crossings in one ALE episode (about 2 min 16 s of play); a random policy
-scores 0 and a human 29.6 (the DQN paper's figure), so 20 is two thirds of human play."""
-THRESHOLDS = {**CLASSIC_THRESHOLDS, "MountainCarContinuous": 90.0, **GAME_THRESHOLDS}
-"""The last-20 mean original return counted as solved (Gymnasium's reward thresholds, CartPole's
-and Acrobot's from the zoo's study; the games' above); envs without one (the MuJoCo tasks)
-report no steps to it."""
-ZOO_BUDGETS = {e: ZOO_TABLE_BUDGETS["trpo"][e] for e in ("CartPole", "MountainCar", "Acrobot")}
+CLASSIC = names("paper-classic")
+"""The paper's classic-control envs."""
+GAMES = names("games")
+"""The paper's video games."""
+CLASSIC_THRESHOLDS = thresholds("paper-classic")
+GAME_THRESHOLDS = thresholds("games")
+THRESHOLDS = thresholds()
+"""The last-20 mean original return counted as solved, of the envs that have one (their env
+specs' ``threshold``, ``asrl.envs.specs``, which says where each comes from); envs without one
+(the MuJoCo tasks) report no steps to it."""
+ZOO_BUDGETS = {e: ZOO_TABLE_BUDGETS["trpo"][e] for e in CLASSIC}
 """rl-baselines3-zoo's ``n_timesteps`` for sb3-contrib TRPO on each env."""
-ZOO_STUDY_SCALES = {"CartPole": 0.5, "MountainCar": 50.0, "Acrobot": 20.0}
-"""The potentials' scale on the ``zoo`` base, chosen on seeds 0-4 from {1/2, 1, 2} x each env's
-default (the highest AUC averaged over LSRH and the three ASR strategies; the same choice for
-all of them): ``benchmarks/results/scaling_study/summary.md``."""
+ZOO_STUDY_SCALES = {n: s.zoo_scale for n, s in SPECS.items() if s.zoo_scale is not None}
+"""The potentials' scale on the ``zoo`` base (the env specs' ``zoo_scale``), chosen on seeds 0-4
+from {1/2, 1, 2} x each env's default (the highest AUC averaged over LSRH and the three ASR
+strategies; the same choice for all of them): ``benchmarks/results/scaling_study/summary.md``."""
 
 PRESETS: dict[str, Preset] = {
     "paper-classic": Preset(
-        ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
+        CLASSIC, PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
         "the paper's classic-control experiment (section 5.2): 3 envs x 11 methods x 5 seeds x 1M",
         thresholds=CLASSIC_THRESHOLDS,
     ),
     "paper-games": Preset(
-        ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 10_000_000,
+        GAMES, PAPER_METHODS, (0, 1, 2, 3, 4), 10_000_000,
         "the paper's video games (section 5.3): pixels, 2 envs x 11 methods x 5 seeds x 10M; "
         "ASR with the `snr` column scaling",
         env_options={"Catcher": {"obs": "pixels", "frame_stack": 4}, "Freeway": {"obs": "pixels"}},
         method_overrides=ASR_WITH_SNR,
     ),
     "games-small": Preset(
-        ("Catcher", "Freeway"), PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
+        GAMES, PAPER_METHODS, (0, 1, 2, 3, 4), 1_000_000,
         "the video games on state / RAM observations, 1M steps; ASR with the `snr` column "
         "scaling",
         env_options={"Catcher": {"obs": "state"}, "Freeway": {"obs": "ram"}},
         method_overrides=ASR_WITH_SNR,
     ),
     "zoo-classic": Preset(
-        ("CartPole", "MountainCar", "Acrobot"), PAPER_METHODS, (0, 1, 2, 3, 4), 100_000,
+        CLASSIC, PAPER_METHODS, (0, 1, 2, 3, 4), 100_000,
         "the classic-control grid on the zoo base: 3 envs x 11 methods x 5 seeds at the zoo's "
         "budgets (CartPole 100k, MountainCar 150k, Acrobot 100k); the `zoo` config preset (ACER, "
         "which has no zoo entry, keeps Baselines' settings), ASR with the `snr` column scaling "
@@ -155,9 +156,7 @@ PRESETS: dict[str, Preset] = {
 
 
 def available_envs() -> tuple[str, ...]:
-    from asrl.envs.catalog import NAMES
-
-    return NAMES
+    return names()
 
 
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)

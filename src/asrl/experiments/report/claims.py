@@ -8,9 +8,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from asrl.envs.catalog import CLASSIC, GAMES
 from asrl.experiments.report.load import Run
-from asrl.experiments.spec import ASR_METHODS, SINGLE_REWARD_METHODS, THRESHOLDS
+from asrl.experiments.spec import (
+    ASR_METHODS,
+    CLASSIC,
+    GAMES,
+    SINGLE_REWARD_METHODS,
+    THRESHOLDS,
+)
 from asrl.experiments.stats import (
     best_k,
     bootstrap_ci,

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from asrl.envs.specs import SPECS
 from asrl.experiments.run_dir import CONFIG, DONE, EPISODES_CSV, FAILED, UPDATES_CSV
 
 
@@ -39,8 +40,8 @@ class Run:
     made with other settings, the method and what differs (``trpo [steps=20000]``)."""
 
 
-GAME_OBS_DEFAULTS = {"Catcher": "state", "Freeway": "pixels"}
-"""The games' default ``obs`` (``CatcherVecEnv``, ``FreewayVecEnv``)."""
+GAME_OBS_DEFAULTS = {s.name: s.obs[0] for s in SPECS.values() if s.obs}
+"""The games' default ``obs`` (their env specs')."""
 
 
 def load_runs(root: str | Path) -> list[Run]:

@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from asrl.envs.catalog import GAMES, NAMES
+from asrl.envs.specs import names
 from asrl.experiments.report.claims import (
     CLASSIC,
+    GAMES,
     VIEWS,
     MethodStats,
     ci,
@@ -113,7 +114,7 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
                   x: str) -> list[str]:  # fmt: skip
     """``report.md``'s lines (writing the figures beside it, in ``dest``)."""
     all_runs = runs
-    envs = sorted({r.env for r in runs}, key=lambda e: (*NAMES, e).index(e))
+    envs = sorted({r.env for r in runs}, key=lambda e: (*names(), e).index(e))
     lines = [f"# Report: {root.name}", "", run_counts(runs, len(damaged)), ""]
     if damaged:
         lines += [

@@ -8,14 +8,14 @@ import pytest
 
 from asrl.algos import METHODS
 from asrl.envs import env_names, make
+from asrl.envs.specs import SPECS, is_continuous
 
 # the slow tier: `make test` runs it, `make test-fast` leaves it out
 pytestmark = pytest.mark.slow
 
-STATE_ENVS = [(name, {}) for name in env_names() if name != "Freeway"] + [
-    ("Freeway", {"obs": "ram"})
-]
-PIXEL_ENVS = [("Catcher", {"obs": "pixels", "frame_stack": 2}), ("Freeway", {"obs": "pixels"})]
+STATE_ENVS = [(name, SPECS[name].state_options()) for name in env_names()]
+PIXEL_ENVS = [(name, {"obs": "pixels", **({"frame_stack": 2} if name == "Catcher" else {})})
+              for name in env_names() if "pixels" in SPECS[name].obs]  # fmt: skip
 
 
 def test_the_built_in_envs_are_all_covered() -> None:
@@ -25,8 +25,7 @@ def test_the_built_in_envs_are_all_covered() -> None:
 @pytest.mark.parametrize(("env_name", "options"), STATE_ENVS, ids=[e for e, _ in STATE_ENVS])
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_on_every_env(method: str, env_name: str, options: dict) -> None:
-    continuous = env_name in ("MountainCarContinuous", "Hopper", "HalfCheetah", "Walker2d")
-    if continuous and method in ("acer", "ensemble-majority", "ensemble-rank"):
+    if is_continuous(env_name) and method in ("acer", "ensemble-majority", "ensemble-rank"):
         with pytest.raises(ValueError, match="takes discrete actions only"):
             _run(method, env_name, options, batch=256, updates=3, num_envs=8)
         return

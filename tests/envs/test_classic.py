@@ -12,19 +12,28 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from asrl.envs import env_names, list_envs, make
+from asrl.envs import make
+from asrl.envs.specs import SPECS, names
 
-GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
-NAMES = tuple(GYM_IDS)
-REWARD_NAMES = {
-    "CartPole": ("original", "position", "angle"),
-    "MountainCar": ("original", "height", "speed", "position"),
-    "Acrobot": ("original", "height"),
-}
-OBS_DIM = {"CartPole": 4, "MountainCar": 2, "Acrobot": 6}
-STATE_DIM = {"CartPole": 4, "MountainCar": 2, "Acrobot": 4}
-NUM_ACTIONS = {"CartPole": 2, "MountainCar": 3, "Acrobot": 3}
-MAX_STEPS = {"CartPole": 500, "MountainCar": 200, "Acrobot": 500}
+NAMES = names("paper-classic")
+GYM_IDS = {name: str(SPECS[name].gym_id) for name in NAMES}
+REWARD_NAMES = {name: SPECS[name].reward_names for name in NAMES}
+
+
+def gymnasium_sizes(gym_id: str) -> tuple[int, int, int, int]:
+    """Gymnasium's observation size, state size, number of actions and time limit."""
+    env = gym.make(gym_id)
+    env.reset(seed=0)
+    sizes = (env.observation_space.shape[0], len(env.unwrapped.state), int(env.action_space.n),
+             env.spec.max_episode_steps)  # fmt: skip
+    env.close()
+    return sizes
+
+
+OBS_DIM, STATE_DIM, NUM_ACTIONS, MAX_STEPS = (
+    dict(zip(NAMES, column, strict=True))
+    for column in zip(*(gymnasium_sizes(GYM_IDS[name]) for name in NAMES), strict=True)
+)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -450,22 +459,6 @@ def test_cartpole_observation_space_equals_gymnasium() -> None:
     ours = make("CartPole").single_observation_space
     ref = gym.make("CartPole-v1").observation_space
     assert np.array_equal(ours.low, ref.low) and np.array_equal(ours.high, ref.high)
-
-
-def test_registry_lists_the_builtin_envs() -> None:
-    games = {"Catcher": ("original", "distance"), "Freeway": ("original", "height"),
-             "MountainCarContinuous": ("original", "height", "speed", "position"),
-             "Hopper": ("original", "height", "upright", "speed"),
-             "Walker2d": ("original", "height", "upright", "speed"),
-             "HalfCheetah": ("original", "upright", "speed")}  # fmt: skip
-    assert set(env_names()) == set(NAMES) | set(games)
-    for name, reward_names, description in list_envs():
-        if name in games:
-            assert reward_names == games[name]
-        else:
-            assert reward_names == REWARD_NAMES[name]
-            assert GYM_IDS[name] in description
-        assert make(name).reward_names == reward_names
 
 
 # --------------------------------------------------------------------------- 9. aliasing

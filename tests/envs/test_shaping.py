@@ -16,12 +16,14 @@ import pytest
 
 from asrl.envs import Potential, make, shaped_rewards
 from asrl.envs.shaping import potentials_from_mapping
+from asrl.envs.specs import SPECS, names
 
-GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
-NAMES = tuple(GYM_IDS)
-NUM_ACTIONS = {"CartPole": 2, "MountainCar": 3, "Acrobot": 3}
+NAMES = names("paper-classic")
+GYM_IDS = {name: str(SPECS[name].gym_id) for name in NAMES}
+NUM_ACTIONS = {name: int(gym.make(GYM_IDS[name]).action_space.n) for name in NAMES}
 
-# classic.py's docstring: each in [0, 1] over the state bounds, then times ``scale``
+# classic.py's docstring: each in [0, 1] over the state bounds, then times ``scale`` (one entry
+# per env of NAMES; also the names of its shaped columns)
 POTENTIALS = {
     "CartPole": {
         "position": lambda s: 1.0 - np.abs(s[:, 0]) / 2.4,

@@ -15,6 +15,7 @@ import pytest
 import torch
 from threadpoolctl import threadpool_limits
 
+from asrl.envs.specs import names
 from asrl.experiments.runner import TrainingError, train_run
 from asrl.experiments.spec import PAPER_METHODS, PRESETS, RunSpec, expand
 from asrl.experiments.sweep import run_sweep
@@ -135,7 +136,7 @@ def threadpool_info_blas() -> int:
 def test_the_games_run_asr_with_the_scaling_the_study_chose(preset: str) -> None:
     specs = expand(preset)
     by = {(s.env, s.method): s for s in specs if s.seed == 0}
-    for env in ("Catcher", "Freeway"):
+    for env in names("games"):
         for m in ("asr-selection", "asr-shrinking", "asr-maxgrad"):
             assert dict(by[env, m].overrides) == {"advantage_norm": "snr"}
         assert dict(by[env, "lsrh"].overrides) == {}

@@ -35,23 +35,26 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from asrl.envs.specs import SPECS, is_continuous
+
 GOLDEN = Path(__file__).with_name("golden.json")
 STEPS = 8000
 ENV_STEPS = {"Freeway": 2048}
 """Shorter runs where a step costs most (ALE's Freeway: 22 cases, a quarter of the suite's time
 at 8000 steps); every method still updates at least once."""
 ENVS: dict[str, dict[str, Any]] = {
-    "CartPole": {}, "MountainCar": {}, "Acrobot": {}, "Catcher": {}, "Freeway": {"obs": "ram"},
-    "MountainCarContinuous": {},
-}  # fmt: skip
+    name: spec.state_options() for name, spec in SPECS.items() if "mujoco" not in spec.groups
+}
+"""The envs of the golden runs: every built-in env but the MuJoCo tasks, on vector observations
+(Freeway's RAM)."""
 DISCRETE_ONLY = ("acer", "ensemble-majority", "ensemble-rank")
-"""Methods that refuse Box actions: no MountainCarContinuous case for them."""
+"""Methods that refuse Box actions: no case on a continuous-action env for them."""
 
 
 def all_cases() -> list[tuple[str, str, bool]]:
     """(method, env, fast) of every golden run."""
     return [(m, e, f) for f in (True, False) for e in ENVS for m in methods()
-            if not (e == "MountainCarContinuous" and m in DISCRETE_ONLY)]  # fmt: skip
+            if not (is_continuous(e) and m in DISCRETE_ONLY)]  # fmt: skip
 
 
 def platform() -> str:

@@ -49,7 +49,9 @@ from typing import Any
 
 import numpy as np
 
-ENVS = ("CartPole", "MountainCar", "Acrobot")
+from asrl.envs.specs import names
+
+ENVS = names("paper-classic")
 
 
 def best_time(f: Callable[[], Any], min_s: float = 0.02, repeats: int = 5) -> float:

@@ -28,13 +28,10 @@ from typing import Any
 
 import numpy as np
 
-THRESHOLDS = {
-    "CartPole": 475.0,
-    "MountainCar": -150.0,
-    "Acrobot": -100.0,
-    "MountainCarContinuous": 90.0,
-}
-# Catcher, Freeway, the MuJoCo envs: no threshold; the figure is the final last-20 mean (and curve)
+from asrl.envs.specs import names, thresholds
+
+THRESHOLDS = thresholds("classic")
+# the games, the MuJoCo envs: no threshold here; the figure is the final last-20 mean (and curve)
 
 
 def run(job: dict[str, Any]) -> dict[str, Any]:
@@ -184,9 +181,11 @@ def plot_weights(rows: list[dict[str, Any]], path: str, window: int = 25) -> Non
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="CartPole",
-                   choices=[*sorted(THRESHOLDS), "Catcher", "Freeway", "Hopper", "HalfCheetah",
-                            "Walker2d"])  # fmt: skip
+    p.add_argument(
+        "--env",
+        default="CartPole",
+        choices=[*sorted(THRESHOLDS), *(n for n in names() if n not in THRESHOLDS)],
+    )
     p.add_argument("--env-opt", nargs="*", default=[], metavar="KEY=VALUE",
                    help="env options, e.g. obs=pixels")  # fmt: skip
     p.add_argument("--methods", nargs="+", default=["trpo"])

@@ -45,7 +45,11 @@ from typing import Any
 
 import numpy as np
 
-ENVS = {"Hopper": "Hopper-v5", "HalfCheetah": "HalfCheetah-v5"}
+from asrl.envs.specs import SPECS
+from vs_zoo import MUJOCO_PLAN
+
+ENVS = {e: str(SPECS[e].gym_id) for envs in MUJOCO_PLAN.values() for e in envs}
+"""The envs of ``vs_zoo.py --section mujoco`` and their Gymnasium ids."""
 EPISODE_CAP = 1000
 
 

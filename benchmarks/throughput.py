@@ -39,8 +39,9 @@ from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
 import asrl
 from asrl import TRPO, TRPOConfig
+from asrl.envs.specs import SPECS, names
 
-ENVS = (("CartPole", "CartPole-v1"), ("MountainCar", "MountainCar-v0"), ("Acrobot", "Acrobot-v1"))
+ENVS = tuple((name, str(SPECS[name].gym_id)) for name in names("paper-classic"))
 NUM_ENVS = 16
 SYNC = "gymnasium SyncVectorEnv"
 

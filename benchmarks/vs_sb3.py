@@ -57,7 +57,11 @@ from typing import Any
 
 import _common  # first: pins OMP_NUM_THREADS=1 before numpy / torch are imported
 
-ENV_NAME, GYM_ID = "CartPole", "CartPole-v1"
+# isort: split
+from asrl.envs.specs import SPECS
+
+ENV_NAME = "CartPole"
+GYM_ID = str(SPECS[ENV_NAME].gym_id)
 LAST_N = 20
 SECTIONS = {"trpo": ("default", "matched"), "pg": ("ppo", "a2c")}
 SECTION_SEEDS = {"trpo": 5, "pg": 3}

@@ -49,18 +49,17 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-GYM_IDS = {"CartPole": "CartPole-v1", "MountainCar": "MountainCar-v0", "Acrobot": "Acrobot-v1"}
-THRESHOLDS = {"CartPole": 475.0, "MountainCar": -150.0, "Acrobot": -100.0}
+from asrl.envs.specs import SPECS, thresholds
+
+THRESHOLDS = thresholds("paper-classic")
 BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
 PLAN = {"trpo": ("CartPole", "MountainCar", "Acrobot"), "ppo": ("MountainCar", "Acrobot"),
         "a2c": ("MountainCar", "Acrobot")}  # fmt: skip
 LAST_N = 20
 OUT = _common.RESULTS_DIR / "vs_zoo.json"
 
-MUJOCO_IDS = {"Hopper": "Hopper-v5", "HalfCheetah": "HalfCheetah-v5"}
 MUJOCO_PLAN = {"trpo": ("Hopper", "HalfCheetah"), "ppo": ("Hopper", "HalfCheetah")}
-GYM_IDS.update(MUJOCO_IDS)
-BUDGETS.update({e: 1_000_000 for e in MUJOCO_IDS})
+BUDGETS.update({e: 1_000_000 for envs in MUJOCO_PLAN.values() for e in envs})
 SECTIONS = {"classic": PLAN, "mujoco": MUJOCO_PLAN}
 _RELU_256 = {"log_std_init": -2, "ortho_init": False, "activation_fn": "relu",
              "net_arch": {"pi": [256, 256], "vf": [256, 256]}}  # fmt: skip
@@ -153,7 +152,7 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
         kwargs["policy_kwargs"] = pk
     cls = {"trpo": TRPO, "ppo": PPO, "a2c": A2C}[algo]
     t0 = time.perf_counter()
-    venv = make_vec_env(GYM_IDS[env], n_envs=n_envs, seed=seed)
+    venv = make_vec_env(SPECS[env].gym_id, n_envs=n_envs, seed=seed)
     monitors = list(venv.envs)
     vec = VecNormalize(venv, gamma=kwargs.get("gamma", 0.99)) if normalize else venv
     model = cls("MlpPolicy", vec, seed=seed, verbose=0, **kwargs)

@@ -152,8 +152,9 @@ def train_benchmark(name: str, warm_steps: int, train_steps: int, reps: int,
 
 
 PLE_CATCHER = {"state": 74_000, "pixels": 13_600}  # steps/s, one env, this machine (reference)
-GAME_CASES = (("Catcher", {"obs": "state"}), ("Catcher", {"obs": "pixels"}),
-              ("Freeway", {"obs": "ram"}), ("Freeway", {"obs": "pixels"}))  # fmt: skip
+GAME_CASES = tuple((name, {"obs": obs}) for name in names("games")
+                   for obs in sorted(SPECS[name].obs, key=lambda o: o == "pixels"))  # fmt: skip
+"""Each game on each of its observations, the vector one first."""
 
 
 def games_benchmark(pairs: int, target_s: float, train_steps: dict[str, int]) -> dict[str, Any]:

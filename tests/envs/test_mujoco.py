@@ -9,10 +9,11 @@ import pytest
 
 from asrl.envs import make
 from asrl.envs.mujoco import MUJOCO_SPECS
+from asrl.envs.specs import names
 
 pytest.importorskip("mujoco", reason="the MuJoCo envs need the mujoco extra (in dev)")
 
-NAMES = tuple(MUJOCO_SPECS)
+NAMES = names("mujoco")
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -23,6 +23,36 @@ from asrl.rollout import clip_actions
 Sampler = Callable[[np.ndarray], np.ndarray]
 
 
+class PolicySampler:
+    """Actions from a policy's outputs: argmax(logits + Gumbel noise) for a categorical policy,
+    mean + std * N(0, 1) for a Gaussian one (``std`` given), unclipped.
+
+    With ``num_steps`` (a rollout's length) the noise of all its steps is drawn at once, the
+    same numbers in the same order as one draw per step, and the sampler must be called exactly
+    that many times with a batch of ``num_envs`` observations.
+    """
+
+    def __init__(self, outputs: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator,
+                 num_actions: int, std: np.ndarray | None, num_envs: int,
+                 num_steps: int | None = None) -> None:  # fmt: skip
+        self.outputs, self.rng, self.num_actions, self.std = outputs, rng, num_actions, std
+        self.drawn = (iter(self.draw(num_steps * num_envs).reshape(num_steps, num_envs, -1))
+                      if num_steps else None)  # fmt: skip
+
+    def draw(self, rows: int) -> np.ndarray:
+        """The noise of ``rows`` actions: standard normal (Gaussian) or Gumbel."""
+        if self.std is not None:
+            return self.rng.standard_normal((rows, self.num_actions))
+        return gumbel_noise(self.rng.random((rows, self.num_actions)))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        out = self.outputs(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
+        noise = next(self.drawn) if self.drawn is not None else self.draw(obs.shape[0])
+        if self.std is not None:
+            return (out + self.std * noise).astype(np.float32)
+        return np.argmax(out + noise, axis=-1)
+
+
 class Acting:
     """The sampling and acting half of ``Algorithm`` (which sets these attributes)."""
 
@@ -44,39 +74,11 @@ class Acting:
 
     def _sampler(self, num_steps: int | None = None) -> Sampler:
         """A function obs -> actions, sampling from the current policy (frozen for the rollout:
-        ``kernels.policy_outputs``).
-
-        ``num_steps``: the rollout's length; the noise of all its steps is then drawn at once
-        (the same numbers, in the same order, as one draw per step), and the sampler must be
-        called exactly that many times with a batch of every env.
-        """
+        ``kernels.policy_outputs``); ``num_steps``: the rollout's length (``PolicySampler``)."""
+        std = self._action_std() if self.net_spec.actions == "gaussian" else None
         outputs = self.kernels.policy_outputs(self.actor)
-        rng = self.action_rng
-        num_actions = self.net_spec.num_actions
-        if self.net_spec.actions == "gaussian":
-            std = self._action_std()
-
-            def draw(b: int) -> np.ndarray:
-                return rng.standard_normal((b, num_actions))
-
-            def act(out: np.ndarray, noise: np.ndarray) -> np.ndarray:
-                return (out + std * noise).astype(np.float32)
-        else:
-
-            def draw(b: int) -> np.ndarray:
-                return gumbel_noise(rng.random((b, num_actions)))
-
-            def act(out: np.ndarray, noise: np.ndarray) -> np.ndarray:
-                return np.argmax(out + noise, axis=-1)
-
-        n = self.env.num_envs
-        drawn = iter(draw(num_steps * n).reshape(num_steps, n, -1)) if num_steps else None
-
-        def sample(obs: np.ndarray) -> np.ndarray:
-            out = outputs(obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False))
-            return act(out, next(drawn) if drawn is not None else draw(obs.shape[0]))
-
-        return sample
+        spec, n = self.net_spec, self.env.num_envs
+        return PolicySampler(outputs, self.action_rng, spec.num_actions, std, n, num_steps)
 
     def _action_std(self) -> np.ndarray:
         """The Gaussian policy's std, exp(log_std), float64 (A,)."""

@@ -1,8 +1,8 @@
 """Run one (env, method, seed, steps) to a run folder (``asrl.experiments.run_dir`` owns its
 files): set up (every bad input an error before anything is written), open a new run or
-reopen one from its checkpoint, train with checkpoints, and finish, fail or stop on a signal
-keeping the work. Runs resume from their checkpoint, and a finished one extends to a larger
-budget.
+reopen one from its checkpoint (``run_open``), train with checkpoints, and finish, fail or stop
+on a signal keeping the work (``run_stop``). Runs resume from their checkpoint, and a finished
+one extends to a larger budget.
 """
 
 from __future__ import annotations
@@ -10,13 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import json
-import math
 import os
-import platform
-import signal
-import threading
-import time
 import traceback
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -26,23 +20,23 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from asrl import __version__
 from asrl.algos import METHODS
 from asrl.algos.base import resolve_device
-from asrl.algos.checkpoint import config_from_dict
-from asrl.algos.checkpoint import read as load_checkpoint
 from asrl.envs import make
 from asrl.envs.references import record_potentials, reference_of, why_unnamed
 from asrl.experiments.defaults import run_defaults
-from asrl.experiments.lock import LOCK_NAME
-from asrl.experiments.run_dir import (
-    CHECKPOINT,
-    CONFIG,
-    DONE,
-    RESULT_FILES,
-    RunDir,
-    read_json,
-    write_json_atomic,
+from asrl.experiments.run_dir import RESULT_FILES, RunDir, read_json, write_json_atomic
+from asrl.experiments.run_open import (
+    RunExistsError,
+    open_run,
+    removed_if_left_empty,
+    settings_mismatch,
+)
+from asrl.experiments.run_stop import (
+    Checkpointer,
+    RunInterrupted,
+    StopOnSignal,
+    check_checkpoint_every,
 )
 from asrl.experiments.spec import RunSpec
 from asrl.logger import EPISODES_CSV, Logger
@@ -52,21 +46,8 @@ __all__ = ["RESULT_FILES", "RunExistsError", "RunInterrupted", "TrainingError", 
            "write_json_atomic"]  # fmt: skip
 
 
-class RunExistsError(FileExistsError):
-    """The output folder already holds results."""
-
-
 class TrainingError(RuntimeError):
     """Training failed after it started; what was written so far (and a checkpoint) is kept."""
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM stopped a run after its last completed update, whose checkpoint (and
-    CSVs) are written: ``--resume`` continues from ``step``."""
-
-    def __init__(self, out: Path, step: int, signal_name: str) -> None:
-        super().__init__(f"{signal_name}: {out} interrupted at step {step}")
-        self.out, self.step, self.signal_name = out, step, signal_name
 
 
 def build_config(
@@ -84,43 +65,6 @@ def build_config(
             f"unknown option(s) {unknown} for method {method!r}; valid: {', '.join(sorted(fields))}"
         )
     return spec.config(preset, dict(overrides), env)
-
-
-def _check_empty(rd: RunDir, force: bool) -> None:
-    """A run may start afresh in ``rd`` only if it holds no results, or with ``force``."""
-    existing = [name for name in RESULT_FILES if rd.exists(name)]
-    if existing and not force:
-        state = "a finished run" if DONE in existing else "an unfinished run"
-        hint = (", --resume --steps M (more) to extend it" if DONE in existing
-                else ", --resume to continue it")  # fmt: skip
-        raise RunExistsError(
-            f"{rd.path} already holds {state} ({', '.join(existing)}); choose another --out{hint} "
-            "or pass --force to replace it"
-        )
-
-
-def settings_mismatch(
-    out: Path, record: Mapping[str, Any], ignore: tuple[str, ...] = ()
-) -> str | None:
-    """None if ``out/config.json`` is of the run ``record`` describes (but the ``ignore``d
-    keys), else what differs."""
-    saved = _without_device(RunDir(out).read_config())
-    want = _without_device(json.loads(json.dumps(dict(record), default=str)))
-    diff = {k: (saved.get(k), v) for k, v in want.items()
-            if saved.get(k) != v and k not in ignore}  # fmt: skip
-    if not diff:
-        return None
-    parts = ", ".join(f"{k} {a!r} (asked: {b!r})" for k, (a, b) in diff.items())
-    return f"{out} holds a run with other settings: {parts}; use another folder"
-
-
-def _without_device(record: Mapping[str, Any]) -> dict[str, Any]:
-    """``record`` without a ``device`` override: where a run computes is not one of its
-    settings (a resume may move it, e.g. ``asrl sweep --device cuda``)."""
-    out = dict(record)
-    if isinstance(out.get("overrides"), dict):
-        out["overrides"] = {k: v for k, v in out["overrides"].items() if k != "device"}
-    return out
 
 
 def _run_record(
@@ -236,10 +180,10 @@ def _train_locked(vec: Any, config: Any, record: dict[str, Any], out: Path, lock
     created = RunDir(out).holds_only_lock()
     # threads pinned from the model's construction on: its orthogonal initialisation is a QR
     # decomposition, whose rounding depends on how many threads share it
-    with _removed_if_left_empty(out, created), lock, pinned_threads(kw["threads"]):
+    with removed_if_left_empty(out, created), lock, pinned_threads(kw["threads"]):
         try:
-            model, resumed_from, done = _open_run(vec, config, record, out, kw["force"],
-                                                  kw["resume"])  # fmt: skip
+            model, resumed_from, done = open_run(vec, config, record, out, kw["force"],
+                                                 kw["resume"])  # fmt: skip
         except BaseException:
             vec.close()
             raise
@@ -247,64 +191,6 @@ def _train_locked(vec: Any, config: Any, record: dict[str, Any], out: Path, lock
             vec.close()
             return done
         return _train_open(model, vec, record, out, resumed_from, **kw)
-
-
-def _open_run(vec: Any, config: Any, record: dict[str, Any], out: Path, force: bool,
-              resume: bool) -> tuple[Any, int | None, dict[str, Any] | None]:  # fmt: skip
-    """The model to train (new, or loaded from the folder's checkpoint), the step it resumes
-    from, or the summary of a finished run that is returned as it is."""
-    cls = METHODS[record["method"]].cls
-    rd, steps = RunDir(out), record["steps"]
-    if resume and rd.exists(CONFIG):
-        problem = settings_mismatch(out, record, ignore=("steps",))
-        if problem:
-            raise RunExistsError(problem)
-        saved_steps = rd.read_config().get("steps")
-        if steps != saved_steps:
-            _check_new_budget(rd, config, saved_steps, steps)
-        elif rd.exists(DONE):
-            return None, None, rd.read_done()
-    if resume and rd.exists(CHECKPOINT) and rd.exists(CONFIG):
-        problem = _checkpoint_mismatch(rd.checkpoint, config, record["seed"], vec)
-        if problem:
-            raise RunExistsError(problem)
-        model = cls.load(rd.checkpoint, env=vec, device=config.device)
-        rd.reopen(model.logger.num_episodes, model.num_updates, steps)
-        return model, model.num_timesteps, None
-    kept = [] if force else rd.results_without_checkpoint()
-    if resume and kept:
-        raise RunExistsError(
-            f"{out} holds results ({', '.join(kept)}) but no checkpoint to resume from; "
-            "pass --force to discard them and start afresh"
-        )
-    model = cls(vec, config, seed=record["seed"])
-    _check_empty(rd, force or resume)
-    rd.start({
-        **record, "reward_names": list(vec.reward_names), "num_envs": vec.num_envs,
-        "config": dataclasses.asdict(config),
-        "versions": {"asrl": __version__, "python": platform.python_version(),
-                     "torch": torch.__version__, "numpy": np.__version__},
-    })  # fmt: skip
-    model.save(rd.checkpoint)  # step 0: there is always a last good checkpoint
-    return model, None, None
-
-
-def _check_new_budget(rd: RunDir, config: Any, saved: Any, steps: int) -> None:
-    """A resumed run may take a larger budget than it was started with (the only setting that
-    may change), unless a schedule decays over the budget (then the result would differ from a
-    run of the new budget from the start)."""
-    out, done = rd.path, rd.exists(DONE)
-    if not isinstance(saved, int) or steps < saved:
-        state = "a finished" if done else "an unfinished"
-        raise RunExistsError(f"{out} holds {state} run of {saved} steps; --steps {steps} would "
-                             "shorten it (a budget can only grow); use another folder")  # fmt: skip
-    decaying = [f for f in ("lr_decay", "clip_decay") if getattr(config, f, False)]
-    if decaying:
-        raise RunExistsError(
-            f"{out}: its config decays {' and '.join(decaying)} linearly over the run's budget "
-            f"({saved} steps), so extending it to {steps} would not equal a run of {steps}; "
-            "start a new run in another folder"
-        )
 
 
 def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
@@ -316,10 +202,10 @@ def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
     logger.resume(episodes_before)
     model.logger = logger
     rd = RunDir(out)
-    saver = _Checkpointer(rd.checkpoint, logger, kw["checkpoint_every"],
-                          kw["checkpoint_updates"])  # fmt: skip
+    saver = Checkpointer(rd.checkpoint, logger, kw["checkpoint_every"],
+                         kw["checkpoint_updates"])  # fmt: skip
     saver.last_step = model.num_timesteps
-    stop = _StopOnSignal(kw["handle_signals"])
+    stop = StopOnSignal(kw["handle_signals"])
     try:
         with stop:
             saver.stop = stop
@@ -374,51 +260,6 @@ def _finish(model: Any, record: dict[str, Any], out: Path, saver: Any,
     return summary
 
 
-class _StopOnSignal:
-    """Inside the block, SIGINT and SIGTERM set ``signal_name`` (the learn callback then stops
-    after the update in progress); a second one raises ``KeyboardInterrupt`` at once. Outside
-    the main thread (a notebook's executor) nothing is installed, and a signal the process
-    ignores (a local sweep's workers ignore the terminal's SIGINT: the sweep sends them SIGTERM)
-    stays ignored."""
-
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled and threading.current_thread() is threading.main_thread()
-        self.signal_name: str | None = None
-        self._before: dict[int, Any] = {}
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signal_name is not None:
-            raise KeyboardInterrupt
-        self.signal_name = signal.Signals(signum).name
-
-    def __enter__(self) -> _StopOnSignal:
-        if self.enabled:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored stays ignored
-                    self._before[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        for sig, handler in self._before.items():
-            signal.signal(sig, handler)
-        self._before.clear()
-
-
-@contextlib.contextmanager
-def _removed_if_left_empty(folder: Path, created: bool) -> Iterator[None]:
-    """On an error, a folder this run created and left holding only its lock file is removed
-    (a config the model refused leaves nothing behind); anything else is kept."""
-    try:
-        yield
-    except BaseException:
-        if created:
-            with contextlib.suppress(OSError):
-                if {p.name for p in folder.iterdir()} <= {LOCK_NAME}:
-                    (folder / LOCK_NAME).unlink(missing_ok=True)
-                    folder.rmdir()
-        raise
-
-
 @contextlib.contextmanager
 def pinned_threads(threads: int | None) -> Iterator[None]:
     """torch's intra-op threads and every BLAS / OpenMP thread pool of the process (numpy's
@@ -433,38 +274,6 @@ def pinned_threads(threads: int | None) -> Iterator[None]:
             yield
     finally:
         torch.set_num_threads(before)
-
-
-def check_checkpoint_every(every: float, updates: int | None) -> None:
-    """Seconds between checkpoints: a finite number > 0; updates: None or an integer >= 1."""
-    if isinstance(every, bool) or not isinstance(every, int | float) or not (
-            math.isfinite(every) and every > 0):  # fmt: skip
-        raise ValueError(f"checkpoint_every must be a finite number of seconds > 0, got {every!r}")
-    if updates is not None and (isinstance(updates, bool) or not isinstance(updates, int)
-                                or updates < 1):  # fmt: skip
-        raise ValueError(f"checkpoint_updates must be an integer >= 1, got {updates!r}")
-
-
-def _checkpoint_mismatch(path: Path, config: Any, seed: int, env: Any) -> str | None:
-    """None if the checkpoint was saved by the run now asked for, else its first difference
-    (the config's fields but the device, which a resume may change; the seed; the env options)."""
-    payload = load_checkpoint(path)
-    try:  # fields added since the checkpoint was written take their defaults, as load() does
-        saved_config = config_from_dict(type(config), dict(payload.get("config") or {}))
-    except (TypeError, ValueError) as e:
-        return f"{path}: its config does not fit this method ({e}); use another folder"
-    asked = json.loads(json.dumps(dataclasses.asdict(config), default=str))
-    saved = json.loads(json.dumps(dataclasses.asdict(saved_config), default=str))
-    pairs = [(f"config field {k}", saved.get(k), v) for k, v in asked.items() if k != "device"]
-    pairs.append(("seed", payload.get("seed"), seed))
-    opts = getattr(env, "options", None)
-    if payload.get("env_options") is not None and opts is not None:
-        pairs.append(("env options", payload["env_options"], opts))
-    for what, was, now in pairs:
-        if was != now:
-            return (f"{path} was saved with {what} {was!r}, but this run asks for {now!r}; "
-                    "resume with the checkpoint's settings, or use another folder")  # fmt: skip
-    return None
 
 
 def spec_record(spec: RunSpec) -> dict[str, Any]:
@@ -483,29 +292,3 @@ def run_spec(spec: RunSpec, root: str | Path, **kwargs: Any) -> dict[str, Any]:
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
-
-
-class _Checkpointer:
-    """The learn callback that saves a checkpoint every ``every`` seconds / ``updates`` updates."""
-
-    def __init__(self, path: Path, logger: Logger, every: float, updates: int | None) -> None:
-        self.path, self.logger, self.every, self.updates = path, logger, every, updates
-        self.last_time = time.monotonic()
-        self.last_step: int | None = None
-        self.stop: _StopOnSignal | None = None
-
-    def __call__(self, model: Any) -> bool:
-        """Save when due; False (stop learning) once a signal has come."""
-        if self.stop is not None and self.stop.signal_name:
-            return False
-        due = time.monotonic() - self.last_time >= self.every
-        if self.updates and model.num_updates % self.updates == 0:
-            due = True
-        if due:
-            self.save(model)
-        return True
-
-    def save(self, model: Any) -> None:
-        self.logger.flush(sync=True)  # rows first: the CSVs always cover the checkpoint
-        model.save(self.path)
-        self.last_time, self.last_step = time.monotonic(), model.num_timesteps

@@ -1,8 +1,5 @@
 """Any Gymnasium or MO-Gymnasium id as a :class:`MultiRewardVecEnv`.
 
-(Over 350 lines on purpose: one adapter and the checks its inputs need, each of which names the
-problem in its error; the reward columns themselves are ``reward_sources``.)
-
 ``make_external(name, num_envs, seed, gamma, **options)`` (what ``asrl.envs.make`` calls for any
 name that is not built in) creates ``num_envs`` envs with ``gymnasium.make`` (each with its own
 ``TimeLimit``), or, for ``MODULE:ATTR`` naming an env class or factory that Gymnasium has not
@@ -18,14 +15,16 @@ exactly; those that do not, or pickle only their constructor's arguments, restar
   ``reward_space`` or whose step returns a vector reward): its K objectives are the K columns,
   named from ``env.unwrapped.reward_names`` (or ``objective_names``) when it has them, else
   ``"r0".."r{K-1}"``. No potentials are added. Needs ``pip install 'asrl[mo]'`` for MO-Gymnasium.
+
+Names become envs in ``gym_make``; which columns an env has, and the options each kind takes,
+are ``reward_columns``; ``reward_sources`` computes the columns, ``infos`` batches the infos.
 """
 
 from __future__ import annotations
 
-import importlib
 import pickle
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -34,20 +33,29 @@ from gymnasium import spaces
 from gymnasium.vector.utils import concatenate, create_empty_array, iterate
 
 from asrl.envs.core import MultiRewardVecEnv, episode_info
-from asrl.envs.references import import_object, is_reference
-from asrl.envs.reward_sources import ShapedScalarReward, VectorReward
-from asrl.envs.shaping import (
-    Potential,
-    PotentialFn,
-    check_scale,
-    check_time_limit,
-    potentials_from_mapping,
+from asrl.envs.gym_make import (
+    UnknownEnvError,
+    check_spaces,
+    gym_make,
+    make_one,
+    resolve_id,
+    unregistered_factory,
 )
+from asrl.envs.infos import add_info
+from asrl.envs.reward_columns import (
+    MO_OPTIONS,
+    check_mo_options,
+    reward_names,
+    scaled_potentials,
+    vector_reward_dim,
+)
+from asrl.envs.reward_sources import ShapedScalarReward, VectorReward
+from asrl.envs.shaping import Potential, PotentialFn, check_time_limit
+
+__all__ = ["EXTERNAL_OPTIONS", "MO_OPTIONS", "ExternalVecEnv", "UnknownEnvError", "make_external",
+           "seed_global_rngs", "unregistered_factory"]  # fmt: skip
 
 EXTERNAL_OPTIONS = ("scale", "potentials", "max_episode_steps", "env_kwargs")
-MO_OPTIONS = ("max_episode_steps", "env_kwargs")
-_RESERVED_INFO = ("final_obs", "_final_obs", "episode", "_episode")
-_NAME_ATTRS = ("reward_names", "objective_names")
 
 
 def make_external(
@@ -74,178 +82,8 @@ def make_external(
         raise ValueError(
             f"unknown option(s) {unknown} for env {name!r}; valid options: {list(EXTERNAL_OPTIONS)}"
         )
-    _resolve_id(name)
+    resolve_id(name)
     return ExternalVecEnv(name, num_envs, seed, gamma, **options)
-
-
-def _import_mo(required: bool) -> bool:
-    """Import mo_gymnasium (which registers the ``mo-`` ids); True if it is installed."""
-    try:
-        importlib.import_module("mo_gymnasium")
-    except ImportError as e:
-        if required:
-            raise ImportError(
-                f"MO-Gymnasium is needed for multi-objective envs: pip install 'asrl[mo]' ({e})"
-            ) from e
-        return False
-    return True
-
-
-def _lookup(name: str) -> gym.error.Error | None:
-    """None if ``name`` is a registered id (importing ``module:`` first) or ``MODULE:ATTR``
-    naming an env class or factory that is not registered, else the error."""
-    env_id = name
-    if ":" in name:
-        module, env_id = name.split(":", 1)
-        try:
-            imported = importlib.import_module(module)
-        except Exception as e:  # noqa: BLE001 - any error in the module: one line naming it
-            return gym.error.NameNotFound(f"module {module!r} could not be imported "
-                                          f"({type(e).__name__}: {e})")  # fmt: skip
-        if env_id not in gym.registry:
-            if callable(getattr(imported, env_id, None)):
-                return None  # an unregistered class or factory (``unregistered_factory``)
-            if not any(
-                s.id == env_id or s.id.startswith(env_id + "-") for s in gym.registry.values()
-            ):
-                return gym.error.NameNotFound(
-                    f"module {module!r} registers no env {env_id!r} and has no attribute of "
-                    "that name (an env class or a function returning a gymnasium.Env)"
-                )
-    try:
-        gym.spec(env_id)
-    except gym.error.Error as e:
-        return e
-    return None
-
-
-def unregistered_factory(name: str) -> Any | None:
-    """For ``MODULE:ATTR`` naming an env class or a function returning a ``gymnasium.Env``
-    that Gymnasium has not registered, that callable; None for anything else."""
-    if not is_reference(name):
-        return None
-    module, attr = name.split(":", 1)
-    if attr in gym.registry:
-        return None
-    obj = import_object(name, "env")
-    if not callable(obj):
-        raise ValueError(f"env {name!r} is a {type(obj).__name__}; it must name a "
-                         "gymnasium.Env class or a function that returns one")  # fmt: skip
-    return obj
-
-
-def _make_one(name: str, factory: Any | None, kwargs: Mapping[str, Any]) -> gym.Env:
-    """One env: ``gymnasium.make`` for a registered id; for an unregistered factory, the
-    factory called with ``env_kwargs`` and wrapped in a ``TimeLimit`` if one is asked for."""
-    if factory is None:
-        return gym.make(name, **kwargs)
-    kw = {k: v for k, v in kwargs.items() if k not in ("max_episode_steps", "disable_env_checker")}
-    try:
-        env = factory(**kw)
-    except Exception as e:  # noqa: BLE001 - the user's constructor: one line naming it
-        raise ValueError(f"env {name!r}: calling it with {kw or 'no arguments'} failed "
-                         f"({type(e).__name__}: {e})") from None  # fmt: skip
-    if not isinstance(env, gym.Env):
-        raise ValueError(f"env {name!r} returned a {type(env).__name__}, not a gymnasium.Env")
-    limit = kwargs.get("max_episode_steps")
-    return gym.wrappers.TimeLimit(env, int(limit)) if limit else env
-
-
-class UnknownEnvError(ValueError):
-    """An id Gymnasium does not know (``asrl.envs.make`` adds the built-in names)."""
-
-    def __init__(self, name: str, reason: str, builtin: tuple[str, ...] = ()) -> None:
-        self.name, self.reason = name, reason
-        where = f"it is not a built-in name ({', '.join(builtin)}) and " if builtin else ""
-        super().__init__(
-            f"unknown env {name!r}: {where}Gymnasium does not know it ({reason}). Any Gymnasium "
-            "or MO-Gymnasium id is accepted (MO-Gymnasium ids need pip install 'asrl[mo]')."
-        )
-
-
-def _resolve_id(name: str) -> None:
-    """Check that ``name`` is a known id, importing MO-Gymnasium when it may register it."""
-    if not isinstance(name, str):
-        raise ValueError(f"env name must be a string, got {name!r}")
-    is_mo = name.split(":")[-1].startswith("mo-")
-    if is_mo:
-        _import_mo(required=True)
-    err = _lookup(name)
-    if err is not None and not is_mo and _import_mo(required=False):
-        err = _lookup(name)
-    if err is not None:
-        raise UnknownEnvError(name, str(err))
-
-
-def _add_info(infos: dict[str, Any], env_info: Mapping[str, Any], i: int, n: int) -> None:
-    """Batch one env's info into ``infos`` with ``_key`` masks (as Gymnasium's vector envs)."""
-    for key, value in env_info.items():
-        if key in _RESERVED_INFO:
-            continue
-        array = infos.get(key)
-        if isinstance(value, dict):
-            if array is None:
-                array = {}
-            _add_info(array, value, i, n)
-        else:
-            if array is None:
-                if type(value) in (int, float, bool) or isinstance(value, np.number):
-                    array = np.zeros(n, dtype=type(value))
-                elif isinstance(value, np.ndarray):
-                    array = np.zeros((n, *value.shape), dtype=value.dtype)
-                else:
-                    array = np.full(n, None, dtype=object)
-            array[i] = value
-        infos[key] = array
-        mask_key = "_" + key
-        mask = infos.get(mask_key)
-        if mask is None:
-            infos[mask_key] = mask = np.zeros(n, dtype=bool)
-        mask[i] = True
-
-
-def _env_attr(env: gym.Env, attr: str) -> Any:
-    """``attr`` of the outermost wrapper that has it, or of the unwrapped env (None: neither)."""
-    try:
-        return env.get_wrapper_attr(attr)
-    except AttributeError:
-        return None
-
-
-def _reward_names(env: gym.Env, k: int) -> tuple[str, ...]:
-    """The env's own objective names when it has ``k`` distinct strings, else r0..r{k-1}."""
-    for attr in _NAME_ATTRS:
-        names = _env_attr(env, attr)
-        if (
-            isinstance(names, Sequence)
-            and not isinstance(names, str)
-            and len(names) == k
-            and all(isinstance(s, str) for s in names)
-            and len(set(names)) == k
-        ):
-            return tuple(names)
-    return tuple(f"r{j}" for j in range(k))
-
-
-def _vector_reward_dim(env: gym.Env, name: str, make_kwargs: Mapping[str, Any],
-                       factory: Any | None) -> int | None:  # fmt: skip
-    """K if the env's reward is a vector (declared ``reward_space`` or a probe step), else None
-    (envs given as instances are not probed: their reward is a vector only if declared)."""
-    rs = _env_attr(env, "reward_space")
-    if isinstance(rs, spaces.Box) and len(rs.shape) == 1:
-        return int(rs.shape[0])
-    if rs is not None or getattr(factory, "instances", False):
-        return None
-    # Nothing declared: step a throwaway copy once (no effect on the envs we return).
-    probe = _make_one(name, factory, {**make_kwargs, "disable_env_checker": True})
-    try:
-        probe.reset(seed=0)
-        probe.action_space.seed(0)
-        reward: Any = probe.step(probe.action_space.sample())[1]
-    finally:
-        probe.close()
-    shape = np.shape(reward)
-    return int(shape[0]) if len(shape) == 1 else None
 
 
 def seed_global_rngs(seed: int) -> None:
@@ -313,20 +151,20 @@ class ExternalVecEnv(MultiRewardVecEnv):
             make_kwargs["max_episode_steps"] = max_episode_steps
 
         factory = factory if factory is not None else unregistered_factory(name)
-        first = _gym_make(name, factory, make_kwargs)
+        first = gym_make(name, factory, make_kwargs)
         try:
-            _check_spaces(name, first)
-            k_vec = _vector_reward_dim(first, name, make_kwargs, factory)
+            check_spaces(name, first)
+            k_vec = vector_reward_dim(first, name, make_kwargs, factory)
             self.source: ShapedScalarReward | VectorReward
             if k_vec is not None:
-                self._check_mo_options(potentials, scale)
-                self.source = VectorReward(_reward_names(first, k_vec))
+                check_mo_options(name, potentials, scale)
+                self.source = VectorReward(reward_names(first, k_vec))
                 # Gymnasium's env checker wants scalar rewards.
                 make_kwargs["disable_env_checker"] = True
                 first.close()
-                first = _make_one(name, factory, make_kwargs)
+                first = make_one(name, factory, make_kwargs)
             else:
-                pots = self._make_potentials(potentials, scale)
+                pots = scaled_potentials(name, potentials, scale)
                 if pots and first.observation_space.shape is None:
                     raise ValueError(
                         f"{name}: potentials need array observations, but the observation "
@@ -335,7 +173,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
                 self.source = ShapedScalarReward(pots, float(gamma))
             self.envs: list[gym.Env] = [first]
             for _ in range(int(num_envs) - 1):
-                self.envs.append(_make_one(name, factory, make_kwargs))
+                self.envs.append(make_one(name, factory, make_kwargs))
         except BaseException:
             first.close()
             for env in getattr(self, "envs", [])[1:]:
@@ -350,35 +188,6 @@ class ExternalVecEnv(MultiRewardVecEnv):
     def is_multi_objective(self) -> bool:
         """The columns are the env's own vector reward (no potentials)."""
         return isinstance(self.source, VectorReward)
-
-    def _check_mo_options(self, potentials: Any, scale: Any) -> None:
-        if potentials is not None:
-            raise ValueError(
-                f"{self.name}: potentials are not supported for a vector-reward (MO) env: its "
-                f"objectives are the reward columns; valid options: {list(MO_OPTIONS)}"
-            )
-        if scale is not None:
-            raise ValueError(
-                f"{self.name}: scale applies to potentials, which a vector-reward (MO) env does "
-                f"not have; valid options: {list(MO_OPTIONS)}"
-            )
-
-    def _make_potentials(
-        self, potentials: Mapping[str, PotentialFn | Potential] | None, scale: Any
-    ) -> tuple[Potential, ...]:
-        scale = 1.0 if scale is None else scale
-        names = list(potentials or {})
-        if isinstance(scale, Mapping):
-            unknown = sorted(set(scale) - set(names))
-            if unknown:
-                raise ValueError(
-                    f"{self.name}: unknown potential(s) in scale: {unknown}; valid: {names}"
-                )
-            for key, value in scale.items():
-                check_scale(f"{self.name} ({key})", value)
-        else:
-            check_scale(self.name, scale)
-        return potentials_from_mapping(potentials or {}, scale)
 
     # -- helpers -----------------------------------------------------------------------------
     def _batch_obs(self, items: list[Any]) -> Any:
@@ -440,7 +249,7 @@ class ExternalVecEnv(MultiRewardVecEnv):
         for i, env in enumerate(self.envs):
             o, env_info = env.reset(seed=None if seed is None else int(seed) + i, options=options)
             items.append(o)
-            _add_info(infos, env_info, i, n)
+            add_info(infos, env_info, i, n)
         obs = self._batch_obs(items)
         self.source.start(obs)
         self._start_episodes()
@@ -469,10 +278,10 @@ class ExternalVecEnv(MultiRewardVecEnv):
                 if te or tr:
                     done_ret[i], done_len[i] = ep_ret[i], ep_len[i]
                     ep_ret[i], ep_len[i] = 0.0, 0
-                    _add_info(final_infos, env_info, i, n)
+                    add_info(final_infos, env_info, i, n)
                     o, env_info = env.reset()
                 obs_items.append(o)
-                _add_info(infos, env_info, i, n)
+                add_info(infos, env_info, i, n)
         except BaseException:
             self._needs_reset = True  # some envs stepped, others not: the batch is inconsistent
             raise
@@ -524,23 +333,3 @@ class ExternalVecEnv(MultiRewardVecEnv):
             self.source._phi = data["phi"]  # type: ignore[union-attr]
         self._ep_ret, self._ep_len = data["ep_ret"], data["ep_len"]
         self._needs_reset, self._first_reset = data["needs_reset"], data["first_reset"]
-
-
-def _gym_make(name: str, factory: Any | None, kwargs: Mapping[str, Any]) -> gym.Env:
-    """``_make_one`` with a one-line error when the id needs a package that is missing."""
-    try:
-        return _make_one(name, factory, kwargs)
-    except (gym.error.DependencyNotInstalled, ImportError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ImportError(f"{name} needs a package that is not installed: {first}") from None
-
-
-def _check_spaces(name: str, env: gym.Env) -> None:
-    """A Box or Discrete observation space (the networks take arrays) and a finite action
-    space of integers or a Box (checked again by each method)."""
-    space = env.observation_space
-    if not isinstance(space, gym.spaces.Box | gym.spaces.Discrete | gym.spaces.MultiBinary):
-        raise ValueError(
-            f"{name}: observation space {type(space).__name__} is not supported (asrl needs a "
-            "Box or Discrete one); wrap the env in gymnasium.wrappers.FlattenObservation"
-        )

@@ -1,17 +1,14 @@
 """The dynamics of CartPole-v1, MountainCar-v0, Acrobot-v1 and MountainCarContinuous-v0, batched
-and compiled with numba.
-
-A transcription of Gymnasium 1.x's (same constants, same order of floating-point operations,
-float64 state, float32 observations); the built-in potentials of each (``_<env>_pot``, in
-[0, 1]); and the kernels that step or reset all rows at once with the time limit, the shaped
-rewards and autoreset (``_step_kernel``, ``_reset_kernel``). ``classic.ClassicVecEnv`` wraps
-them; ``tests/envs/test_classic.py`` checks them against Gymnasium step by step.
-
-MountainCarContinuous-v0 has its own step kernel (``_mcc_step_kernel``: float actions).
-Gymnasium's version mixes float32 and float64 arithmetic (NumPy 2's promotion rules: the state
-is float64 after a reset and float32 after every step, the action is float32, and a Python float
-meeting a float32 becomes float32); ``_mcc_phys`` repeats each operation in the precision
-Gymnasium's has, so that the states agree bit for bit.
+and compiled with numba: a transcription of Gymnasium 1.x's (same constants, same order of
+floating-point operations, float64 state, float32 observations), the built-in potentials of each
+(``_<env>_pot``, in [0, 1]) and the kernels that step or reset all rows at once with the time
+limit, the shaped rewards and autoreset (``_step_kernel``, ``_reset_kernel``; for
+MountainCarContinuous-v0's float actions ``_mcc_step_kernel``, whose ``_mcc_phys`` repeats
+Gymnasium's mix of float32 and float64 arithmetic, NumPy 2's promotion rules, operation by
+operation, so that the states agree bit for bit). ``classic.ClassicVecEnv`` wraps them;
+``tests/envs/test_classic.py`` checks them against Gymnasium step by step. One file on purpose:
+numba's disk cache checks only the file a function is defined in, so a kernel cached here would
+miss an edit to physics in another file.
 """
 
 from __future__ import annotations
@@ -228,7 +225,6 @@ def _acrobot_reset(s: np.ndarray, u: np.ndarray) -> None:
         s[j] = np.float32(-0.1 + (0.1 - -0.1) * u[j])
 
 
-# --------------------------------------------------------------------------- batched kernel
 # ----------------------------------------------------------------- MountainCarContinuous-v0
 MCC_GOAL_POSITION = 0.45
 MCC_POWER = 0.0015

@@ -8,7 +8,7 @@ TORCH_PIN := torch==2.13.0
 # 2-core machine 2 workers take the suite from ~15 to ~9.5 minutes.
 TEST_WORKERS ?= 2
 
-.PHONY: demo test test-fast lint bench clean
+.PHONY: demo test test-fast lint docs bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ $(VENV)/.core: pyproject.toml | $(BIN)/python
 
 $(VENV)/.dev: pyproject.toml $(VENV)/.core
 	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+$(VENV)/.docs: pyproject.toml $(VENV)/.core
+	$(BIN)/pip install -q -e '.[docs]'
 	touch $@
 
 $(VENV)/.bench: pyproject.toml $(VENV)/.core
@@ -43,10 +47,16 @@ lint: $(VENV)/.dev
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/mypy
+	$(BIN)/lint-imports
+
+# the documentation site (mkdocs-material, the API pages from the docstrings) into site/;
+# --strict: a broken link, a missing page or an unresolved reference fails the build
+docs: $(VENV)/.docs
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 bench: $(VENV)/.bench
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/throughput.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/vs_sb3.py --quick
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs site .pytest_cache

@@ -28,11 +28,15 @@ def gae(
     """Generalised advantage estimation (Schulman et al. 2016) over a trailing reward axis.
 
     Args:
-        rewards, values, next_values: ``(T, N, K)`` (or ``(T, N)``). ``next_values[t]`` is V of the
-            state reached by step t *before* any autoreset: V(s_{t+1}) inside an episode and
-            V(final observation) at a truncation; it is ignored where ``terminated[t]``.
-        terminated, truncated: ``(T, N)`` booleans.
-        gamma, lam: discount and GAE lambda.
+        rewards: ``(T, N, K)`` (or ``(T, N)``).
+        values: V of each step's state, the shape of ``rewards``.
+        next_values: the shape of ``rewards``; ``next_values[t]`` is V of the state reached by
+            step t *before* any autoreset: V(s_{t+1}) inside an episode and V(final
+            observation) at a truncation; it is ignored where ``terminated[t]``.
+        terminated: ``(T, N)`` booleans.
+        truncated: ``(T, N)`` booleans.
+        gamma: the discount.
+        lam: the GAE lambda.
 
     Returns:
         ``(advantages, returns)`` of the shape of ``rewards``, float64; returns = adv + values.

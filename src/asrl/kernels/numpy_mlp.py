@@ -276,8 +276,8 @@ class NumpyJointOptimizer:
 
 
 class NumpyCriticTrainer:
-    """``asrl.algos.on_policy.CriticTrainer`` in numpy: keeps a copy of a tanh-MLP critic and its
-    Adam state; syncs weights with torch."""
+    """``asrl.algos.on_policy.TorchCriticTrainer`` in numpy: keeps a copy of a tanh-MLP critic
+    and its Adam state; syncs weights with torch."""
 
     state_format: ClassVar[str] = "numpy"
 

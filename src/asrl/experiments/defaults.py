@@ -7,7 +7,8 @@ the strongest settings measured for the env.
 - ASR: the ``snr`` column scaling, which the scaling study chose on classic control
   (``benchmarks/results/scaling_study``, seeds 0-4, confirmed on 5-9).
 - The built-in classic envs' potentials on the zoo base, for the methods that use them (LSRH,
-  ASR, the ensembles): the scale the same study chose (``ZOO_STUDY_SCALES``; the envs' own
+  ASR, the ensembles): the scale the same study chose (``EnvSpec.zoo_scale``,
+  ``asrl.experiments.spec.ZOO_STUDY_SCALES``; the envs' own
   defaults were tuned on the ``paper`` base). Potentials of your own keep the scale you give
   them.
 - The budget: the zoo's ``n_timesteps`` for the (method, env) where it has one, else 100k.
@@ -24,7 +25,7 @@ from typing import Any
 
 from asrl.algos import METHODS
 from asrl.algos.zoo import ZOO, ZOO_BUDGETS, zoo_env_name
-from asrl.experiments.spec import ASR_METHODS, ZOO_STUDY_SCALES
+from asrl.envs.specs import SPECS
 from asrl.methods_info import METHOD_INFO
 
 DEFAULT_STEPS = 100_000
@@ -51,12 +52,13 @@ def run_defaults(
     table = METHODS[method].config_cls.zoo
     name = zoo_env_name(env)
     has_zoo = table is not None and name in ZOO.get(table, {})
-    overrides = {"advantage_norm": "snr"} if method in ASR_METHODS else {}
+    overrides = {"advantage_norm": "snr"} if METHODS[method].cls.method == "asr" else {}
     user = dict(env_options or {})
     options: dict[str, Any] = {}
     own = "potentials" in user or "scale" in user
-    if has_zoo and env in ZOO_STUDY_SCALES and METHOD_INFO[method].multi_reward and not own:
-        options["scale"] = ZOO_STUDY_SCALES[str(env)]  # a built-in env's own potentials
+    study_scale = SPECS[env].zoo_scale if env in SPECS else None  # the study's, on the zoo base
+    if has_zoo and study_scale is not None and METHOD_INFO[method].multi_reward and not own:
+        options["scale"] = study_scale  # a built-in env's own potentials
     budgets = ZOO_BUDGETS.get(table or "", {})
     steps = budgets.get(str(name), DEFAULT_STEPS) if has_zoo else DEFAULT_STEPS
     return RunDefaults("zoo" if has_zoo else "paper", overrides, options, int(steps))

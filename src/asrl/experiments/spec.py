@@ -219,7 +219,7 @@ def expand(
 def _default_spec(env: str, method: str, seed: int, steps: int | None,
                   overrides: dict[str, Any], env_options: dict[str, Any]) -> RunSpec:  # fmt: skip
     """One run of a grid without a preset: ``asrl train``'s defaults, then the user's."""
-    from asrl.experiments.defaults import run_defaults
+    from asrl.experiments.defaults import run_defaults  # here: it imports the methods (torch)
 
     d = run_defaults(method, env, env_options)
     return RunSpec(

@@ -80,6 +80,18 @@ nav:
       - Kernels and math: reference/kernels.md
   - Benchmarks:
       - Overview: benchmarks/index.md
+      - asrl against SB3: benchmarks/vs-sb3.md
+      - Defaults of asrl train: benchmarks/defaults.md
+      - Column scaling study: benchmarks/scaling-study.md
+      - paper-classic: benchmarks/paper-classic.md
+      - zoo-classic: benchmarks/zoo-classic.md
+      - First learning runs: benchmarks/classic-learning.md
+      - games-small: benchmarks/games-small.md
+      - Continuous actions: benchmarks/continuous.md
+      - FLOP and env-step bounds: benchmarks/bounds.md
+      - Throughput: benchmarks/throughput.md
+      - ASR update cost: benchmarks/asr-overhead.md
+      - Bootstrap calibration: benchmarks/bootstrap-calibration.md
   - Design:
       - Architecture: design/architecture.md
       - Decisions and readings of the paper: design/decisions.md

@@ -18,7 +18,7 @@ SHORT_NAME = re.compile(
     r"``([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?:\(\))?``|`([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?:\(\))?`"
 )
 FILE_SUFFIXES = {"py", "md", "json", "csv", "yml", "yaml", "pt", "txt", "toml", "gif", "png", "tmp"}
-PATH = re.compile(r"(?<![\w./-])((?:src|tests|benchmarks|docs)/[\w./-]*\w)")
+PATH = re.compile(r"(?<![\w./-])((?:src|tests|benchmarks|docs)/[\w./*-]*[\w*])")
 
 
 def _module_names() -> dict[str, str]:
@@ -142,7 +142,9 @@ def dangling(texts: list[tuple[str, str]] | None = None) -> list[str]:
                 bad.append(f"{where}: {name}")
         for path in set(PATH.findall(text)):
             path = path.rstrip(".")
-            if "*" in path or "<" in path:
+            if "*" in path:  # a glob: something must match it
+                if not any(ROOT.glob(path)):
+                    bad.append(f"{where}: {path}")
                 continue
             if not (ROOT / path).exists() and not (ROOT / "docs" / path).exists():
                 bad.append(f"{where}: {path}")

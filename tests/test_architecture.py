@@ -1,6 +1,6 @@
-"""The layout ``docs/architecture.md`` states, checked on the source: each layer imports only the
-layers above it, no import cycle, no module over 400 lines (but the weight solvers), and no
-function outside ``asrl.kernels`` takes an accelerator flag."""
+"""The layout ``docs/design/architecture.md`` states, checked on the source: each layer imports
+only the layers above it, no import cycle, no module over 400 lines (but the weight solvers),
+and no function outside ``asrl.kernels`` takes an accelerator flag."""
 
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ LAYERS = [
     ("kernels", ("kernels",)),
     ("methods", ("algos", "callbacks", "evaluation", "methods_info")),
     ("experiments", ("experiments",)),
-    ("interface", ("cli", "__main__")),
+    ("interface", ("cli",)),
 ]  # fmt: skip
-"""Top to bottom, as the table of docs/architecture.md."""
+"""Top to bottom, as the table of docs/design/architecture.md."""
 MAX_LINES = 400
 LONG_ON_PURPOSE = {"weight_strategies.py"}
 
@@ -71,7 +71,7 @@ def test_every_module_has_a_layer_and_imports_only_layers_above() -> None:
         if name == "asrl":
             continue  # the package: lazy re-exports of the public names
         mine = _layer(name)
-        assert mine is not None, f"{name} is in no layer of docs/architecture.md"
+        assert mine is not None, f"{name} is in no layer of docs/design/architecture.md"
         for target in _imports(path):
             theirs = _layer(target) if target in modules else None
             if theirs is not None and theirs > mine:

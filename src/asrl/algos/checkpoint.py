@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from asrl.envs.core import MultiRewardVecEnv, SpacesOnly, space_from_dict
+from asrl.envs.hints import with_added_options
 
 FORMAT = "asrl/1"
 
@@ -124,7 +125,7 @@ def check_same_env(path: Any, data: dict[str, Any], env: MultiRewardVecEnv) -> N
             f"{path}: saved for rewards {data['reward_names']}, env has {env.reward_names}"
         )
     saved, now = data.get("env_options"), getattr(env, "options", None)
-    if saved is not None and now is not None and saved != now:
+    if saved is not None and now is not None and with_added_options(saved, now) != now:
         raise ValueError(f"{path}: saved with env options {saved}, this env has {now}")
 
 

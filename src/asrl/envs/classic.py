@@ -19,6 +19,11 @@ over the state bounds and then multiplied by ``scale``:
 
 Potentials you pass yourself (``potentials={"name": fn}``) replace the built-in ones; they see
 the float32 observations, as for any Gymnasium env.
+
+``hints`` chooses another hint set (``asrl.envs.hints``): ``bad`` and ``noise`` columns are
+functions of the float32 observations too; where the set keeps the built-in potentials
+(``good+noise``, ``good+bad``) those are the compiled ones, as with ``hints="good"``, and the
+added columns follow them.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from asrl.envs.classic_dynamics import (
     _step_kernel,
 )
 from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
+from asrl.envs.hints import CLASSIC_POTENTIALS, check_hints, extra_potentials
 from asrl.envs.shaping import (
     Potential,
     PotentialFn,
@@ -128,6 +134,8 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         potentials: your own ``{"name": fn}`` (fn: observations (N, obs_dim) -> (N,)), replacing
             the built-in potentials.
         max_episode_steps: the time limit (default Gymnasium's).
+        hints: the hint set (``asrl.envs.hints.HINT_SETS``; default ``good``, the built-in
+            potentials); not with ``potentials``.
     """
 
     def __init__(
@@ -139,25 +147,29 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         scale: float | Mapping[str, float] | None = None,
         potentials: Mapping[str, PotentialFn] | None = None,
         max_episode_steps: int | None = None,
+        hints: str = "good",
     ) -> None:
         self.spec = spec
         self.name = spec.name
         max_episode_steps = check_time_limit(spec.name, max_episode_steps)
+        hints = check_hints(spec.name, hints)
+        if potentials is not None and hints != "good":
+            raise ValueError(f"{spec.name}: hints={hints!r} chooses among the built-in "
+                             "potentials; it takes no potentials of your own")  # fmt: skip
         self.options: dict[str, Any] = {
             "scale": dict(scale) if isinstance(scale, Mapping) else scale,
             "max_episode_steps": max_episode_steps,
             "potentials": potentials is not None,
+            "hints": hints,
         }
         if scale is None:  # the built-in potentials' tuned scale; your own potentials: 1
             scale = spec.default_scale if potentials is None else 1.0
-        if potentials is not None:
-            self._user_pots: tuple[Potential, ...] | None = potentials_from_mapping(
-                potentials, scale
-            )
-            names = tuple(p.name for p in self._user_pots)
-        else:
-            self._user_pots = None
-            names = spec.potential_names
+        # the compiled built-in potentials (``builtin``) and the Python ones after them (yours,
+        # or the hint set's additions), one reward column each
+        keep, extra = extra_potentials(spec.name, hints, CLASSIC_POTENTIALS[spec.name])
+        self._builtin = potentials is None and keep
+        py_fns = potentials if potentials is not None else extra
+        names = (*(spec.potential_names if self._builtin else ()), *py_fns)
         if isinstance(scale, Mapping):
             unknown = set(scale) - set(names)
             if unknown:
@@ -168,6 +180,12 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             scales = [check_scale(f"{spec.name} ({n})", scale.get(n, 1.0)) for n in names]
         else:
             scales = [check_scale(spec.name, scale)] * len(names)
+        n_kernel = len(spec.potential_names) if self._builtin else 0
+        self._user_pots: tuple[Potential, ...] | None = None
+        if py_fns:
+            self._user_pots = potentials_from_mapping(
+                py_fns, dict(zip(names[n_kernel:], scales[n_kernel:], strict=True))
+            )
         action_space = (spaces.Box(-1.0, 1.0, (1,), np.float32) if spec.continuous
                         else spaces.Discrete(spec.num_actions))  # fmt: skip
         super().__init__(
@@ -177,11 +195,11 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             spec.max_episode_steps if max_episode_steps is None else max_episode_steps
         )  # checked above (check_time_limit)
         n, p = self.num_envs, len(spec.potential_names)
-        self._scales = np.asarray(scales if self._user_pots is None else [1.0] * p, np.float64)
+        self._scales = np.asarray(scales[:p] if self._builtin else [1.0] * p, np.float64)
         self.state = np.zeros((n, spec.state_dim))
         self.elapsed = np.zeros(n, dtype=np.int64)
         self._phi = np.zeros((n, p))
-        self._user_phi = np.zeros((n, len(names)))
+        self._user_phi = np.zeros((n, len(names) - n_kernel))
         self._obs_dim = spec.observation_space.shape[0]
         self._init_episodes()
 
@@ -214,8 +232,9 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         noise = self._rng.random((n, self.spec.state_dim))
         obs = np.empty((n, self._obs_dim), dtype=np.float32)
         final_obs = np.empty((n, self._obs_dim), dtype=np.float32)
-        builtin = self._user_pots is None
-        rewards = np.empty((n, k if builtin else 1), dtype=np.float32)
+        builtin = self._builtin
+        n_user = 0 if self._user_pots is None else len(self._user_pots)
+        rewards = np.empty((n, k - n_user), dtype=np.float32)
         term = np.empty(n, dtype=np.bool_)
         trunc = np.empty(n, dtype=np.bool_)
         done_ret = np.zeros(n)
@@ -240,8 +259,9 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
                 f"{{0..{self.spec.num_actions - 1}}}; call reset() to continue"
             )
         done = term | trunc
-        if not builtin:
-            rewards = self._shape_user(rewards[:, 0], final_obs, obs, term, done)
+        if self._user_pots is not None:
+            user = self._shape_user(rewards[:, 0], final_obs, obs, term, done)
+            rewards = np.concatenate([rewards, user[:, 1:]], axis=1) if builtin else user
         info: dict[str, Any] = {"final_obs": final_obs, "_final_obs": done}
         return obs, rewards, term, trunc, episode_info(info, done, done_ret, done_len)
 

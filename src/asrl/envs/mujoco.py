@@ -27,6 +27,15 @@ Two ways to fill the reward columns:
   original is their sum. These are a decomposition of the reward, not shapings of it: a method
   that mixes them optimises another objective than the original (the columns say what it
   weighs).
+
+``hints`` chooses another hint set for the shaped columns (``asrl.envs.hints``: ``bad``,
+``noise``, ``good+noise``, ``good+bad``; default ``good``, the potentials above).
+
+``sparse=d`` (a distance > 0; default None, Gymnasium's reward) makes the task sparse
+(``SparseMilestones``): column 0 is +1 each time the torso's x position first gets k * d ahead
+of where the episode started (k = 1, 2, ...) and 0 otherwise; the forward reward, the alive
+bonus and the control cost are all dropped, so no step gives a dense signal. Terminations and
+the time limit are Gymnasium's; the potentials are unchanged (the good hints).
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 from asrl.envs.adapters import ExternalVecEnv
+from asrl.envs.hints import check_hints, extra_potentials
 from asrl.envs.specs import SPECS
 
 
@@ -110,6 +120,67 @@ class RewardTerms(gym.Wrapper):  # type: ignore[misc]
         return obs, vec, term, trunc, info
 
 
+class SparseMilestones(gym.Wrapper):  # type: ignore[misc]
+    """A MuJoCo env rewarded only at distance milestones: with x_0 the torso's x position
+    (``data.qpos[0]``) after the reset and M_t = floor(max(0, max_{s <= t} (x_s - x_0)) / d),
+    the reward of step t is M_t - M_{t-1} (M_0 = 0): +1 for each multiple of ``d`` first
+    passed, nothing for being alive, moving or acting."""
+
+    def __init__(self, env: gym.Env, distance: float) -> None:
+        super().__init__(env)
+        self.distance = float(distance)
+        self._x0 = 0.0
+        self._reached = 0
+
+    def _x(self) -> float:
+        data: Any = self.env.unwrapped.data  # type: ignore[attr-defined]
+        return float(data.qpos[0])
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        out = self.env.reset(**kwargs)
+        self._x0, self._reached = self._x(), 0
+        return out
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, _, term, trunc, info = self.env.step(action)
+        reached = max(self._reached, int(np.floor((self._x() - self._x0) / self.distance)))
+        reward = float(reached - self._reached)
+        self._reached = reached
+        return obs, reward, term, trunc, info
+
+
+def check_sparse(name: str, value: object) -> float | None:
+    """``sparse``: None (off) or a milestone distance > 0."""
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float | np.number)
+        or not (np.isfinite(value) and value > 0)
+    ):
+        raise ValueError(f"{name}: sparse must be a milestone distance > 0 (or None), got "
+                         f"{value!r}")  # fmt: skip
+    return float(value)
+
+
+def _sparse_id(name: str) -> str:
+    """A Gymnasium id for ``name`` rewarded at milestones (``SparseMilestones``; registered on
+    first use, the distance a keyword of ``gymnasium.make``)."""
+    spec = MUJOCO_SPECS[name]
+    env_id = f"asrl/{name}Sparse-v5"
+    if env_id not in gym.registry:
+        base = gym.spec(spec.gym_id)
+
+        def entry(**kwargs: Any) -> gym.Env:
+            milestone = kwargs.pop("milestone")
+            inner = gym.make(spec.gym_id, disable_env_checker=True, **kwargs).unwrapped
+            return SparseMilestones(inner, milestone)
+
+        gym.register(env_id, entry_point=entry, max_episode_steps=base.max_episode_steps,
+                     disable_env_checker=True)  # fmt: skip
+    return env_id
+
+
 def _terms_id(name: str) -> str:
     """A Gymnasium id for ``name`` with its reward terms as a vector (registered on first use)."""
     spec = MUJOCO_SPECS[name]
@@ -136,10 +207,15 @@ def make_mujoco(
     reward_terms: bool = False,
     max_episode_steps: int | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
+    hints: str = "good",
+    sparse: float | None = None,
 ) -> ExternalVecEnv:
-    """``Hopper``, ``HalfCheetah`` or ``Walker2d`` with the built-in potentials (or your own), or
-    with Gymnasium's reward terms as the columns (``reward_terms=True``)."""
+    """``Hopper``, ``HalfCheetah`` or ``Walker2d`` with the built-in potentials (or your own, or
+    another hint set: ``hints``), or with Gymnasium's reward terms as the columns
+    (``reward_terms=True``); ``sparse=d`` rewards it only at milestones d apart."""
     spec = MUJOCO_SPECS[name]
+    hints = check_hints(name, hints)
+    sparse = check_sparse(name, sparse)
     try:
         import mujoco  # noqa: F401
     except ImportError:
@@ -150,6 +226,9 @@ def make_mujoco(
         if potentials is not None or scale is not None:
             raise ValueError(f"{name}: reward_terms=True takes the env's own terms as the "
                              "columns; it takes no potentials or scale")  # fmt: skip
+        if hints != "good" or sparse is not None:
+            raise ValueError(f"{name}: reward_terms=True takes the env's own terms as the "
+                             "columns; it takes no hints or sparse")  # fmt: skip
         env = ExternalVecEnv(
             _terms_id(name),
             num_envs,
@@ -170,23 +249,31 @@ def make_mujoco(
                 "exclude_current_positions_from_observation=False shifts by one; pass your own "
                 "potentials for that layout, or reward_terms=True"
             )
-        pots = potentials if potentials is not None else spec.potentials
+        if potentials is not None and hints != "good":
+            raise ValueError(f"{name}: hints={hints!r} chooses among the built-in potentials; "
+                             "it takes no potentials of your own")  # fmt: skip
+        keep, extra = extra_potentials(name, hints, spec.potentials)
+        pots = potentials if potentials is not None else {
+            **(spec.potentials if keep else {}), **extra}  # fmt: skip
+        kwargs = dict(env_kwargs or {})
+        if sparse is not None:
+            kwargs["milestone"] = sparse
         env = ExternalVecEnv(
-            spec.gym_id,
+            _sparse_id(name) if sparse is not None else spec.gym_id,
             num_envs,
             seed,
             gamma,
             scale=scale,
             potentials=pots,
             max_episode_steps=max_episode_steps,
-            env_kwargs=env_kwargs,
+            env_kwargs=kwargs or None,
         )
     env.name = name
     options: dict[str, Any] = {  # what a checkpoint needs to rebuild it (checkpoint.saved_env)
         "scale": dict(scale) if isinstance(scale, Mapping) else scale,
         "reward_terms": bool(reward_terms), "max_episode_steps": max_episode_steps,
         "env_kwargs": dict(env_kwargs) if env_kwargs else None,
-        "potentials": potentials is not None,
+        "potentials": potentials is not None, "hints": hints, "sparse": sparse,
     }  # fmt: skip
     env.options = options
     return env

@@ -66,6 +66,16 @@ class EnvSpec:
     """The ``pip install 'asrl[EXTRA]'`` extra its backend needs (None: none)."""
     obs: tuple[str, ...] = ()
     """The values of its ``obs`` option, the default first (empty: it has no such option)."""
+    useful_hint: str | None = None
+    """The built-in potential that ``hints="good+bad"`` negates (``asrl.envs.hints``): its most
+    useful one by this rule, in order: (1) the shaped column with the largest mean weight under
+    ASR-selection in the committed runs that log per-column weights
+    (``benchmarks/hint_choice.py`` on ``benchmarks/results/continuous/zoo_continuous/runs.tar.xz``:
+    MountainCarContinuous height 0.336 against speed 0.328 and position 0.168; Hopper upright
+    0.312 against height 0.228 and speed 0.214); (2) an env without such runs whose potentials
+    have the same names as a measured env's takes its choice (MountainCar from
+    MountainCarContinuous, Walker2d from Hopper); (3) otherwise its only potential (Acrobot) or
+    its first (CartPole, HalfCheetah). None: the env has no ``hints`` option."""
 
     @property
     def reward_names(self) -> tuple[str, ...]:
@@ -125,19 +135,19 @@ def _mujoco(name: str) -> Factory:
 
 
 def _classic_spec(name: str, gym_id: str, potentials: tuple[str, ...], scale: float,
-                  threshold: float, zoo_scale: float | None = None,
+                  threshold: float, useful: str, zoo_scale: float | None = None,
                   action: str = "discrete") -> EnvSpec:  # fmt: skip
     groups = ("classic", "paper-classic") if action == "discrete" else ("classic", "continuous")
     return EnvSpec(name, _classic, potentials, f"{gym_id} dynamics, potentials x{scale:g}",
                    groups, gym_id, action, threshold, zoo_key=name, default_scale=scale,
-                   zoo_scale=zoo_scale)  # fmt: skip
+                   zoo_scale=zoo_scale, useful_hint=useful)  # fmt: skip
 
 
-def _mujoco_spec(name: str, gym_id: str, potentials: tuple[str, ...]) -> EnvSpec:
+def _mujoco_spec(name: str, gym_id: str, potentials: tuple[str, ...], useful: str) -> EnvSpec:
     return EnvSpec(name, _mujoco, potentials,
                    f"{gym_id} (mujoco extra), potentials x1; reward_terms=True for Gymnasium's "
                    "terms", ("mujoco", "continuous"), gym_id, "box", zoo_key=name,
-                   extra="mujoco")  # fmt: skip
+                   extra="mujoco", useful_hint=useful)  # fmt: skip
 
 
 _MC = ("height", "speed", "position")
@@ -146,10 +156,11 @@ _SPECS = (
     # scales: chosen on seeds 0-4 from {1/2, 1, 2} x each env's default (the highest AUC
     # averaged over LSRH and the three ASR strategies; the same choice for all of them):
     # benchmarks/results/scaling_study/summary.md
-    _classic_spec("CartPole", "CartPole-v1", ("position", "angle"), 1.0, 475.0, 0.5),
-    _classic_spec("MountainCar", "MountainCar-v0", _MC, 100.0, -150.0, 50.0),
-    _classic_spec("Acrobot", "Acrobot-v1", ("height",), 10.0, -100.0, 20.0),
-    _classic_spec("MountainCarContinuous", "MountainCarContinuous-v0", _MC, 10.0, 90.0,
+    # (the useful hint: EnvSpec.useful_hint's rule)
+    _classic_spec("CartPole", "CartPole-v1", ("position", "angle"), 1.0, 475.0, "position", 0.5),
+    _classic_spec("MountainCar", "MountainCar-v0", _MC, 100.0, -150.0, "height", 50.0),
+    _classic_spec("Acrobot", "Acrobot-v1", ("height",), 10.0, -100.0, "height", 20.0),
+    _classic_spec("MountainCarContinuous", "MountainCarContinuous-v0", _MC, 10.0, 90.0, "height",
                   action="box"),
     # The games' thresholds are ours (neither PLE nor ALE defines one). Catcher: a 10,000-frame
     # episode drops about 285 fruit and perfect play scores about that; 250 is most of them
@@ -163,9 +174,9 @@ _SPECS = (
             "ALE Freeway-v5 (atari extra), obs=pixels|ram, potential x1", ("games",),
             "ALE/Freeway-v5", threshold=20.0, extra="atari", obs=("pixels", "ram")),
     # no threshold: the figure is the final last-20 mean (and curve)
-    _mujoco_spec("Hopper", "Hopper-v5", ("height", "upright", "speed")),
-    _mujoco_spec("Walker2d", "Walker2d-v5", ("height", "upright", "speed")),
-    _mujoco_spec("HalfCheetah", "HalfCheetah-v5", ("upright", "speed")),
+    _mujoco_spec("Hopper", "Hopper-v5", ("height", "upright", "speed"), "upright"),
+    _mujoco_spec("Walker2d", "Walker2d-v5", ("height", "upright", "speed"), "upright"),
+    _mujoco_spec("HalfCheetah", "HalfCheetah-v5", ("upright", "speed"), "upright"),
 )  # fmt: skip
 
 SPECS: dict[str, EnvSpec] = {s.name: s for s in _SPECS}

@@ -20,6 +20,7 @@ from asrl import __version__
 from asrl.algos import METHODS
 from asrl.algos.checkpoint import config_from_dict
 from asrl.algos.checkpoint import read as load_checkpoint
+from asrl.envs.hints import with_added_options
 from asrl.experiments.lock import LOCK_NAME
 from asrl.experiments.run_dir import CHECKPOINT, CONFIG, DONE, RESULT_FILES, RunDir
 
@@ -137,7 +138,7 @@ def _checkpoint_mismatch(path: Path, config: Any, seed: int, env: Any) -> str | 
     pairs.append(("seed", payload.get("seed"), seed))
     opts = getattr(env, "options", None)
     if payload.get("env_options") is not None and opts is not None:
-        pairs.append(("env options", payload["env_options"], opts))
+        pairs.append(("env options", with_added_options(payload["env_options"], opts), opts))
     for what, was, now in pairs:
         if was != now:
             return (f"{path} was saved with {what} {was!r}, but this run asks for {now!r}; "

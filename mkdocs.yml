@@ -92,6 +92,7 @@ nav:
       - Throughput: benchmarks/throughput.md
       - ASR update cost: benchmarks/asr-overhead.md
       - Bootstrap calibration: benchmarks/bootstrap-calibration.md
+      - Hints of unknown quality: benchmarks/hints.md
   - Design:
       - Architecture: design/architecture.md
       - Decisions and readings of the paper: design/decisions.md

@@ -1,0 +1,91 @@
+"""The hints study's table, from the ``benchmarks/learning.py`` JSONs it wrote.
+
+For an env ``<env>``, ``benchmarks/results/hints/<env>_trpo.json`` holds TRPO (no hints: it
+learns from column 0 only, so one set of runs serves every hint set) and
+``<env>_<set>.json`` the multi-reward methods with ``--env-opt hints=<set>`` (``good``,
+``bad``, ``noise``, ``good_bad`` for ``good+bad``, ``good_noise`` for ``good+noise``; the
+hint sets of ``asrl.envs.hints``), the same seeds, budget, potential scale and settings for all.
+Printed per method and hint set: median steps until the last-20 mean original return reaches
+the threshold (checked at every update; seeds that reached it) and the area under the curve of
+that last-20 mean, sampled at every tenth of the budget, with a 95% percentile bootstrap interval
+over seeds; and each method's worst slowdown against TRPO over the hint sets (median steps,
+a run that never reaches the threshold counted as the budget). Written to ``<env>_summary.md``.
+
+    .venv/bin/python benchmarks/hints_table.py mcc
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+STUDY = Path(__file__).resolve().parent / "results" / "hints"
+SETS = ("good", "good_noise", "good_bad", "noise", "bad")
+METHODS = ("lsrh", "asr-selection", "asr-shrinking", "asr-maxgrad", "ensemble-linear")
+
+
+def _runs(path: Path) -> tuple[dict[str, list[dict]], dict]:
+    data = json.loads(path.read_text())
+    by: dict[str, list[dict]] = {}
+    for r in data["runs"]:
+        by.setdefault(r["method"], []).append(r)
+    return by, data
+
+
+def _median_steps(runs: list[dict]) -> float:
+    """Median steps to the threshold, a run that never reached it counted as its budget."""
+    return statistics.median(r["steps_to_threshold"] if r["steps_to_threshold"] is not None
+                             else r["steps"] for r in runs)  # fmt: skip
+
+
+def _cell(runs: list[dict]) -> str:
+    from asrl.experiments.stats import bootstrap_ci
+
+    rs = sorted(runs, key=lambda r: r["seed"])
+    hits = [r["steps_to_threshold"] for r in rs if r["steps_to_threshold"] is not None]
+    ordered = sorted(hits) + [float("inf")] * (len(rs) - len(hits))
+    med = statistics.median(ordered)
+    steps = "never" if med == float("inf") else f"{med / 1000:.1f}k"
+    auc = np.array([np.nanmean([x for x in r["curve_last20_at_tenths"] if x is not None])
+                    for r in rs])  # fmt: skip
+    point, lo, hi = bootstrap_ci([auc], np.mean)
+    return f"{steps} ({len(hits)}/{len(rs)}); AUC {point:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def table(env: str) -> list[str]:
+    trpo, base = _runs(STUDY / f"{env}_trpo.json")
+    loaded = {s: _runs(p) for s in SETS if (p := STUDY / f"{env}_{s}.json").exists()}
+    sets = {s: runs for s, (runs, _) in loaded.items()}
+    first = base["runs"][0]
+    example = next(data for _, data in loaded.values())["command"]
+    dates = sorted({data["date"][:10] for _, data in loaded.values()} | {base["date"][:10]})
+    out = [f"## {first['env']} ({first['steps'] // 1000}k steps, threshold "
+           f"{first['threshold']:g}, seeds {sorted({r['seed'] for r in base['runs']})})", "",
+           f"Commands: `{base['command']}`, then for each hint set `{example}` with its `hints=`. "
+           f"Dates {', '.join(dates)}; host {base['machine']}.", "",
+           "Cells: median steps to the threshold (seeds reached); AUC of the last-20 mean over "
+           "tenths of the budget [95% bootstrap CI]. TRPO learns from the original reward only: "
+           f"{_cell(trpo['trpo'])}.", "",
+           "| method | " + " | ".join(s.replace("_", "+") for s in sets) + " | worst / TRPO |",
+           "|---|" + "---|" * (len(sets) + 1)]  # fmt: skip
+    t0 = _median_steps(trpo["trpo"])
+    for m in METHODS:
+        cells = [_cell(sets[s][m]) if m in sets[s] else "–" for s in sets]
+        worst = max(_median_steps(sets[s][m]) for s in sets if m in sets[s]) / t0
+        out.append(f"| {m} | " + " | ".join(cells) + f" | {worst:.2f}x |")
+    return out
+
+
+def main() -> None:
+    env = sys.argv[1] if len(sys.argv) > 1 else "mcc"
+    text = "\n".join(table(env)) + "\n"
+    (STUDY / f"{env}_summary.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -29,6 +29,7 @@ try:
     import mujoco  # noqa: F401
 except ImportError:
     HAS_MUJOCO = False
+# an optional extra; the dev extras install it, so make test runs these
 needs_mujoco = pytest.mark.skipif(not HAS_MUJOCO, reason="the MuJoCo envs need the mujoco extra")
 
 

@@ -36,6 +36,7 @@ PYPROJECT = Path(__file__).parents[2] / "pyproject.toml"
 def spec_of(name: str) -> EnvSpec:
     spec = SPECS[name]
     if spec.extra is not None and importlib.util.find_spec(BACKENDS[spec.extra]) is None:
+        # an optional extra (the dev extras install both, so make test runs every env)
         pytest.skip(f"{name} needs the {spec.extra} extra")
     return spec
 
@@ -136,6 +137,8 @@ def test_the_gym_id_is_the_gymnasium_env_it_stands_for(name: str) -> None:
     spec = spec_of(name)
     assert spec.gym_id is not None and spec.gym_id.split("/")[-1] in spec.description
     if spec.gym_id not in gym.registry:
+        # ALE ids are registered only by ale-py, which asrl does not need (Freeway runs through
+        # envpool): the one env skipped by make test here; where ale-py is installed it is checked
         pytest.skip(f"{spec.gym_id} is not registered here")
     ref = gym.make(spec.gym_id)
     env = make(name)

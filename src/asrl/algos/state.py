@@ -86,11 +86,16 @@ class Persistence:
         (so ``torch.load(weights_only=True)`` reads it back): a snapshot, sharing no storage
         with the model (unlike a torch module's ``state_dict``), so training on does not change
         it."""
+        return copy.deepcopy(self._live_state())
+
+    def _live_state(self) -> dict[str, Any]:
+        """``state_dict()`` without the copy: its tensors may be the model's own (``save``
+        serialises it at once, so a pixel run's replay buffer is not copied twice)."""
         get_env_state = getattr(self.env, "get_state", None)
         state = {k: m.state_dict() for k, m in self._modules().items()}
         state.update({k: o.state_dict() for k, o in self._optimizers().items()})
         env = self.env
-        return copy.deepcopy({
+        return {
             "format": checkpoint.FORMAT, "method": self.method,
             "config": dataclasses.asdict(self.config),
             "net_spec": dataclasses.asdict(self.net_spec),
@@ -112,7 +117,7 @@ class Persistence:
                 "obs": None if self.obs_norm is None else self.obs_norm.state_dict(),
                 "reward": None if self.reward_scaler is None else self.reward_scaler.state_dict(),
             },
-        })  # fmt: skip
+        }  # fmt: skip
 
     def load_state_dict(self, data: dict[str, Any], restore_env: bool = True) -> None:
         """Put ``state_dict()``'s output (this model's method and config) back; with
@@ -170,7 +175,7 @@ class Persistence:
     def save(self, path: str | os.PathLike[str]) -> None:
         """``state_dict()`` to ``path`` (``.pt`` added when it has no suffix), atomically.
         Loadable with ``torch.load(weights_only=True)``."""
-        checkpoint.write(self.state_dict(), checkpoint.with_suffix(path))
+        checkpoint.write(self._live_state(), checkpoint.with_suffix(path))
 
     @classmethod
     def load(

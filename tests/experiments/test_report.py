@@ -411,3 +411,31 @@ def test_a_report_of_train_outputs_side_by_side(tmp_path) -> None:
     assert "over the budget in env steps" in (out / "report.md").read_text()
     with pytest.raises(ValueError, match="unknown --x 'time'"):
         write_report(tmp_path / "flat", x="time")
+
+
+def test_the_hints_table_against_hand_worked_steps(tmp_path) -> None:
+    """MountainCar (threshold -150), episodes of 200 steps, returns -200 until episode e and -100
+    from it on: the last-20 mean first reaches -150 at episode e + 9, step 200 (e + 10)."""
+
+    def returns(e: int | None) -> np.ndarray:
+        r = np.full(300, -200.0)  # 300 episodes: a budget of 60k steps
+        if e is not None:
+            r[e:] = -100.0
+        return r
+
+    for seed in range(3):
+        _fake_run(tmp_path / "base", "MountainCar", "trpo", seed, returns(100))  # 22k
+        for hints, e in (("good", 50), ("noise", 150), ("bad", None)):  # 12k, 32k, never
+            _fake_run(tmp_path / hints, "MountainCar", "lsrh", seed, returns(e),
+                      env_options={"hints": hints})  # fmt: skip
+    text = _report_quietly(tmp_path)
+    table = text.split("### MountainCar: hint sets")[1].split("Learning curves")[0]
+    header, _, row = (line for line in table.splitlines() if line.startswith("|"))
+    assert header == "| method | good | bad | noise | worst / TRPO |"  # asrl.envs.hints' order
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[0] == "lsrh"
+    assert [c.split(";")[0] for c in cells[1:4]] == ["12k (3/3)", "never (0/3)", "32k (3/3)"]
+    assert cells[4] == f"{60_000 / 22_000:.2f}x"  # never: the budget, over TRPO's 22k
+    assert "trpo (no hints, every set's baseline): 22k (3/3)" in table
+    assert "Not judged: not the paper's comparison: the runs of MountainCar vary the hint sets" in (
+        text)  # fmt: skip

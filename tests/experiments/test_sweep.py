@@ -83,6 +83,30 @@ def test_the_continuous_grid_gives_each_env_its_seeds_and_budget() -> None:
             build_config(s.method, s.preset, s.overrides, s.env)
 
 
+def test_the_hints_grid_runs_each_multi_reward_method_once_per_hint_set() -> None:
+    from asrl.envs.hints import HINT_SETS
+
+    specs = expand("hints", envs=["MountainCar"])
+    trpo = [s for s in specs if s.method == "trpo"]
+    # TRPO learns from the original reward alone: one run a seed, no hint set, its own folder
+    assert [(s.seed, s.variant, dict(s.env_options)) for s in trpo] == [
+        (k, "", {"scale": 50.0}) for k in range(5)]  # fmt: skip
+    assert trpo[0].run_dir("out") == Path("out/MountainCar/trpo/seed0")
+    others = [s for s in specs if s.method != "trpo"]
+    assert len(others) == 5 * len(HINT_SETS) * 5 and len(specs) == len(others) + 5
+    for s in others:
+        assert s.env_options == {"scale": 50.0, "hints": s.variant}, s
+        assert s.run_dir("out") == Path(f"out/MountainCar/{s.method}/{s.variant}/seed{s.seed}")
+        assert s.name == f"MountainCar/{s.method}/{s.variant}/seed{s.seed}"
+        assert s.steps == 150_000 and s.preset == "zoo"
+        assert s.overrides == ({"advantage_norm": "snr"} if s.method.startswith("asr-") else {})
+    assert len({s.run_dir("out") for s in specs}) == len(specs)  # no two runs share a folder
+    assert RunSpec.from_dict(others[0].to_dict()) == others[0]
+    # the variants own the option they set: a --env-opt hints=... would make five equal runs
+    with pytest.raises(ValueError, match=r"sets the env option\(s\) \['hints'\] itself"):
+        expand("hints", envs=["MountainCar"], env_options={"hints": "bad"})
+
+
 def test_a_run_does_not_depend_on_the_callers_torch_threads(tmp_path) -> None:
     """The model is built and trained on one thread whatever the caller set: with the caller's
     threads, the orthogonal initialisation (a QR decomposition) rounded differently on a

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from asrl.algos.zoo import ZOO_BUDGETS as ZOO_TABLE_BUDGETS
+from asrl.envs.hints import HINT_SETS
 from asrl.envs.specs import SPECS, names, thresholds
 
 PAPER_METHODS = (
@@ -40,16 +41,21 @@ class RunSpec:
     preset: str = "paper"
     overrides: Mapping[str, Any] = field(default_factory=dict)
     env_options: Mapping[str, Any] = field(default_factory=dict)
+    variant: str = ""
+    """The preset's variant the run belongs to (``Preset.variants``; ``""``: none)."""
 
     def run_dir(self, root: str | Path) -> Path:
-        """``<root>/<env>/<method>/seed<k>``, the env's ``/`` and ``:`` written ``-``
-        (``ALE/Pong-v5`` -> ``ALE-Pong-v5``, ``mymod:MyEnv`` -> ``mymod-MyEnv``)."""
+        """``<root>/<env>/<method>/seed<k>`` (a variant's run: ``<root>/<env>/<method>/
+        <variant>/seed<k>``), the env's ``/`` and ``:`` written ``-`` (``ALE/Pong-v5`` ->
+        ``ALE-Pong-v5``, ``mymod:MyEnv`` -> ``mymod-MyEnv``)."""
         env = self.env.replace("/", "-").replace(":", "-")
-        return Path(root) / env / self.method / f"seed{self.seed}"
+        d = Path(root) / env / self.method
+        return (d / self.variant if self.variant else d) / f"seed{self.seed}"
 
     @property
     def name(self) -> str:
-        return f"{self.env}/{self.method}/seed{self.seed}"
+        variant = f"/{self.variant}" if self.variant else ""
+        return f"{self.env}/{self.method}{variant}/seed{self.seed}"
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -82,6 +88,11 @@ class Preset:
     """Per-method config overrides, added to ``overrides``."""
     env_seeds: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     """Per-env seeds replacing ``seeds`` (fewer where a run costs more)."""
+    variants: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Named sets of env options (the ``hints`` preset's hint sets): every multi-reward method
+    runs once per variant, with its options added to the env's, in ``<env>/<method>/<variant>/
+    seed<k>``; a single-reward method learns from the original reward alone, which no variant
+    changes, so it runs once, without them (its runs are the baseline of every variant)."""
 
 
 ASR_WITH_SNR = {m: {"advantage_norm": "snr"} for m in ASR_METHODS}
@@ -103,6 +114,9 @@ ZOO_STUDY_SCALES = {n: s.zoo_scale for n, s in SPECS.items() if s.zoo_scale is n
 """The potentials' scale on the ``zoo`` base (the env specs' ``zoo_scale``), chosen on seeds 0-4
 from {1/2, 1, 2} x each env's default (the highest AUC averaged over LSRH and the three ASR
 strategies; the same choice for all of them): ``benchmarks/results/scaling_study/summary.md``."""
+
+HINTS_METHODS = ("trpo", "lsrh", *ASR_METHODS, "ensemble-linear")
+"""The ``hints`` preset's methods: TRPO, which takes no hints, is every hint set's baseline."""
 
 PRESETS: dict[str, Preset] = {
     "paper-classic": Preset(
@@ -145,6 +159,18 @@ PRESETS: dict[str, Preset] = {
         env_steps={"MountainCarContinuous": 100_000, "Hopper": 1_000_000},
         env_seeds={"Hopper": (0, 1, 2)},
         method_overrides=ASR_WITH_SNR,
+    ),
+    "hints": Preset(
+        (*CLASSIC, "MountainCarContinuous"), HINTS_METHODS, (0, 1, 2, 3, 4), 100_000,
+        "hints of unknown quality: TRPO (no hints) against LSRH, the three ASR strategies and "
+        "ENSEMBLE-linear given each hint set (good, good+noise, good+bad, noise, bad; "
+        "`asrl.envs.hints`), on the classic envs and MountainCarContinuous at the zoo's budgets, "
+        "5 seeds; the zoo base, ASR with the `snr` column scaling, the study's potential scales",
+        config_preset="zoo", thresholds=THRESHOLDS,
+        env_steps={**ZOO_BUDGETS, "MountainCarContinuous": 100_000},
+        method_overrides=ASR_WITH_SNR,
+        env_options={e: {"scale": s} for e, s in ZOO_STUDY_SCALES.items()},
+        variants={h: {"hints": h} for h in HINT_SETS},
     ),
     "quick": Preset(
         ("MountainCar",), ("asr-shrinking", "lsrh", "trpo"), (0, 1), 1_000_000,
@@ -206,14 +232,28 @@ def expand(
     if missing_e:
         raise ValueError(f"{where}: env(s) {missing_e} are not built-in envs, Gymnasium ids or "
                          f"MODULE:ATTR; built-in envs: {', '.join(have)}")  # fmt: skip
+    clash = sorted({k for v in p.variants.values() for k in v} & set(user_opts))
+    if clash:
+        raise ValueError(f"{where} sets the env option(s) {clash} itself, once per variant "
+                         f"({', '.join(p.variants)}); leave them out of --env-opt")  # fmt: skip
     return [
         RunSpec(e, m, int(s), int(steps) if steps is not None else p.env_steps.get(e, p.steps),
                 p.method_config_presets.get(m, p.config_preset),
                 {**p.overrides, **p.method_overrides.get(m, {}), **user_over},
-                {**p.env_options.get(e, {}), **user_opts})
+                {**p.env_options.get(e, {}), **options, **user_opts}, variant)
         for e in envs
-        for m, s in itertools.product(methods, given_seeds or p.env_seeds.get(e, p.seeds))
+        for m in methods
+        for variant, options in _variants(p, m)
+        for s in given_seeds or p.env_seeds.get(e, p.seeds)
     ]  # fmt: skip
+
+
+def _variants(p: Preset, method: str) -> list[tuple[str, Mapping[str, Any]]]:
+    """The (variant, env options) a method runs under: each of the preset's variants for a
+    multi-reward method, one run without any for the others (or where the preset has none)."""
+    if not p.variants or method not in MULTI_REWARD_METHODS:
+        return [("", {})]
+    return list(p.variants.items())
 
 
 def _default_spec(env: str, method: str, seed: int, steps: int | None,

@@ -67,7 +67,7 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
             method, [r.seed for r in rs],
             final=np.array([r.returns[-20:].mean() for r in rs]),
             auc_episodes=np.array([r.returns[:n].mean() for r in rs]),
-            auc=np.array([_auc_steps(r) for r in rs]),
+            auc=np.array([auc_steps(r) for r in rs]),
             steps_to=[steps_to_threshold(r.steps, r.returns, threshold) if threshold is not None
                       else None for r in rs],
             wall_s=np.array([r.wall_s for r in rs]),
@@ -79,7 +79,9 @@ def summarise_env(runs: list[Run]) -> tuple[int, dict[str, MethodStats]]:
     return n, out
 
 
-def _auc_steps(r: Run) -> float:
+def auc_steps(r: Run) -> float:
+    """The AUC over steps of one run (the definitions): the mean, over 100 evenly spaced points
+    of its budget, of the last-20 mean return at that point."""
     budget = int(r.budget) if r.budget else int(r.steps[-1])
     grid = np.linspace(budget / 100, budget, 100)
     return nanmean(last_n_on_grid(r.steps, r.returns, grid))

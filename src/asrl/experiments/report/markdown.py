@@ -25,6 +25,7 @@ from asrl.experiments.report.claims import (
     without_episodes,
 )
 from asrl.experiments.report.figures import X_AXES, plot_curves, plot_weights
+from asrl.experiments.report.hints import has_hint_sets, hints_table
 from asrl.experiments.report.load import Run, load_runs, load_runs_checked
 from asrl.experiments.spec import THRESHOLDS
 from asrl.experiments.stats import bootstrap_ci, iqm, standard_error
@@ -122,7 +123,7 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
             + "; ".join(f"`{p.relative_to(root)}` ({why})" for p, why in damaged),
             "",
         ]
-    per_env = {}
+    per_env, hinted = {}, []
     for env in envs:
         env_runs = [r for r in runs if r.env == env]
         n, stats = summarise_env(env_runs)
@@ -138,6 +139,14 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
             continue
         threshold = THRESHOLDS.get(env)
         lines += env_table(stats, threshold) + [""] + ([empty, ""] if empty else [])
+        if has_hint_sets(env_runs):
+            hinted.append(env)
+            lines += [f"### {env}: hint sets", "",
+                      "Each method under each hint set (`asrl.envs.hints`) against TRPO, which "
+                      "takes no hints: median steps to the threshold (seeds that reached it); "
+                      "AUC over steps [95% bootstrap CI]; the last column, the method's worst "
+                      "median over the sets (never reached: the budget) over TRPO's.", "",
+                      *hints_table(env_runs, threshold), ""]  # fmt: skip
         fig = dest / f"curves_{_file_safe(env)}.png"
         plot_curves(env, stats, fig, x)
         over = ("over the budget in env steps (last-20 mean return)" if x == "steps"
@@ -147,6 +156,9 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
         if plot_weights(env, env_runs, wfig):
             lines += [f"ASR's weight of the original reward: ![weights]({wfig.name})", ""]
     gate = claims_gate(per_env)
+    if hinted:
+        gate = (f"not the paper's comparison: the runs of {', '.join(hinted)} vary the hint sets "
+                "(their tables above compare them)")  # fmt: skip
     if gate is not None:
         lines += ["## The paper's claims", "", f"Not judged: {gate}.", ""]
         return lines + _failed_and_definitions(runs)

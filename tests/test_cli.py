@@ -58,7 +58,7 @@ def test_existing_results_are_not_overwritten(tmp_path, capsys) -> None:
     [
         (["--env", "Nope", "--method", "trpo"], "unknown env 'Nope'; valid envs: CartPole"),
         (["--env", "CartPole", "--method", "nope"],
-         "unknown method 'nope'; valid methods: a2c, acer, asr-maxgrad, asr-sel"),
+         "unknown method 'nope'; valid methods: a2c, acer, asr-heldout, asr-maxgrad, asr-sel"),
         (["--env", "CartPole", "--method", "trpo", "--set", "maxkl=1"],
          "unknown option 'maxkl'; valid: "),
         (["--env", "CartPole", "--method", "trpo", "--set", "max_kl=abc"],

@@ -27,6 +27,8 @@ METHOD_INFO: dict[str, MethodInfo] = {m.name: m for m in (
     MethodInfo("asr-selection", BOTH, True, "ASR: each update follows the best column"),
     MethodInfo("asr-shrinking", BOTH, True, "ASR: the columns' mix shrunk towards the original"),
     MethodInfo("asr-maxgrad", BOTH, True, "ASR: the mix that maximises the gradient"),
+    MethodInfo("asr-heldout", BOTH, True,
+               "ASR (beyond the paper): the mix that helps the original reward out of sample"),
     MethodInfo("ensemble-linear", BOTH, True, "one policy per column, mixture of their policies"),
     MethodInfo("ensemble-majority", "discrete", True, "one policy per column, majority vote"),
     MethodInfo("ensemble-rank", "discrete", True, "one policy per column, rank vote"),

@@ -9,6 +9,7 @@ made as below); F is the policy's Fisher matrix (the KL's Hessian, the paper's H
     Z = CG(F, G)       the K natural-gradient directions from one batched CG   (eq. 4)
     M = Z'G, A = Z'Z, B = Z'FZ                                                  (K x K)
     w = strategy(M) or strategy(A, B)      (``asrl.weight_strategies``, eqs. 9, 10, 12)
+        or, ``heldout``, from the halves' gradients and directions (``asrl.heldout_weights``)
     d = Z w; beta = sqrt(2 delta / d'Fd) = sqrt(2 delta / w'Bw)                (eqs. 5, 6)
     backtracking line search on the weighted surrogate mean(ratio * Â w) under the KL bound
     critic: every head regresses to its own returns
@@ -29,13 +30,14 @@ from asrl import weight_strategies
 from asrl.advantage_scaling import ADVANTAGE_NORMS, batch_halves, scale_columns, snr_weights
 from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
+from asrl.heldout_weights import crossfit_benefit, heldout_weights
 from asrl.kernels import Kernels
 from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.nets import Policy
 from asrl.rollout import Rollout
 from asrl.trust_region import SKIPPED, STEP_STATS, conjugate_gradient, flat_grad, search_step
 
-STRATEGIES = ("selection", "shrinking", "maxgrad")
+STRATEGIES = ("selection", "shrinking", "maxgrad", "heldout")
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,9 @@ class ASRConfig(TrustRegionConfig):
     """ASR hyperparameters: TRPO's (``paper`` preset = Baselines' trpo_mpi) plus the strategy."""
 
     strategy: str = "shrinking"
-    """Weight strategy: ``selection`` (eq. 9), ``shrinking`` (eq. 10), ``maxgrad`` (eq. 12)."""
+    """Weight strategy: ``selection`` (eq. 9), ``shrinking`` (eq. 10), ``maxgrad`` (eq. 12), or
+    ``heldout`` (beyond the paper: the mix that most improves the original reward's surrogate on
+    the half of the batch it was not estimated from, ``asrl.heldout_weights``)."""
     advantage_norm: str = "column"
     """How the K advantage columns are scaled (``asrl.advantage_scaling``): ``column`` (each
     standardised), ``joint`` (one pooled std), ``floor`` (each standardised, but never divided
@@ -94,15 +98,19 @@ def asr_step(
     cfg: ASRConfig,
     kernels: Kernels,
     names: tuple[str, ...],
+    halves: torch.Tensor | None = None,
 ) -> tuple[dict[str, float], np.ndarray | None]:
     """One ASR policy step in place on the K advantage columns ``adv`` (N, K) of the rewards
-    ``names``. Returns the statistics and the weights (None if degenerate)."""
+    ``names``. Returns the statistics and the weights (None if degenerate). ``halves``: the
+    boolean mask that splits the batch in two, which the ``heldout`` strategy needs."""
     params = [p for p in actor.parameters() if p.requires_grad]
     g, dist_old = kernels.surrogate_gradients(actor, obs, actions, adv)
     entropy = dist_old.entropy()
+    ent_grad = None
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
         ent = actor.dist(obs).entropy().mean()
-        g = g + cfg.ent_coef * flat_grad(ent, params)[None]
+        ent_grad = cfg.ent_coef * flat_grad(ent, params)[None]
+        g = g + ent_grad
     stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
     grad_norms = g.norm(dim=1)
     stats.update({f"grad_norm/{n}": float(x) for n, x in zip(names, grad_norms, strict=True)})
@@ -115,7 +123,16 @@ def asr_step(
     if not (np.isfinite(m).all() and np.isfinite(a).all() and np.isfinite(b).all()):
         return {**stats, **SKIPPED}, None
     stats["asr/min_fisher_cosine"] = min_fisher_cosine(b)
-    w = solve_weights(cfg.strategy, m, a, b)
+    if cfg.strategy == "heldout":
+        if halves is None:
+            raise ValueError("the heldout strategy needs the batch's halves")
+        benefit = _heldout_benefit(kernels, actor, obs, actions, adv, halves, fvp, cfg, ent_grad)
+        if not np.isfinite(benefit).all():
+            return {**stats, **SKIPPED}, None
+        stats.update({f"benefit/{n}": float(x) for n, x in zip(names, benefit, strict=True)})
+        w = heldout_weights(benefit, b)
+    else:
+        w = solve_weights(cfg.strategy, m, a, b)
     wbw = float(w @ b @ w)  # d'Fd for d = Zw
     if not np.isfinite(wbw) or wbw <= 0:
         return {**stats, **SKIPPED}, None
@@ -124,6 +141,22 @@ def asr_step(
     adv_w = adv @ wt  # the weighted surrogate mean(ratio * Â w)
     step = search_step(actor, params, fullstep, obs, actions, dist_old, adv_w, cfg)
     return {**stats, **step}, w
+
+
+def _heldout_benefit(
+    kernels: Kernels, actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
+    halves: torch.Tensor, fvp: Any, cfg: ASRConfig, ent_grad: torch.Tensor | None,
+) -> np.ndarray:  # fmt: skip
+    """The cross-fitted benefits m_k of ``asrl.heldout_weights``: each half's K gradients (with
+    the entropy bonus's gradient, as the whole batch's) and their directions from one CG."""
+    g1, g2 = (kernels.surrogate_gradients(actor, obs[h], actions[h], adv[h])[0]
+              for h in (halves, ~halves))  # fmt: skip
+    if ent_grad is not None:
+        g1, g2 = g1 + ent_grad, g2 + ent_grad
+    k = g1.shape[0]
+    z = conjugate_gradient(fvp, torch.cat([g1, g2]), cfg.cg_iters)
+    as_np = [x.detach().cpu().double().numpy() for x in (g1, g2, z[:k], z[k:])]
+    return crossfit_benefit(*as_np)
 
 
 def half_gradients(
@@ -165,8 +198,10 @@ class ASR(TrustRegionAlgorithm):
     def stat_keys(self) -> Schema:
         names = self.env.reward_names
         snr = self.config.normalize_advantages and self.config.advantage_norm == "snr"
+        heldout = self.config.strategy == "heldout"
         return schema(*(f"adv_std/{n}" for n in names),
                       *(f"snr/{n}" for n in names if snr),
+                      *(f"benefit/{n}" for n in names if heldout),
                       *((f"weight/{n}", FINITE_UNLESS_SKIPPED) for n in names),
                       "train/entropy", "asr/min_fisher_cosine",
                       *(f"grad_norm/{n}" for n in names), *STEP_STATS,
@@ -174,12 +209,10 @@ class ASR(TrustRegionAlgorithm):
                       "train/explained_variance")  # fmt: skip
 
     def _gradient_snr(self, obs: torch.Tensor, actions: torch.Tensor, adv: np.ndarray,
-                      roll: Rollout) -> np.ndarray:  # fmt: skip
+                      halves: torch.Tensor) -> np.ndarray:  # fmt: skip
         """rho_k of ``advantage_norm="snr"``: the cosine of column k's surrogate gradients on
         two halves of the batch (``advantage_scaling.snr_weights``)."""
-        t, n = roll.actions.shape[:2]
-        mask = torch.as_tensor(batch_halves(t, n), device=self.device)
-        g1, g2 = half_gradients(self.kernels, self.actor, obs, actions, self._tensor(adv), mask)
+        g1, g2 = half_gradients(self.kernels, self.actor, obs, actions, self._tensor(adv), halves)
         return snr_weights(g1, g2)
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
@@ -190,14 +223,15 @@ class ASR(TrustRegionAlgorithm):
                                                                          strict=True)}  # fmt: skip
         obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
+        halves = torch.as_tensor(batch_halves(*roll.actions.shape[:2]), device=self.device)
         if cfg.normalize_advantages:
             adv = scale_columns(adv, cfg.advantage_norm, cfg.advantage_floor)
             if cfg.advantage_norm == "snr":
-                rho = self._gradient_snr(obs, actions, adv, roll)
+                rho = self._gradient_snr(obs, actions, adv, halves)
                 adv = adv * rho
                 stats.update({f"snr/{n}": float(r) for n, r in zip(names, rho, strict=True)})
         step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg, self.kernels,
-                                 names)  # fmt: skip
+                                 names, halves)  # fmt: skip
         if w is None or step_stats["train/skipped"]:
             self.num_degenerate += 1
         weights = np.full(len(names), np.nan) if w is None else w

@@ -47,4 +47,5 @@ METHODS: dict[str, MethodSpec] = {
     "asr-selection": MethodSpec(ASR, {"strategy": "selection"}),
     "asr-shrinking": MethodSpec(ASR, {"strategy": "shrinking"}),
     "asr-maxgrad": MethodSpec(ASR, {"strategy": "maxgrad"}),
+    "asr-heldout": MethodSpec(ASR, {"strategy": "heldout"}),
 }

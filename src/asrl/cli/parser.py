@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "MODULE:ATTR (an env class or factory of yours)")  # fmt: skip
     t.add_argument("--method", required=True,
                    help="trpo, ppo, a2c, acer, lsrh, asr-selection, asr-shrinking, asr-maxgrad, "
-                        "ensemble-linear|majority|rank (`asrl methods`)")  # fmt: skip
+                        "asr-heldout, ensemble-linear|majority|rank (`asrl methods`)")  # fmt: skip
     t.add_argument("--steps", type=int, default=None,
                    help="env steps over all envs (default: the env's budget: the zoo's where it "
                         "has one, else 100000)")  # fmt: skip

@@ -26,8 +26,8 @@ PAPER_METHODS = (
 
 ASR_METHODS = ("asr-selection", "asr-shrinking", "asr-maxgrad")
 SINGLE_REWARD_METHODS = ("trpo", "ppo", "a2c", "acer")
-MULTI_REWARD_METHODS = ("lsrh", *ASR_METHODS, "ensemble-linear", "ensemble-majority",
-                        "ensemble-rank")  # fmt: skip
+MULTI_REWARD_METHODS = ("lsrh", *ASR_METHODS, "asr-heldout", "ensemble-linear",
+                        "ensemble-majority", "ensemble-rank")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -115,8 +115,9 @@ ZOO_STUDY_SCALES = {n: s.zoo_scale for n, s in SPECS.items() if s.zoo_scale is n
 from {1/2, 1, 2} x each env's default (the highest AUC averaged over LSRH and the three ASR
 strategies; the same choice for all of them): ``benchmarks/results/scaling_study/summary.md``."""
 
-HINTS_METHODS = ("trpo", "lsrh", *ASR_METHODS, "ensemble-linear")
-"""The ``hints`` preset's methods: TRPO, which takes no hints, is every hint set's baseline."""
+HINTS_METHODS = ("trpo", "lsrh", *ASR_METHODS, "asr-heldout", "ensemble-linear")
+"""The ``hints`` preset's methods: TRPO, which takes no hints, is every hint set's baseline;
+``asr-heldout`` is the strategy built for hints of unknown quality (``asrl.heldout_weights``)."""
 
 PRESETS: dict[str, Preset] = {
     "paper-classic": Preset(
@@ -162,13 +163,14 @@ PRESETS: dict[str, Preset] = {
     ),
     "hints": Preset(
         (*CLASSIC, "MountainCarContinuous"), HINTS_METHODS, (0, 1, 2, 3, 4), 100_000,
-        "hints of unknown quality: TRPO (no hints) against LSRH, the three ASR strategies and "
-        "ENSEMBLE-linear given each hint set (good, good+noise, good+bad, noise, bad; "
-        "`asrl.envs.hints`), on the classic envs and MountainCarContinuous at the zoo's budgets, "
-        "5 seeds; the zoo base, ASR with the `snr` column scaling, the study's potential scales",
+        "hints of unknown quality: TRPO (no hints) against LSRH, the three ASR strategies, "
+        "ASR-heldout and ENSEMBLE-linear given each hint set (good, good+noise, good+bad, noise, "
+        "bad; `asrl.envs.hints`), on the classic envs and MountainCarContinuous at the zoo's "
+        "budgets, 5 seeds; the zoo base, ASR with the `snr` column scaling, the study's "
+        "potential scales",
         config_preset="zoo", thresholds=THRESHOLDS,
         env_steps={**ZOO_BUDGETS, "MountainCarContinuous": 100_000},
-        method_overrides=ASR_WITH_SNR,
+        method_overrides={**ASR_WITH_SNR, "asr-heldout": {"advantage_norm": "snr"}},
         env_options={e: {"scale": s} for e, s in ZOO_STUDY_SCALES.items()},
         variants={h: {"hints": h} for h in HINT_SETS},
     ),

@@ -9,8 +9,8 @@ from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "asrl"
 LAYERS = [
-    ("math", ("distributions", "weight_strategies", "advantage_scaling", "normalize", "replay",
-              "device")),
+    ("math", ("distributions", "weight_strategies", "heldout_weights", "advantage_scaling",
+              "normalize", "replay", "device")),
     ("networks", ("nets",)),
     ("envs", ("envs",)),
     ("rollouts", ("rollout", "logger")),

@@ -85,6 +85,7 @@ def test_the_continuous_grid_gives_each_env_its_seeds_and_budget() -> None:
 
 def test_the_hints_grid_runs_each_multi_reward_method_once_per_hint_set() -> None:
     from asrl.envs.hints import HINT_SETS
+    from asrl.experiments.spec import HINTS_METHODS
 
     specs = expand("hints", envs=["MountainCar"])
     trpo = [s for s in specs if s.method == "trpo"]
@@ -93,7 +94,8 @@ def test_the_hints_grid_runs_each_multi_reward_method_once_per_hint_set() -> Non
         (k, "", {"scale": 50.0}) for k in range(5)]  # fmt: skip
     assert trpo[0].run_dir("out") == Path("out/MountainCar/trpo/seed0")
     others = [s for s in specs if s.method != "trpo"]
-    assert len(others) == 5 * len(HINT_SETS) * 5 and len(specs) == len(others) + 5
+    assert len(others) == (len(HINTS_METHODS) - 1) * len(HINT_SETS) * 5
+    assert len(specs) == len(others) + 5
     for s in others:
         assert s.env_options == {"scale": 50.0, "hints": s.variant}, s
         assert s.run_dir("out") == Path(f"out/MountainCar/{s.method}/{s.variant}/seed{s.seed}")

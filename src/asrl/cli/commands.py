@@ -125,7 +125,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                         ray_address=args.ray_address, dashboard=args.dashboard,
                         progress=not args.no_progress,
                         checkpoint_every=args.checkpoint_every,
-                        gpus_per_run=args.gpus_per_run)  # fmt: skip
+                        gpus_per_run=args.gpus_per_run,
+                        max_failures=args.max_failures)  # fmt: skip
     except SweepInterrupted as e:
         again = _resume_command(args.argv, flag=False)
         print(f"interrupted: {e.summary()}; continue with: {again}", file=sys.stderr, flush=True)
@@ -137,6 +138,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 1
     print(f"{len(res.done)} runs finished, {len(res.skipped)} already done, "
           f"{len(res.failed)} failed, in {res.wall_s:.0f} s")  # fmt: skip
+    if res.resumed_after_loss:
+        print(f"{len(res.resumed_after_loss)} runs resumed after their worker or node died")
+        for run, step in sorted(res.resumed_after_loss.items()):
+            print(f"  resumed: {run} from " + ("the start" if not step else f"step {step}"))
     for run, err in res.failed.items():
         print(f"  failed: {run}: {err.splitlines()[0] if err else ''}")
     print(f"results in {out}; `asrl report {out}` writes the report")

@@ -73,8 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="run a grid of runs (a preset or your own), locally or on Ray")
     s.add_argument("--preset", default=None,
                    help="paper-classic, zoo-classic, zoo-continuous, paper-games, games-small, "
-                        "quick (default: none; the grid of --envs x --methods x --seeds, each "
-                        "run with `asrl train`'s defaults)")  # fmt: skip
+                        "hints, quick (default: none; the grid of --envs x --methods x "
+                        "--seeds, each run with `asrl train`'s defaults)")  # fmt: skip
     s.add_argument("--envs", nargs="+", default=None,
                    help="these envs (built-in names, Gymnasium ids, MODULE:ATTR)")  # fmt: skip
     s.add_argument("--methods", nargs="+", default=None, help="these methods")
@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the runs then default to --device cuda)")  # fmt: skip
     s.add_argument("--workers", type=int, default=None, help="parallel runs (default: cores)")
     s.add_argument("--ray-address", default=None, help="an existing Ray cluster to use")
+    s.add_argument("--max-failures", type=int, default=3, metavar="N",
+                   help="ray backend: resubmit a run whose worker or node died up to N times, "
+                        "each from its last checkpoint (default 3)")  # fmt: skip
     s.add_argument("--dashboard", action="store_true", help="start Ray's dashboard (127.0.0.1)")
     _add_run_options(s)
     s.set_defaults(func=cmd_sweep)

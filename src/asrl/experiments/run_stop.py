@@ -8,6 +8,7 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,8 +67,11 @@ class StopOnSignal:
 class Checkpointer:
     """The learn callback that saves a checkpoint every ``every`` seconds / ``updates`` updates."""
 
-    def __init__(self, path: Path, logger: Logger, every: float, updates: int | None) -> None:
+    def __init__(self, path: Path, logger: Logger, every: float, updates: int | None,
+                 on_save: Callable[[], None] | None = None) -> None:  # fmt: skip
         self.path, self.logger, self.every, self.updates = path, logger, every, updates
+        self.on_save = on_save
+        """Called after each checkpoint is written (a Ray task sends the run to the driver)."""
         self.last_time = time.monotonic()
         self.last_step: int | None = None
         self.stop: StopOnSignal | None = None
@@ -87,3 +91,5 @@ class Checkpointer:
         self.logger.flush(sync=True)  # rows first: the CSVs always cover the checkpoint
         model.save(self.path)
         self.last_time, self.last_step = time.monotonic(), model.num_timesteps
+        if self.on_save is not None:
+            self.on_save()

@@ -12,7 +12,7 @@ import csv
 import dataclasses
 import os
 import traceback
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -97,6 +97,7 @@ def train_run(
     checkpoint_updates: int | None = None,
     threads: int | None = 1,
     handle_signals: bool = True,
+    on_checkpoint: Callable[[Path], None] | None = None,
 ) -> dict[str, Any]:
     """Train and write the results folder; returns the summary also written to ``done.json``.
 
@@ -122,6 +123,9 @@ def train_run(
     ``handle_signals``: SIGINT / SIGTERM (in the main thread) let the update in progress finish,
     then the checkpoint of that update is written and ``RunInterrupted`` raised; a second
     signal abandons the update (the last checkpoint stands).
+
+    ``on_checkpoint(out)`` is called after each checkpoint is written, the CSVs consistent with
+    it (a Ray sweep's task sends the run folder to the driver from there).
 
     ``threads``: torch's intra-op threads and the BLAS / OpenMP pools numpy and torch load
     (``threadpoolctl``) while the model is built or loaded and trained (restored after; None
@@ -159,7 +163,7 @@ def train_run(
                          tensorboard=tensorboard, force=force, resume=resume,
                          checkpoint_every=checkpoint_every,
                          checkpoint_updates=checkpoint_updates, threads=threads,
-                         handle_signals=handle_signals)  # fmt: skip
+                         handle_signals=handle_signals, on_checkpoint=on_checkpoint)  # fmt: skip
 
 
 def _env_name(env: Any) -> str:
@@ -202,8 +206,9 @@ def _train_open(model: Any, vec: Any, record: dict[str, Any], out: Path,
     logger.resume(episodes_before)
     model.logger = logger
     rd = RunDir(out)
-    saver = Checkpointer(rd.checkpoint, logger, kw["checkpoint_every"],
-                         kw["checkpoint_updates"])  # fmt: skip
+    hook = kw["on_checkpoint"]
+    saver = Checkpointer(rd.checkpoint, logger, kw["checkpoint_every"], kw["checkpoint_updates"],
+                         None if hook is None else lambda: hook(out))  # fmt: skip
     saver.last_step = model.num_timesteps
     stop = StopOnSignal(kw["handle_signals"])
     try:

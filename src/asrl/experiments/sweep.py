@@ -2,8 +2,10 @@
 
 Local: one run per worker process (``spawn``), every thread pool pinned to one thread. Ray: one
 task per run (``num_cpus=1``) that trains in a scratch folder on whichever node runs it and sends
-the result files back to the driver, which writes them (no shared filesystem is assumed); an
-unfinished run's files travel to the task, so it resumes there from its checkpoint. A Ray
+each checkpoint, and at the end the result files, back to the driver, which writes them (no
+shared filesystem is assumed); an unfinished run's files travel to the task, so it resumes there
+from its checkpoint, and a task whose worker or node dies is resubmitted (``max_failures``) and
+resumes from the last checkpoint that reached the driver. A Ray
 instance that asrl starts itself listens on 127.0.0.1 only, with the dashboard off unless asked,
 and none of its processes or files outlive the driver (``asrl.experiments.ray_local``).
 
@@ -32,7 +34,7 @@ from asrl.experiments.runner import settings_mismatch, spec_record
 from asrl.experiments.spec import RunSpec
 from asrl.experiments.sweep_checks import check_specs
 from asrl.experiments.sweep_local import Stopped, run_local
-from asrl.experiments.sweep_ray import run_ray
+from asrl.experiments.sweep_ray import RayOutcome, run_ray
 from asrl.experiments.sweep_worker import THREAD_ENV
 
 __all__ = ["BACKENDS", "THREAD_ENV", "SweepInterrupted", "SweepResult", "check_gpus_per_run",
@@ -73,6 +75,9 @@ class SweepResult:
     wall_s: float = 0.0
     resources: dict[str, dict[str, float]] = field(default_factory=dict)
     """Ray backend: the resources Ray assigned to each run's task (``{"CPU": 1.0, "GPU": 0.5}``)."""
+    resumed_after_loss: dict[str, int | None] = field(default_factory=dict)
+    """Ray backend: the runs whose worker or node died and that Ray started again, with the step
+    each resumed from (None: from the start, no checkpoint had reached the driver)."""
 
 
 def run_sweep(
@@ -87,8 +92,14 @@ def run_sweep(
     checkpoint_updates: int | None = None,
     on_result: Callable[[str, str], None] | None = None,
     gpus_per_run: float = 0.0,
+    max_failures: int = 3,
 ) -> SweepResult:
     """Run every spec into ``<out>/<env>/<method>/seed<k>``.
+
+    ``max_failures`` (Ray backend): how many times a run is resubmitted after its worker or
+    node dies, each time resuming from its last checkpoint on the driver's side (a run that
+    fails in its own code, a ``TrainingError``, is not retried). The local backend retries a run
+    whose worker died once.
 
     ``gpus_per_run`` (Ray backend only) is each run's ``num_gpus``: a fraction below 1 lets
     several runs share one GPU (0.25: four per GPU), a whole number gives a run that many. Ray
@@ -101,6 +112,8 @@ def run_sweep(
                                 or workers < 1):  # fmt: skip
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     check_checkpoint_every(checkpoint_every, checkpoint_updates)
+    if isinstance(max_failures, bool) or not isinstance(max_failures, int) or max_failures < 0:
+        raise ValueError(f"max failures must be an integer >= 0, got {max_failures!r}")
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("the sweep holds the same env/method/seed twice")
@@ -109,7 +122,7 @@ def run_sweep(
     with FolderLock(root, "sweep folder"):  # one sweep per folder; runs lock their own folders
         return _sweep_locked(specs, root, backend, workers, ray_address, dashboard, progress,
                              checkpoint_every, checkpoint_updates, on_result,
-                             float(gpus_per_run))  # fmt: skip
+                             float(gpus_per_run), max_failures)  # fmt: skip
 
 
 def check_gpus_per_run(gpus: float, backend: str) -> None:
@@ -127,7 +140,7 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
                   ray_address: str | None, dashboard: bool, progress: bool,
                   checkpoint_every: float, checkpoint_updates: int | None,
                   on_result: Callable[[str, str], None] | None,
-                  gpus_per_run: float) -> SweepResult:  # fmt: skip
+                  gpus_per_run: float, max_failures: int) -> SweepResult:  # fmt: skip
     # a folder that holds a run of other settings (another budget, preset, ...) is an error
     # before anything starts: never skipped as if finished, never overwritten
     clashes = [p for s in specs if RunDir(s.run_dir(root)).exists(CONFIG)
@@ -172,9 +185,10 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
                 result.wall_s = round(time.perf_counter() - t0, 2)
                 raise SweepInterrupted(result, result.interrupted, e.not_started) from None
         else:
+            outcome = RayOutcome(result.resumed_after_loss, result.resources)
             try:
                 run_ray(todo, root, workers, ray_address, dashboard, kwargs, record,
-                        gpus_per_run, result.resources)  # fmt: skip
+                        gpus_per_run, outcome, max_failures)  # fmt: skip
             except KeyboardInterrupt:  # SIGINT (or the CLI's SIGTERM) while Ray runs them
                 result.wall_s = round(time.perf_counter() - t0, 2)
                 left = len(todo) - len(result.done) - len(result.failed)
@@ -183,8 +197,8 @@ def _sweep_locked(specs: Sequence[RunSpec], root: Path, backend: str, workers: i
                     [],
                     left,
                     note=(
-                        "Ray runs send their files back only when they end, so the unfinished ones "
-                        "resume from the checkpoint they had before this sweep"
+                        "Ray runs send each checkpoint back as they go, so the unfinished ones "
+                        "resume from the last checkpoint that reached this folder"
                     ),
                 ) from None
     finally:

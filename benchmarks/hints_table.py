@@ -4,7 +4,9 @@ For an env ``<env>``, ``benchmarks/results/hints/<env>_trpo.json`` holds TRPO (n
 learns from column 0 only, so one set of runs serves every hint set) and
 ``<env>_<set>.json`` the multi-reward methods with ``--env-opt hints=<set>`` (``good``,
 ``bad``, ``noise``, ``good_bad`` for ``good+bad``, ``good_noise`` for ``good+noise``; the
-hint sets of ``asrl.envs.hints``), the same seeds, budget, potential scale and settings for all.
+hint sets of ``asrl.envs.hints``), the same seeds, budget, potential scale and settings for all;
+``<env>_heldout_<set>.json``, ASR-heldout's runs (``asrl.heldout_weights``), made later with
+the same command.
 Printed per method and hint set: median steps until the last-20 mean original return reaches
 the threshold (checked at every update; seeds that reached it) and the area under the curve of
 that last-20 mean, sampled at every tenth of the budget, with a 95% percentile bootstrap interval
@@ -25,7 +27,14 @@ import numpy as np
 
 STUDY = Path(__file__).resolve().parent / "results" / "hints"
 SETS = ("good", "good_noise", "good_bad", "noise", "bad")
-METHODS = ("lsrh", "asr-selection", "asr-shrinking", "asr-maxgrad", "ensemble-linear")
+METHODS = (
+    "lsrh",
+    "asr-selection",
+    "asr-shrinking",
+    "asr-maxgrad",
+    "asr-heldout",
+    "ensemble-linear",
+)
 
 
 def _runs(path: Path) -> tuple[dict[str, list[dict]], dict]:
@@ -60,6 +69,9 @@ def table(env: str) -> list[str]:
     trpo, base = _runs(STUDY / f"{env}_trpo.json")
     loaded = {s: _runs(p) for s in SETS if (p := STUDY / f"{env}_{s}.json").exists()}
     sets = {s: runs for s, (runs, _) in loaded.items()}
+    for s in sets:  # ASR-heldout's runs, made later with the same command and settings
+        if (p := STUDY / f"{env}_heldout_{s}.json").exists():
+            sets[s].update(_runs(p)[0])
     first = base["runs"][0]
     example = next(data for _, data in loaded.values())["command"]
     dates = sorted({data["date"][:10] for _, data in loaded.values()} | {base["date"][:10]})

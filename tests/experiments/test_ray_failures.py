@@ -138,3 +138,27 @@ def test_a_killed_driver_continues_from_its_checkpoints_when_run_again(tmp_path,
         done = json.loads((s.run_dir(out) / "done.json").read_text())
         assert done["resumed_from_step"] >= kept[s.name] >= 6_000, (s.name, done, kept)
     _same_as(reference, out)
+
+
+def test_a_run_that_loses_its_worker_too_often_fails_keeping_its_checkpoint(tmp_path) -> None:
+    out = tmp_path / "sweep"
+    cmd = [*CLI, "--max-failures", "0", "--out", str(out)]
+    driver = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    try:
+        _wait(lambda: min(_checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
+              "both runs' checkpoints in the driver's folder")  # fmt: skip
+        _wait(lambda: _tasks(driver), 10, "a running task")[0].send_signal(signal.SIGKILL)
+        stdout, stderr = driver.communicate(timeout=240)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.wait()
+    assert driver.returncode == 1, stderr
+    assert "1 runs finished, 0 already done, 1 failed" in stdout, stdout
+    failed = [s for s in SPECS if (s.run_dir(out) / "failed.json").exists()]
+    assert len(failed) == 1 and not (failed[0].run_dir(out) / "done.json").exists()
+    error = json.loads((failed[0].run_dir(out) / "failed.json").read_text())["error"]
+    assert error.startswith("ray task failed (1 attempts): "), error
+    assert f"failed: {failed[0].name}: ray task failed (1 attempts)" in stdout
+    assert _checkpoint_step(failed[0].run_dir(out)) >= 6_000  # kept: the next sweep resumes it

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from processes import alive, wait_for  # tests/experiments/processes.py
 
 from asrl.experiments.lock import FolderBusyError, FolderLock
 from asrl.experiments.runner import RunExistsError, train_run
@@ -22,19 +23,10 @@ from asrl.experiments.spec import RunSpec
 from asrl.experiments.sweep import run_sweep
 
 # the slow tier: `make test` runs it, `make test-fast` leaves it out
+
 pytestmark = pytest.mark.slow
 
 CLI = [sys.executable, "-m", "asrl.cli"]
-
-
-def _wait_for(cond, timeout: float, what: str):  # noqa: ANN001, ANN202
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        got = cond()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _lock_holder(folder: Path) -> int | None:
@@ -43,13 +35,6 @@ def _lock_holder(folder: Path) -> int | None:
     except OSError:
         return None
     return int(text) if text else None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
-    except psutil.NoSuchProcess:
-        return False
 
 
 # --------------------------------------------------------------------------- locks
@@ -72,7 +57,7 @@ def test_two_writers_on_one_run_folder(tmp_path) -> None:
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        _wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first writer's lock")
+        wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first writer's lock")
         with pytest.raises(FolderBusyError, match=f"pid {first.pid}"):
             train_run("CartPole", "trpo", 0, 150000, out, resume=True)
         second = subprocess.run([*CLI, *args, "--out", str(out), "--resume"],
@@ -97,7 +82,7 @@ def test_two_sweeps_on_one_folder(tmp_path) -> None:
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        _wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first sweep's lock")
+        wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first sweep's lock")
         second = subprocess.run([*CLI, *args, "--out", str(out)], capture_output=True,
                                 text=True)  # fmt: skip
         assert second.returncode == 2 and "Traceback" not in second.stderr
@@ -120,13 +105,13 @@ def test_local_sweep_workers_die_with_their_driver(tmp_path) -> None:
     )  # fmt: skip
     run_dir = out / "MountainCar/trpo/seed0"
     try:
-        worker = _wait_for(lambda: (p := _lock_holder(run_dir)) and p != driver.pid and p,
+        worker = wait_for(lambda: (p := _lock_holder(run_dir)) and p != driver.pid and p,
                            90, "a worker holding the run folder")  # fmt: skip
-        assert _alive(worker)
+        assert alive(worker)
     finally:
         driver.send_signal(signal.SIGKILL)
         driver.wait()
-    _wait_for(lambda: not _alive(worker), 10, "the worker to exit after its driver's SIGKILL")
+    wait_for(lambda: not alive(worker), 10, "the worker to exit after its driver's SIGKILL")
     # its lock went with it: a rerun can take the folder
     FolderLock(run_dir).acquire().release()
 
@@ -164,10 +149,10 @@ def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -
 
         def ray_up() -> list[psutil.Process] | None:
             kids = psutil.Process(driver.pid).children(recursive=True)
-            names = " ".join(" ".join(k.cmdline()) for k in kids if _alive(k.pid))
+            names = " ".join(" ".join(k.cmdline()) for k in kids if alive(k.pid))
             return kids if "raylet" in names and "ray::" in names else None
 
-        kids = _wait_for(ray_up, 120, "Ray's raylet and a worker")
+        kids = wait_for(ray_up, 120, "Ray's raylet and a worker")
         time.sleep(2.0)  # let every server open its ports
         kids = psutil.Process(driver.pid).children(recursive=True)
         pids = [driver.pid, *(k.pid for k in kids)]
@@ -178,15 +163,15 @@ def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -
         ours = set(tmp.glob("asrl-*")) - before
         assert len(ours) == 1 and next(iter(ours)).name.startswith("asrl-ray-")  # no other
         # the task trains in a scratch folder inside the instance's own
-        _wait_for(lambda: list(next(iter(ours)).glob("asrl-*/MountainCar")), 180,
+        wait_for(lambda: list(next(iter(ours)).glob("asrl-*/MountainCar")), 180,
                   "the task's scratch folder")  # fmt: skip
         assert set(tmp.glob("asrl-*")) - before == ours
     finally:
         driver.send_signal(signal.SIGKILL)
         driver.wait()
-    _wait_for(lambda: not any(_alive(p) for p in pids[1:]), 20,
+    wait_for(lambda: not any(alive(p) for p in pids[1:]), 20,
               "every process the Ray sweep started to exit")  # fmt: skip
-    _wait_for(lambda: not any(p.exists() for p in ours), 10, "Ray's scratch folder to go")
+    wait_for(lambda: not any(p.exists() for p in ours), 10, "Ray's scratch folder to go")
 
 
 # --------------------------------------------------------------------------- resume

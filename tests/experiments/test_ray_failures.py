@@ -11,12 +11,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import psutil
 import pytest
-import torch
+from processes import alive, checkpoint_step, wait_for  # tests/experiments/processes.py
 
 from asrl.experiments.spec import expand
 from asrl.experiments.sweep import run_sweep
@@ -40,23 +39,6 @@ def reference(tmp_path_factory) -> Path:
     return root
 
 
-def _checkpoint_step(run_dir: Path) -> int:
-    try:
-        return int(torch.load(run_dir / "checkpoint.pt", weights_only=True)["num_timesteps"])
-    except Exception:  # noqa: BLE001 - not there yet, or being replaced
-        return -1
-
-
-def _wait(cond, timeout: float, what: str):  # noqa: ANN001, ANN202
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = cond()
-        if got:
-            return got
-        time.sleep(0.05)
-    pytest.fail(f"timed out waiting for {what}")
-
-
 def _tasks(driver: subprocess.Popen) -> list[psutil.Process]:
     out = []
     for p in psutil.Process(driver.pid).children(recursive=True):
@@ -76,8 +58,7 @@ def _same_as(reference: Path, out: Path) -> None:
 
 
 def _no_ray_left(pids: list[int]) -> None:
-    _wait(lambda: not any(psutil.pid_exists(p) and psutil.Process(p).status() != "zombie"
-                          for p in pids), 30, "every process of the Ray sweep to exit")  # fmt: skip
+    wait_for(lambda: not any(alive(p) for p in pids), 30, "every process of the Ray sweep to exit")
 
 
 def test_a_killed_worker_is_resubmitted_and_resumes_from_the_drivers_checkpoint(
@@ -89,10 +70,10 @@ def test_a_killed_worker_is_resubmitted_and_resumes_from_the_drivers_checkpoint(
     pids = [driver.pid]
     try:
         # the checkpoints reach the driver's folder while the runs go: both past 8k steps
-        _wait(lambda: min(_checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
+        wait_for(lambda: min(checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
               "both runs' checkpoints in the driver's folder")  # fmt: skip
         assert not any((s.run_dir(out) / "done.json").exists() for s in SPECS)
-        tasks = _wait(lambda: _tasks(driver), 10, "a running task")
+        tasks = wait_for(lambda: _tasks(driver), 10, "a running task")
         pids += [p.pid for p in psutil.Process(driver.pid).children(recursive=True)]
         tasks[0].send_signal(signal.SIGKILL)  # as the OOM killer or a lost node would
         stdout, stderr = driver.communicate(timeout=240)
@@ -118,10 +99,10 @@ def test_a_killed_driver_continues_from_its_checkpoints_when_run_again(tmp_path,
     driver = subprocess.Popen([*CLI, "--out", str(out)], env=ENV, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     try:
-        _wait(lambda: min(_checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
+        wait_for(lambda: min(checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
               "both runs' checkpoints in the driver's folder")  # fmt: skip
         pids = [driver.pid, *(p.pid for p in psutil.Process(driver.pid).children(recursive=True))]
-        kept = {s.name: _checkpoint_step(s.run_dir(out)) for s in SPECS}
+        kept = {s.name: checkpoint_step(s.run_dir(out)) for s in SPECS}
         driver.send_signal(signal.SIGKILL)  # the driver alone: its Ray instance goes with it
         driver.wait()
     finally:
@@ -146,9 +127,9 @@ def test_a_run_that_loses_its_worker_too_often_fails_keeping_its_checkpoint(tmp_
     driver = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True)  # fmt: skip
     try:
-        _wait(lambda: min(_checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
+        wait_for(lambda: min(checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
               "both runs' checkpoints in the driver's folder")  # fmt: skip
-        _wait(lambda: _tasks(driver), 10, "a running task")[0].send_signal(signal.SIGKILL)
+        wait_for(lambda: _tasks(driver), 10, "a running task")[0].send_signal(signal.SIGKILL)
         stdout, stderr = driver.communicate(timeout=240)
     finally:
         if driver.poll() is None:
@@ -161,4 +142,4 @@ def test_a_run_that_loses_its_worker_too_often_fails_keeping_its_checkpoint(tmp_
     error = json.loads((failed[0].run_dir(out) / "failed.json").read_text())["error"]
     assert error.startswith("ray task failed (1 attempts): "), error
     assert f"failed: {failed[0].name}: ray task failed (1 attempts)" in stdout
-    assert _checkpoint_step(failed[0].run_dir(out)) >= 6_000  # kept: the next sweep resumes it
+    assert checkpoint_step(failed[0].run_dir(out)) >= 6_000  # kept: the next sweep resumes it

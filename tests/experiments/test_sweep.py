@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from processes import checkpoint_step  # tests/experiments/processes.py
 from threadpoolctl import threadpool_limits
 
 from asrl.envs.specs import names
@@ -357,7 +358,7 @@ def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
     deadline = time.monotonic() + 240
     try:
         while time.monotonic() < deadline:
-            if (first / "done.json").exists() and _checkpoint_step(second) >= 20_000:
+            if (first / "done.json").exists() and checkpoint_step(second) >= 20_000:
                 break
             time.sleep(0.05)
         else:
@@ -377,13 +378,6 @@ def test_sigkill_mid_sweep_then_rerun_is_loss_free(tmp_path) -> None:
         a, b = tmp_path / "ref" / run, out / run
         assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
         assert _rows(a / "updates.csv") == _rows(b / "updates.csv")
-
-
-def _checkpoint_step(run_dir: Path) -> int:
-    try:
-        return int(torch.load(run_dir / "checkpoint.pt", weights_only=True)["num_timesteps"])
-    except Exception:  # noqa: BLE001 - not there yet
-        return -1
 
 
 def test_sweep_argument_errors(tmp_path) -> None:
@@ -406,7 +400,7 @@ def test_a_killed_worker_is_retried_and_the_sweep_finishes(tmp_path) -> None:
     th.start()
     first = specs[0].run_dir(tmp_path)
     deadline = time.monotonic() + 120
-    while _checkpoint_step(first) < 20_000 and time.monotonic() < deadline:
+    while checkpoint_step(first) < 20_000 and time.monotonic() < deadline:
         time.sleep(0.05)
     for child in multiprocessing.active_children():  # the pool's worker: as the OOM killer would
         os.kill(child.pid, signal.SIGKILL)

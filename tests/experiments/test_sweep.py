@@ -17,6 +17,7 @@ from processes import checkpoint_step  # tests/experiments/processes.py
 from threadpoolctl import threadpool_limits
 
 from asrl.envs.specs import names
+from asrl.experiments.run_dir import RunDir
 from asrl.experiments.runner import TrainingError, train_run
 from asrl.experiments.spec import PAPER_METHODS, PRESETS, RunSpec, expand
 from asrl.experiments.sweep import run_sweep
@@ -441,3 +442,26 @@ def test_a_run_stopped_before_its_first_update_resumes(tmp_path, break_update) -
     ref = tmp_path / "ref"
     train_run("CartPole", "trpo", 0, 2048, ref)
     assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()
+
+
+def test_the_ray_sink_hands_each_start_the_drivers_last_checkpoint_and_counts_starts(
+    tmp_path,
+) -> None:  # fmt: skip
+    """``RunSink`` without Ray: what a retried task starts from is what the last ``put`` wrote
+    (``failed.json`` and ``done.json`` are not sent at checkpoints, nor handed back)."""
+    from asrl.experiments.sweep_ray import RunSink
+
+    spec = RunSpec("CartPole", "trpo", 0, 4096)
+    sink = RunSink(str(tmp_path))
+    files, attempt = sink.start(spec.to_dict())
+    assert files == {} and attempt == 1
+    first = {"config.json": b"{}", "episodes.csv": b"step\n1\n", "checkpoint.pt": b"one"}
+    sink.put(spec.to_dict(), first)
+    sink.put(spec.to_dict(), {**first, "checkpoint.pt": b"two", "episodes.csv": b"step\n2\n"})
+    RunDir(spec.run_dir(tmp_path)).mark_failed("its worker died")
+    files, attempt = sink.start(spec.to_dict())
+    assert attempt == 2
+    assert files == {"config.json": b"{}", "episodes.csv": b"step\n2\n", "checkpoint.pt": b"two"}
+    assert sink.start(RunSpec("CartPole", "trpo", 1, 4096).to_dict())[1] == 1  # per run
+    with pytest.raises(ValueError, match="'notes.txt' is not a run folder file"):
+        sink.put(spec.to_dict(), {"notes.txt": b""})

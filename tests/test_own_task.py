@@ -96,10 +96,20 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
                           env=env, timeout=240)  # fmt: skip
 
 
+def _as_from_a_shell() -> None:
+    """The child's SIGINT as a shell starts a command in the foreground (neither ignored nor
+    blocked): a process started with SIGINT ignored keeps ignoring it by design (``run_stop``),
+    and in the full suite the test runner's worker was such a process (the SIGINT cases failed
+    there with the run finishing untouched, and pass alone)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.Popen([*_asrl(), *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_as_from_a_shell)  # fmt: skip
 
 
 def _rows(path: Path) -> int:
@@ -117,6 +127,9 @@ def _interrupt_when_training(proc: subprocess.Popen[str], csv: Path, sig: int,
     while _rows(csv) <= before and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     time.sleep(rng.uniform(0.0, 0.4))
+    if proc.poll() is not None:  # nothing was left to interrupt: say so, not "not 130"
+        _, err = proc.communicate()
+        return proc.returncode, f"the run ended (exit {proc.returncode}) before the signal: {err}"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err

@@ -30,7 +30,9 @@ try:
 except ImportError:
     HAS_MUJOCO = False
 # an optional extra; the dev extras install it, so make test runs these
-needs_mujoco = pytest.mark.skipif(not HAS_MUJOCO, reason="the MuJoCo envs need the mujoco extra")
+needs_mujoco = pytest.mark.skipif(
+    not HAS_MUJOCO, reason="the MuJoCo envs need the mujoco extra (make test installs it)"
+)
 
 
 def _good(env: str) -> dict:

@@ -61,27 +61,35 @@ def _no_ray_left(pids: list[int]) -> None:
     wait_for(lambda: not any(alive(p) for p in pids), 30, "every process of the Ray sweep to exit")
 
 
-def test_a_killed_worker_is_resubmitted_and_resumes_from_the_drivers_checkpoint(
-    tmp_path, reference
-) -> None:  # fmt: skip
-    out = tmp_path / "sweep"
-    driver = subprocess.Popen([*CLI, "--out", str(out)], env=ENV, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+def _sweep_losing_a_worker(cmd: list[str], out: Path) -> tuple[int, str, str, list[int]]:
+    """Run the sweep ``cmd`` writing ``out``; once both runs' checkpoints (>= 6000 steps, no
+    run finished yet) are in the driver's folder, SIGKILL one running task's worker, as the OOM
+    killer or a lost node would. The exit status, stdout, stderr and every pid of the sweep."""
+    driver = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)  # fmt: skip
     pids = [driver.pid]
     try:
-        # the checkpoints reach the driver's folder while the runs go: both past 8k steps
         wait_for(lambda: min(checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
-              "both runs' checkpoints in the driver's folder")  # fmt: skip
+                 "both runs' checkpoints in the driver's folder")  # fmt: skip
         assert not any((s.run_dir(out) / "done.json").exists() for s in SPECS)
         tasks = wait_for(lambda: _tasks(driver), 10, "a running task")
         pids += [p.pid for p in psutil.Process(driver.pid).children(recursive=True)]
-        tasks[0].send_signal(signal.SIGKILL)  # as the OOM killer or a lost node would
+        tasks[0].send_signal(signal.SIGKILL)
         stdout, stderr = driver.communicate(timeout=240)
     finally:
         if driver.poll() is None:
             driver.kill()
             driver.wait()
-    assert driver.returncode == 0, stderr
+    return driver.returncode, stdout, stderr, pids
+
+
+def test_a_killed_worker_is_resubmitted_and_resumes_from_the_drivers_checkpoint(
+    tmp_path, reference
+) -> None:  # fmt: skip
+    out = tmp_path / "sweep"
+    # the checkpoints reach the driver's folder while the runs go (deliverable 1), then a kill
+    code, stdout, stderr, pids = _sweep_losing_a_worker([*CLI, "--out", str(out)], out)
+    assert code == 0, stderr
     assert "2 runs finished, 0 already done, 0 failed" in stdout
     assert "1 runs resumed after their worker or node died" in stdout, stdout
     steps = {s.name: json.loads((s.run_dir(out) / "done.json").read_text())["resumed_from_step"]
@@ -123,19 +131,9 @@ def test_a_killed_driver_continues_from_its_checkpoints_when_run_again(tmp_path,
 
 def test_a_run_that_loses_its_worker_too_often_fails_keeping_its_checkpoint(tmp_path) -> None:
     out = tmp_path / "sweep"
-    cmd = [*CLI, "--max-failures", "0", "--out", str(out)]
-    driver = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True)  # fmt: skip
-    try:
-        wait_for(lambda: min(checkpoint_step(s.run_dir(out)) for s in SPECS) >= 6_000, 180,
-              "both runs' checkpoints in the driver's folder")  # fmt: skip
-        wait_for(lambda: _tasks(driver), 10, "a running task")[0].send_signal(signal.SIGKILL)
-        stdout, stderr = driver.communicate(timeout=240)
-    finally:
-        if driver.poll() is None:
-            driver.kill()
-            driver.wait()
-    assert driver.returncode == 1, stderr
+    code, stdout, stderr, _ = _sweep_losing_a_worker([*CLI, "--max-failures", "0", "--out",
+                                                      str(out)], out)  # fmt: skip
+    assert code == 1, stderr
     assert "1 runs finished, 0 already done, 1 failed" in stdout, stdout
     failed = [s for s in SPECS if (s.run_dir(out) / "failed.json").exists()]
     assert len(failed) == 1 and not (failed[0].run_dir(out) / "done.json").exists()

@@ -22,7 +22,9 @@ LAYERS = [
 ]  # fmt: skip
 """Top to bottom, as the table of docs/design/architecture.md."""
 MAX_LINES = 400
-LONG_ON_PURPOSE = {"weight_strategies.py"}
+LONG_ON_PURPOSE = {"weight_strategies.py", "classic_dynamics.py"}
+"""weight_strategies: the three strategies and their solvers read as one; classic_dynamics: numba
+caches a kernel by its own file only, so the fused rollout sits beside the physics it inlines."""
 
 
 def _modules() -> dict[str, Path]:

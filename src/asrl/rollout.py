@@ -173,15 +173,17 @@ def collect(
                     )
                 roll.final_obs[(t, int(i))] = final if normalize is None else normalize(
                     final[None])[0]  # fmt: skip
-    _check_finite(env, obs_buf if raw_buf is None else raw_buf, rew_buf, step_offset)
+    check_finite_rollout(env, obs_buf if raw_buf is None else raw_buf, rew_buf, step_offset)
     roll.next_obs = x
     roll.next_raw_obs = obs
     return roll
 
 
-def _check_finite(
+def check_finite_rollout(
     env: MultiRewardVecEnv, obs: np.ndarray, rewards: np.ndarray, step_offset: int
 ) -> None:
+    """A ``FloatingPointError`` naming the column (or env) and step of the first non-finite
+    reward or observation of a rollout's (T, N, ...) buffers."""
     if not np.isfinite(rewards).all():
         t, i, k = np.argwhere(~np.isfinite(rewards))[0]
         raise FloatingPointError(

@@ -16,9 +16,11 @@ import torch
 
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.kernels import Kernels
+from asrl.kernels.fused import frozen_mlp, fused_collect
+from asrl.kernels.numpy_mlp import MLPSnapshot
 from asrl.nets import GaussianActor, NetSpec, Policy, gumbel_noise, gumbel_sample
 from asrl.normalize import ObsNormalizer
-from asrl.rollout import clip_actions
+from asrl.rollout import Rollout, clip_actions, collect
 
 Sampler = Callable[[np.ndarray], np.ndarray]
 
@@ -36,8 +38,10 @@ class PolicySampler:
                  num_actions: int, std: np.ndarray | None, num_envs: int,
                  num_steps: int | None = None) -> None:  # fmt: skip
         self.outputs, self.rng, self.num_actions, self.std = outputs, rng, num_actions, std
-        self.drawn = (iter(self.draw(num_steps * num_envs).reshape(num_steps, num_envs, -1))
+        self.noise = (self.draw(num_steps * num_envs).reshape(num_steps, num_envs, -1)
                       if num_steps else None)  # fmt: skip
+        """The noise of the whole rollout (num_steps, num_envs, A), where ``num_steps`` given."""
+        self.drawn = iter(self.noise) if self.noise is not None else None
 
     def draw(self, rows: int) -> np.ndarray:
         """The noise of ``rows`` actions: standard normal (Gaussian) or Gumbel."""
@@ -71,6 +75,20 @@ class Acting:
         if self.obs_norm is not None:
             return self.obs_norm(obs)
         return np.asarray(obs, dtype=np.float32)
+
+    def _collect(self, obs: np.ndarray, num_steps: int, step_offset: int) -> Rollout:
+        """A rollout of ``num_steps`` steps of every env from the raw observations ``obs`` with
+        the current policy (``rollout.collect``), or the same in one compiled call where the
+        kernels fuse this env and policy (``Kernels.fuses``, ``kernels.fused``); the same
+        noise either way."""
+        sampler = self._sampler(num_steps)
+        if (self.kernels.fuses(self.env) and isinstance(sampler, PolicySampler)
+                and isinstance(sampler.outputs, MLPSnapshot)):  # fmt: skip
+            assert sampler.noise is not None
+            return fused_collect(self.env, obs, num_steps,  # type: ignore[arg-type]
+                                 frozen_mlp(sampler.outputs, sampler.std), sampler.noise,
+                                 step_offset, self.obs_norm)  # fmt: skip
+        return collect(self.env, obs, num_steps, sampler, step_offset, self.obs_norm)
 
     def _sampler(self, num_steps: int | None = None) -> Sampler:
         """A function obs -> actions, sampling from the current policy (frozen for the rollout:

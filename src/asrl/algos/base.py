@@ -32,7 +32,7 @@ from asrl.kernels import Kernels
 from asrl.logger import Logger, Schema, check_finite
 from asrl.nets import NetSpec, Policy, action_kind, trunk_for
 from asrl.normalize import ObsNormalizer, ReturnScaler
-from asrl.rollout import Rollout, collect
+from asrl.rollout import Rollout
 
 __all__ = ["Algorithm", "resolve_device"]
 
@@ -291,9 +291,7 @@ class Algorithm(Acting, Persistence):
         """One rollout and its update; False if the callback asks to stop."""
         cb.on_rollout_start()
         assert self._obs is not None  # reset by learn()
-        sampler = self._sampler(self.n_steps)
-        roll = collect(self.env, self._obs, self.n_steps, sampler, self.num_timesteps,
-                       self.obs_norm)  # fmt: skip
+        roll = self._collect(self._obs, self.n_steps, self.num_timesteps)
         self._obs = roll.next_obs if roll.next_raw_obs is None else roll.next_raw_obs
         self._scale_rewards(roll)
         before = self.num_timesteps

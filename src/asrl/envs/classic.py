@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from asrl.envs.classic_buffers import FrozenMLP, ObsStats, RolloutBuffers
 from asrl.envs.classic_dynamics import (
     AC_MAX_VEL_1,
     AC_MAX_VEL_2,
@@ -49,6 +50,7 @@ from asrl.envs.classic_dynamics import (
     MOUNTAINCAR_CONTINUOUS,
     _mcc_step_kernel,
     _reset_kernel,
+    _rollout_kernel,
     _step_kernel,
 )
 from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
@@ -293,6 +295,64 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             self._user_phi = phi_next.copy()
             self._user_phi[done] = self._eval_user(obs[done])
         return out
+
+    # -- a whole rollout in one call ------------------------------------------------------
+    @property
+    def fusable(self) -> bool:
+        """Every reward column is computed by the compiled kernels (no Python potentials: yours
+        or a hint set's additions), so a rollout can run as one call (``rollout``)."""
+        return self._user_pots is None
+
+    def rollout(
+        self, raw: np.ndarray, num_steps: int, policy: FrozenMLP, act_noise: np.ndarray,
+        stats: ObsStats | None,
+    ) -> RolloutBuffers:  # fmt: skip
+        """``num_steps`` steps of every env from the raw observations ``raw`` (N, D) (the last
+        returned), acting with a frozen tanh MLP in one compiled call
+        (``classic_dynamics._rollout_kernel``): what ``asrl.rollout.collect`` does with this env
+        and ``policy``, up to the float32 rounding of the policy's products.
+
+        ``act_noise`` (num_steps, N, A): the sampling noise of each step (Gumbel, or standard
+        normal for the Gaussian of ``policy.std``), as ``PolicySampler`` draws it; ``stats``:
+        the observation statistics to normalise with and update step by step (in place), or
+        None for raw observations. The env's own randomness (the resets) is drawn as ``step``
+        draws it, one (N, state_dim) block per step."""
+        self._check_reset()
+        if not self.fusable:
+            raise ValueError(f"{self.name}: a rollout in one call needs the compiled potentials "
+                             "only; this env has Python potentials")  # fmt: skip
+        assert self._rng is not None
+        n, d, t_len = self.num_envs, self._obs_dim, int(num_steps)
+        cont = self.spec.continuous
+        width = policy.weights[-1].shape[1]
+        if act_noise.shape != (t_len, n, width):
+            raise ValueError(f"{self.name}: act_noise of shape {act_noise.shape}, expected "
+                             f"{(t_len, n, width)}")  # fmt: skip
+        if policy.weights[0].shape[0] != d or width != (1 if cont else self.spec.num_actions):
+            raise ValueError(f"{self.name}: a policy of {policy.weights[0].shape[0]} inputs and "
+                             f"{width} outputs does not fit this env")  # fmt: skip
+        reset_noise = self._rng.random((t_len, n, self.spec.state_dim))
+        buf = RolloutBuffers.empty(t_len, n, d, self.num_rewards, width if cont else 0,
+                                   stats is not None)  # fmt: skip
+        x = np.array(raw, dtype=np.float32, copy=True).reshape(n, d)
+        norm = stats if stats is not None else ObsStats.unused(d)
+        std = np.zeros(1) if policy.std is None else np.asarray(policy.std, np.float64)
+        bad = _rollout_kernel(
+            self.spec.env_id, cont, self.spec.num_actions, self.state, self.elapsed,
+            self.max_episode_steps, reset_noise, self._phi, self._scales, self.gamma,
+            self._builtin, self._ep_ret, self._ep_len, policy.weights, policy.biases, std,
+            np.ascontiguousarray(act_noise, dtype=np.float64), stats is not None, norm.mean,
+            norm.var, norm.count, norm.eps, norm.clip, x, buf.obs, buf.raw_obs, buf.act_int,
+            buf.act_float, buf.rewards, buf.terminated, buf.truncated, buf.final_raw,
+            buf.final_obs, buf.done_ret, buf.done_len,
+        )  # fmt: skip
+        if bad >= 0:
+            self._needs_reset = True
+            raise ValueError(f"{self.name}: action nan of env {bad % n} at its step "
+                             f"{bad // n + 1} of the rollout is not finite; call reset() to "
+                             "continue")  # fmt: skip
+        buf.next_raw = x
+        return buf
 
     # -- state access, for tests, rendering and checkpoints --------------------------------
     def _state_arrays(self) -> dict[str, np.ndarray]:

@@ -397,3 +397,134 @@ def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
         _pot(env_id, state[i], tmp)
         for k in range(num_pot):
             phi[i, k] = scales[k] * tmp[k]
+
+
+# ------------------------------------------------------------------- the fused rollout
+# A whole rollout of a tanh-MLP policy on these envs in one call (``asrl.kernels.fused``): the
+# policy's forward pass, its sampling, the observation statistics, the dynamics and everything
+# ``_step_kernel`` does, step after step. It lives here, beside the physics it inlines, because
+# numba's disk cache checks only the file a function is defined in.
+
+
+@njit
+def _mlp_row(x, weights, biases, scratch, out):  # fmt: skip
+    """``out`` = tanh(... tanh(x W0 + b0) ...) W_L + b_L for one row ``x`` (float32), each
+    product summed over its inputs in order, in float32; ``scratch`` (layers, width)."""
+    last = len(weights) - 1
+    for layer in range(last + 1):
+        w = weights[layer]
+        b = biases[layer]
+        n_in, n_out = w.shape
+        dst = out if layer == last else scratch[layer]
+        for j in range(n_out):
+            dst[j] = np.float32(0.0)
+        for k in range(n_in):
+            xk = x[k] if layer == 0 else scratch[layer - 1, k]
+            for j in range(n_out):
+                dst[j] += xk * w[k, j]
+        for j in range(n_out):
+            v = dst[j] + b[j]
+            dst[j] = np.tanh(v) if layer < last else v
+
+
+@njit
+def _stats_add(x, mean, var, count):  # fmt: skip
+    """``asrl.normalize._rms_update`` of a batch (B, D) of float32 rows, in float64: the same
+    arithmetic (Chan et al.'s combination), repeated here for the cache's sake."""
+    b, d = x.shape
+    n = count[0]
+    total = n + b
+    for j in range(d):
+        s = 0.0
+        for i in range(b):
+            s += np.float64(x[i, j])
+        b_mean = s / b
+        ss = 0.0
+        for i in range(b):
+            dv = np.float64(x[i, j]) - b_mean
+            ss += dv * dv
+        b_var = ss / b
+        delta = b_mean - mean[j]
+        m2 = var[j] * n + b_var * b + delta * delta * (n * b / total)
+        mean[j] = mean[j] + delta * (b / total)
+        var[j] = m2 / total
+    count[0] = total
+
+
+@njit
+def _standardize(x, mean, var, eps, clip, out):  # fmt: skip
+    """``asrl.normalize._normalize`` of one row: clip((x - mean) / sqrt(var + eps))."""
+    for j in range(x.shape[0]):
+        z = (x[j] - mean[j]) / np.sqrt(var[j] + eps)
+        out[j] = min(max(z, -clip), clip)
+
+
+@njit
+def _rollout_kernel(
+    env_id, continuous, n_actions, state, elapsed, max_steps, reset_noise, phi, scales, gamma,
+    builtin, ep_ret, ep_len, weights, biases, std, act_noise, normalize, mean, var, count, eps,
+    clip, raw, obs_buf, raw_buf, act_int, act_float, rewards, terminated, truncated, final_raw,
+    final_obs, done_ret, done_len,
+):  # fmt: skip
+    """``T = obs_buf.shape[0]`` steps of all rows from the raw observations ``raw`` (N, D),
+    updated in place to the last step's. Per step: each row's policy input (normalised with the
+    statistics, frozen, or the raw observation), the policy's outputs (``_mlp_row``), the
+    action (argmax(logits + Gumbel noise), or mean + std * noise for a Gaussian, clipped to
+    [-1, 1] for the env), the dynamics and ``_after_phys``; then the statistics take the step's
+    new observations (``_stats_add``) and a truncated row's final observation is normalised
+    with them. Returns -1, or ``t * N + i`` of a NaN continuous action (nothing of step
+    t is applied: the env's state is that after step t - 1)."""
+    t_len, n, d = obs_buf.shape
+    width = 1
+    for w in weights:
+        width = max(width, w.shape[1])
+    scratch = np.empty((len(weights), width), dtype=np.float32)
+    out = np.empty(weights[len(weights) - 1].shape[1], dtype=np.float32)
+    x = np.empty((n, d), dtype=np.float32)
+    tmp = np.empty(max(phi.shape[1], 1))
+    if normalize:
+        for i in range(n):
+            _standardize(raw[i], mean, var, eps, clip, x[i])
+    else:
+        x[:, :] = raw
+    for t in range(t_len):
+        obs_buf[t] = x
+        if normalize:
+            raw_buf[t] = raw
+        for i in range(n):  # all actions first: the env's rows step after
+            _mlp_row(x[i], weights, biases, scratch, out)
+            if continuous:
+                for j in range(out.shape[0]):
+                    a = np.float32(np.float64(out[j]) + std[j] * act_noise[t, i, j])
+                    if np.isnan(a):  # an infinite one is clipped, as the env would
+                        return t * n + i
+                    act_float[t, i, j] = a
+            else:
+                best, arg = -np.inf, 0
+                for j in range(out.shape[0]):
+                    v = np.float64(out[j]) + act_noise[t, i, j]
+                    if v > best:
+                        best, arg = v, j
+                act_int[t, i] = arg
+        for i in range(n):
+            if continuous:
+                a = min(max(act_float[t, i, 0], np.float32(-1.0)), np.float32(1.0))
+                r, term = _mcc_phys(state[i], a, elapsed[i] == 0)
+            else:
+                r, term = _phys(env_id, state[i], act_int[t, i])
+            _after_phys(env_id, i, r, term, elapsed, max_steps, reset_noise[t], phi, scales,
+                        gamma, builtin, state, tmp, raw, final_raw[t], rewards[t],
+                        terminated[t], truncated[t], ep_ret, ep_len, done_ret[t],
+                        done_len[t])  # fmt: skip
+        if normalize:
+            _stats_add(raw, mean, var, count)
+            for i in range(n):
+                _standardize(raw[i], mean, var, eps, clip, x[i])
+                if truncated[t, i]:
+                    _standardize(final_raw[t, i], mean, var, eps, clip, final_obs[t, i])
+        else:
+            x[:, :] = raw
+            for i in range(n):
+                if truncated[t, i]:
+                    final_obs[t, i] = final_raw[t, i]
+    return -1

@@ -10,6 +10,7 @@ dominates, so where the networks allow it the same arithmetic runs here instead:
   network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``);
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs;
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
+- ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
   policy, layer by layer in torch, without double backward.
 
@@ -33,6 +34,8 @@ from torch import nn
 
 from asrl import trust_region
 from asrl.distributions import Distribution
+from asrl.envs.core import MultiRewardVecEnv
+from asrl.kernels import fused
 from asrl.kernels.closed_form import mlp_policy_fvp, mlp_surrogate_gradients
 from asrl.kernels.numpy_mlp import MLPSnapshot
 from asrl.nets import NetSpec, mlp_layers
@@ -89,6 +92,13 @@ class Kernels:
         if self.numpy and numpy_version.applies(self.spec):
             return numpy_version  # type: ignore[return-value]
         return reference
+
+    # -- the rollout ---------------------------------------------------------------------------
+    def fuses(self, env: MultiRewardVecEnv) -> bool:
+        """Whole rollouts of ``env`` in one compiled call (``fused``): where the numpy kernels
+        apply (a tanh MLP policy on the CPU) and ``env`` is a built-in classic env with its
+        compiled potentials only."""
+        return self.numpy and fused.fuses(env)
 
     # -- the rollout's sampling network -------------------------------------------------------
     def policy_outputs(self, actor: nn.Module) -> Callable[[np.ndarray], np.ndarray]:

@@ -124,7 +124,7 @@ def test_the_compiled_policy_forward_matches_numpy(sizes: tuple[int, ...]) -> No
     out = np.empty(sizes[-1], np.float32)
     got = np.empty_like(want)
     for i in range(x.shape[0]):
-        _mlp_row(x[i], tuple(ws), tuple(bs), scratch, out)
+        _mlp_row(x[i], tuple(ws), tuple(bs), False, scratch, out)
         got[i] = out
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max())
 

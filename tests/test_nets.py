@@ -134,12 +134,20 @@ def test_numpy_snapshot_is_a_copy() -> None:
     assert snap(obs[:1]).shape == (1, 2)
 
 
-def test_relu_actor_has_no_numpy_snapshot() -> None:
+def test_relu_actor_snapshot_equals_its_torch_forward() -> None:
+    from asrl.kernels.numpy_mlp import MLPSnapshot
+
     spec = NetSpec(obs_dim=3, num_actions=2, num_heads=1, hidden=(8,), activation="relu")
     actor = Actor(spec, torch.Generator().manual_seed(0))
     kernels = Kernels.select(True, torch.device("cpu"), spec)
-    assert not kernels.numpy and kernels.closed_form  # sampled by a torch forward pass
+    assert kernels.numpy and kernels.closed_form
     assert isinstance(actor.net[1], torch.nn.ReLU)
+    snap = kernels.policy_outputs(actor)
+    assert isinstance(snap, MLPSnapshot) and snap.relu
+    x = np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32)
+    with torch.no_grad():
+        want = actor(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(snap(x), want, rtol=1e-6, atol=1e-6)
 
 
 def test_unknown_activation_raises() -> None:

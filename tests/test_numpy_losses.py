@@ -142,3 +142,60 @@ def test_float32_inputs_give_float32_gradients() -> None:
     _, dv = ppo_value_grad(adv, adv + 0.1, logp_old, 0.2)
     _, g2 = a2c_policy_grad(logits, actions, adv, 0.01)
     assert g.dtype == dv.dtype == g2.dtype == np.float32
+
+
+def _gaussian_batch(seed: int, b: int = 64, a: int = 3):
+    from asrl.kernels.numpy_losses import gaussian_logp
+
+    rng = np.random.default_rng(seed)
+    mean = rng.normal(size=(b, a))
+    log_std = rng.normal(scale=0.3, size=a)
+    actions = mean + np.exp(log_std) * rng.normal(size=(b, a))
+    logp_old = gaussian_logp(mean, log_std, actions) + rng.normal(scale=0.3, size=b)
+    return mean, log_std, actions, logp_old, rng.normal(size=b)
+
+
+@pytest.mark.parametrize(("seed", "ent_coef"), [(0, 0.0), (1, 0.01), (2, 0.5)])
+def test_gaussian_ppo_policy_grad_equals_autograd(seed: int, ent_coef: float) -> None:
+    """The Gaussian policy's PPO loss (asrl.distributions' log-prob and entropy): gradients at
+    the mean and at log_std against autograd, ratios on both sides of the clip."""
+    from asrl.distributions import DiagGaussian
+    from asrl.kernels.numpy_losses import gaussian_ppo_policy_grad
+
+    mean, log_std, actions, logp_old, adv = _gaussian_batch(seed)
+    st, dmean, dlog_std = gaussian_ppo_policy_grad(mean, log_std, actions, logp_old, adv, 0.2,
+                                                   ent_coef)  # fmt: skip
+    m = torch.tensor(mean, requires_grad=True)
+    ls = torch.tensor(log_std, requires_grad=True)
+    dist = DiagGaussian(m, ls)
+    logp = dist.log_prob(torch.from_numpy(actions))
+    pg, clipfrac, kl = clipped_surrogate_loss(logp, torch.from_numpy(logp_old),
+                                              torch.from_numpy(adv), 0.2)  # fmt: skip
+    ent = dist.entropy().mean()
+    (pg - ent_coef * ent).backward()
+    assert 0.05 < float(clipfrac) < 0.95
+    assert st["policy_loss"] == pytest.approx(float(pg), rel=1e-12)
+    assert st["entropy"] == pytest.approx(float(ent), rel=1e-12)
+    assert st["kl"] == pytest.approx(float(kl), rel=1e-12, abs=1e-14)
+    assert st["clip_fraction"] == pytest.approx(float(clipfrac))
+    assert m.grad is not None and ls.grad is not None
+    np.testing.assert_allclose(dmean, m.grad.numpy(), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(dlog_std, ls.grad.numpy(), rtol=1e-10, atol=1e-14)
+
+
+def test_gaussian_a2c_policy_grad_equals_autograd() -> None:
+    from asrl.distributions import DiagGaussian
+    from asrl.kernels.numpy_losses import gaussian_a2c_policy_grad
+
+    mean, log_std, actions, _, adv = _gaussian_batch(3)
+    st, dmean, dlog_std = gaussian_a2c_policy_grad(mean, log_std, actions, adv, 0.01)
+    m = torch.tensor(mean, requires_grad=True)
+    ls = torch.tensor(log_std, requires_grad=True)
+    pg, ent = a2c_policy_loss(DiagGaussian(m, ls), torch.from_numpy(actions),
+                              torch.from_numpy(adv))  # fmt: skip
+    (pg - 0.01 * ent).backward()
+    assert st["policy_loss"] == pytest.approx(float(pg), rel=1e-12)
+    assert st["entropy"] == pytest.approx(float(ent), rel=1e-12)
+    assert m.grad is not None and ls.grad is not None
+    np.testing.assert_allclose(dmean, m.grad.numpy(), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(dlog_std, ls.grad.numpy(), rtol=1e-10, atol=1e-14)

@@ -32,13 +32,13 @@ F64 = torch.float64
 CPU = torch.device("cpu")
 
 
-def random_tanh_mlp(sizes: list[int], seed: int, dtype=F64) -> nn.Sequential:
+def random_tanh_mlp(sizes: list[int], seed: int, dtype=F64, relu: bool = False) -> nn.Sequential:
     g = torch.Generator().manual_seed(seed)
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
-            layers.append(nn.Tanh())
+            layers.append(nn.ReLU() if relu else nn.Tanh())
     net = nn.Sequential(*layers).to(dtype)
     with torch.no_grad():
         for prm in net.parameters():
@@ -55,17 +55,18 @@ def numpy_weights(net: nn.Module) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 # --------------------------------------------------------------------------- forward / backward
+@pytest.mark.parametrize("relu", [False, True])
 @pytest.mark.parametrize(
     "sizes", [[3, 1], [2, 4], [3, 5, 1], [4, 8, 6, 3], [6, 16, 16, 2], [1, 3, 3, 3, 5]]
 )
-def test_mlp_backward_equals_autograd_mse(sizes: list[int]) -> None:
-    net = random_tanh_mlp(sizes, seed=len(sizes) * 10 + sizes[-1])
+def test_mlp_backward_equals_autograd_mse(sizes: list[int], relu: bool) -> None:
+    net = random_tanh_mlp(sizes, seed=len(sizes) * 10 + sizes[-1], relu=relu)
     rng = np.random.default_rng(sum(sizes))
     x = rng.normal(size=(13, sizes[0]))
     y = rng.normal(size=(13, sizes[-1]))
     ws, bs = numpy_weights(net)
 
-    out, hs = mlp_forward(ws, bs, x)
+    out, hs = mlp_forward(ws, bs, x, relu)
     xt = torch.from_numpy(x)
     ref_out = net(xt)
     np.testing.assert_allclose(out, ref_out.detach().numpy(), rtol=1e-13, atol=1e-13)
@@ -74,9 +75,11 @@ def test_mlp_backward_equals_autograd_mse(sizes: list[int]) -> None:
     loss = torch.mean((ref_out - torch.from_numpy(y)) ** 2)  # over all rows and output heads
     loss.backward()
     err = out - y
-    gw, gb = mlp_backward(ws, hs, x, err * (2.0 / err.size))
+    gw, gb = mlp_backward(ws, hs, x, err * (2.0 / err.size), relu)
     lins = [m for m in net if isinstance(m, nn.Linear)]
     assert len(gw) == len(gb) == len(lins)
+    if relu and len(hs):  # some units off and some on: the derivative's both sides are seen
+        assert 0 < np.mean(np.concatenate([h.ravel() for h in hs]) > 0) < 1
     for lin, dw, db in zip(lins, gw, gb, strict=True):
         assert dw.shape == tuple(lin.weight.shape[::-1]) and db.shape == tuple(lin.bias.shape)
         np.testing.assert_allclose(dw, lin.weight.grad.numpy().T, rtol=1e-11, atol=1e-13)
@@ -110,8 +113,8 @@ def test_one_decision_chooses_the_kernels() -> None:
                                                                         "torch")  # fmt: skip
     # off the CPU: the closed-form products (torch) still apply, the numpy kernels do not
     assert Kernels.select(True, torch.device("cuda"), tanh).name == "closed-form"
-    # ReLU: the closed-form products apply, the numpy kernels (tanh only) do not
-    assert Kernels.select(True, CPU, NetSpec(3, 2, 1, activation="relu")).name == "closed-form"
+    # ReLU: the numpy kernels apply as for tanh
+    assert Kernels.select(True, CPU, NetSpec(3, 2, 1, activation="relu")).name == "numpy"
     # no hidden layer: one Linear layer, numpy whatever the activation
     assert Kernels.select(True, CPU, NetSpec(3, 2, 1, hidden=(), activation="relu")).numpy
     # a CNN: Gauss-Newton products for a categorical policy, the reference for a Gaussian one
@@ -121,7 +124,8 @@ def test_one_decision_chooses_the_kernels() -> None:
     # a step's numpy version is chosen only where it takes the action kind
     assert k.choose(nn.Linear, NumpyPPOStep) is NumpyPPOStep
     gaussian = Kernels.select(True, CPU, dataclasses.replace(tanh, actions="gaussian"))
-    assert gaussian.numpy and gaussian.choose(nn.Linear, NumpyPPOStep) is nn.Linear
+    assert gaussian.numpy and gaussian.choose(nn.Linear, NumpyPPOStep) is NumpyPPOStep
+    assert not NumpyPPOStep.applies(dataclasses.replace(tanh, actions="beta"))
     assert off.choose(nn.Linear, NumpyCriticTrainer) is nn.Linear
 
 
@@ -230,8 +234,9 @@ class FixedPerms:
         return p
 
 
-def make_critic(seed: int, obs_dim: int = 4, heads: int = 3) -> Critic:
-    spec = NetSpec(obs_dim=obs_dim, num_actions=2, num_heads=heads, hidden=(16, 8))
+def make_critic(seed: int, obs_dim: int = 4, heads: int = 3, activation: str = "tanh") -> Critic:
+    spec = NetSpec(obs_dim=obs_dim, num_actions=2, num_heads=heads, hidden=(16, 8),
+                   activation=activation)  # fmt: skip
     return Critic(spec, torch.Generator().manual_seed(seed))
 
 
@@ -265,12 +270,15 @@ def assert_same_weights(a: nn.Module, b: nn.Module, atol: float) -> None:
         np.testing.assert_allclose(pa.detach().numpy(), pb.detach().numpy(), rtol=0, atol=atol)
 
 
-@pytest.mark.parametrize(("n", "batch", "epochs"), [(50, 16, 3), (64, 64, 2), (10, 32, 4)])
-def test_critic_trainer_fit_equals_torch_adam_loop(n: int, batch: int, epochs: int) -> None:
+@pytest.mark.parametrize(("n", "batch", "epochs", "activation"),
+                         [(50, 16, 3, "tanh"), (64, 64, 2, "tanh"), (10, 32, 4, "tanh"),
+                          (50, 16, 3, "relu")])  # fmt: skip
+def test_critic_trainer_fit_equals_torch_adam_loop(n: int, batch: int, epochs: int,
+                                                   activation: str) -> None:  # fmt: skip
     rng = np.random.default_rng(n)
     obs = rng.normal(size=(n, 4)).astype(np.float32)
     ret = rng.normal(size=(n, 3)).astype(np.float32)
-    critic = make_critic(0)
+    critic = make_critic(0, activation=activation)
     loss0 = full_loss(critic, obs, ret)
     ref = copy.deepcopy(critic)
     before = [p.detach().clone() for p in critic.parameters()]

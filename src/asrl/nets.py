@@ -92,13 +92,19 @@ def plain_mlp(net: nn.Module) -> tuple[tuple[nn.Linear, ...], str] | None:
     return tuple(m for m in layers if isinstance(m, nn.Linear)), activation
 
 
-def mlp_layers(module: nn.Module) -> list[nn.Linear]:
-    """The Linear layers of an ``asrl.nets`` network (or a bare Sequential) that is a plain
-    MLP; a ValueError for any other (the kernel selection never hands one over)."""
+def mlp_parts(module: nn.Module) -> tuple[list[nn.Linear], str]:
+    """The Linear layers and the activation (``tanh``, ``relu`` or ``none``) of an
+    ``asrl.nets`` network (or a bare Sequential) that is a plain MLP; a ValueError for any other
+    (the kernel selection never hands one over)."""
     found = plain_mlp(getattr(module, "net", module))
     if found is None:
         raise ValueError(f"{type(module).__name__} is not a plain MLP")
-    return list(found[0])
+    return list(found[0]), found[1]
+
+
+def mlp_layers(module: nn.Module) -> list[nn.Linear]:
+    """The Linear layers of a plain MLP (``mlp_parts``)."""
+    return mlp_parts(module)[0]
 
 
 @dataclass(frozen=True)

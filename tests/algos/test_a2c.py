@@ -68,16 +68,19 @@ def test_a2c_resumes_exactly(tmp_path) -> None:
         assert torch.equal(a, b)
 
 
-def test_numpy_update_equals_torch_update() -> None:
-    # the numpy step (asrl.kernels.numpy_steps) against the torch reference, 20 updates
-    cfg = A2CConfig(num_envs=4)
-    fast = A2C("CartPole", cfg, seed=5)
-    ref = A2C("CartPole", cfg, seed=5)
+@pytest.mark.parametrize(("env", "activation"), [("CartPole", "tanh"), ("CartPole", "relu"),
+                                                  ("MountainCarContinuous", "relu")])  # fmt: skip
+def test_numpy_update_equals_torch_update(env: str, activation: str) -> None:
+    # the numpy step (asrl.kernels.numpy_steps) against the torch reference, 20 updates:
+    # categorical and Gaussian (its log_std trained too), tanh and ReLU networks
+    cfg = A2CConfig(num_envs=4, activation=activation)
+    fast = A2C(env, cfg, seed=5)
+    ref = A2C(env, cfg, seed=5)
     assert type(fast.step).__name__ == "NumpyA2CStep"
     ref.step = TorchA2CStep(ref.actor, ref.critic, cfg)
     fast.learn(400)
     ref.learn(400)
-    start = A2C("CartPole", cfg, seed=5)._joint_params()
+    start = A2C(env, cfg, seed=5)._joint_params()
     moved = 0.0
     for a, b, c in zip(fast._joint_params(), ref._joint_params(), start, strict=True):
         np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=2e-5)

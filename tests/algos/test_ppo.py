@@ -78,11 +78,15 @@ def test_ppo_config_errors() -> None:
         PPOConfig.preset("tuned")
 
 
-def test_numpy_update_equals_torch_update() -> None:
-    # the numpy step (asrl.kernels.numpy_steps) against the torch reference on the same rollout
-    cfg = PPOConfig(batch_size=512, num_envs=8)
-    fast = PPO("CartPole", cfg, seed=4)
-    ref = PPO("CartPole", cfg, seed=4)
+@pytest.mark.parametrize(("env", "activation"), [("CartPole", "tanh"), ("CartPole", "relu"),
+                                                  ("MountainCarContinuous", "tanh"),
+                                                  ("MountainCarContinuous", "relu")])  # fmt: skip
+def test_numpy_update_equals_torch_update(env: str, activation: str) -> None:
+    # the numpy step (asrl.kernels.numpy_steps) against the torch reference on the same rollout:
+    # categorical and Gaussian (its log_std trained too), tanh and ReLU networks
+    cfg = PPOConfig(batch_size=512, num_envs=8, activation=activation, ent_coef=0.01)
+    fast = PPO(env, cfg, seed=4)
+    ref = PPO(env, cfg, seed=4)
     assert type(fast.step).__name__ == "NumpyPPOStep"
     ref.step = TorchPPOStep(ref.actor, ref.critic, cfg)
     fast.learn(512)
@@ -90,7 +94,7 @@ def test_numpy_update_equals_torch_update() -> None:
     assert fast.logger.episode_rows == ref.logger.episode_rows
     moved = 0.0
     for a, b, c in zip(fast._joint_params(), ref._joint_params(),
-                       PPO("CartPole", cfg, seed=4)._joint_params(), strict=True):  # fmt: skip
+                       PPO(env, cfg, seed=4)._joint_params(), strict=True):  # fmt: skip
         np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=2e-5)
         moved = max(moved, float((a - c).detach().abs().max()))
     assert moved > 1e-3  # 16 Adam steps really moved the weights

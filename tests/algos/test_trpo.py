@@ -170,9 +170,10 @@ def test_the_torch_sampler_draws_what_the_numpy_sampler_draws() -> None:
 
 
 def test_the_torch_sampling_path_learns() -> None:
-    """The torch sampler is what ReLU networks use (no numpy kernels); it must also learn."""
-    model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu"), seed=0)
-    assert not model.kernels.numpy and model.kernels.closed_form
+    """The torch sampler is what networks the numpy kernels do not take use (here: the
+    reference path); it must also learn, with a ReLU network."""
+    model = TRPO("CartPole", TRPOConfig.preset("tuned", activation="relu", fast=False), seed=0)
+    assert not model.kernels.numpy and not model.kernels.fuses(model.env)
     model.learn(20_480)
     returns = _episode_returns(model)
     assert returns[-20:].mean() > returns[:20].mean()

@@ -308,7 +308,7 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         stats: ObsStats | None,
     ) -> RolloutBuffers:  # fmt: skip
         """``num_steps`` steps of every env from the raw observations ``raw`` (N, D) (the last
-        returned), acting with a frozen tanh MLP in one compiled call
+        returned), acting with a frozen tanh or ReLU MLP in one compiled call
         (``classic_dynamics._rollout_kernel``): what ``asrl.rollout.collect`` does with this env
         and ``policy``, up to the float32 rounding of the policy's products.
 
@@ -340,7 +340,8 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         bad = _rollout_kernel(
             self.spec.env_id, cont, self.spec.num_actions, self.state, self.elapsed,
             self.max_episode_steps, reset_noise, self._phi, self._scales, self.gamma,
-            self._builtin, self._ep_ret, self._ep_len, policy.weights, policy.biases, std,
+            self._builtin, self._ep_ret, self._ep_len, policy.weights, policy.biases,
+            policy.relu, std,
             np.ascontiguousarray(act_noise, dtype=np.float64), stats is not None, norm.mean,
             norm.var, norm.count, norm.eps, norm.clip, x, buf.obs, buf.raw_obs, buf.act_int,
             buf.act_float, buf.rewards, buf.terminated, buf.truncated, buf.final_raw,

@@ -10,12 +10,14 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FrozenMLP:
-    """A policy's tanh MLP at fixed weights, for ``ClassicVecEnv.rollout``: float32 weights
-    (in, out) and biases per layer, C-contiguous, and a Gaussian's std (float64), else None."""
+    """A policy's MLP at fixed weights, for ``ClassicVecEnv.rollout``: float32 weights (in, out)
+    and biases per layer, C-contiguous, tanh or (``relu``) ReLU between them, and a Gaussian's
+    std (float64), else None."""
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
     std: np.ndarray | None = None
+    relu: bool = False
 
 
 @dataclass

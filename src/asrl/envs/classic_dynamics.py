@@ -407,9 +407,10 @@ def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
 
 
 @njit
-def _mlp_row(x, weights, biases, scratch, out):  # fmt: skip
-    """``out`` = tanh(... tanh(x W0 + b0) ...) W_L + b_L for one row ``x`` (float32), each
-    product summed over its inputs in order, in float32; ``scratch`` (layers, width)."""
+def _mlp_row(x, weights, biases, relu, scratch, out):  # fmt: skip
+    """``out`` = act(... act(x W0 + b0) ...) W_L + b_L for one row ``x`` (float32), ``act``
+    tanh or (``relu``) max(0, .), each product summed over its inputs in order, in float32;
+    ``scratch`` (layers, width)."""
     last = len(weights) - 1
     for layer in range(last + 1):
         w = weights[layer]
@@ -424,7 +425,9 @@ def _mlp_row(x, weights, biases, scratch, out):  # fmt: skip
                 dst[j] += xk * w[k, j]
         for j in range(n_out):
             v = dst[j] + b[j]
-            dst[j] = np.tanh(v) if layer < last else v
+            if layer < last:
+                v = max(v, np.float32(0.0)) if relu else np.tanh(v)
+            dst[j] = v
 
 
 @njit
@@ -462,9 +465,9 @@ def _standardize(x, mean, var, eps, clip, out):  # fmt: skip
 @njit
 def _rollout_kernel(
     env_id, continuous, n_actions, state, elapsed, max_steps, reset_noise, phi, scales, gamma,
-    builtin, ep_ret, ep_len, weights, biases, std, act_noise, normalize, mean, var, count, eps,
-    clip, raw, obs_buf, raw_buf, act_int, act_float, rewards, terminated, truncated, final_raw,
-    final_obs, done_ret, done_len,
+    builtin, ep_ret, ep_len, weights, biases, relu, std, act_noise, normalize, mean, var, count,
+    eps, clip, raw, obs_buf, raw_buf, act_int, act_float, rewards, terminated, truncated,
+    final_raw, final_obs, done_ret, done_len,
 ):  # fmt: skip
     """``T = obs_buf.shape[0]`` steps of all rows from the raw observations ``raw`` (N, D),
     updated in place to the last step's. Per step: each row's policy input (normalised with the
@@ -492,7 +495,7 @@ def _rollout_kernel(
         if normalize:
             raw_buf[t] = raw
         for i in range(n):  # all actions first: the env's rows step after
-            _mlp_row(x[i], weights, biases, scratch, out)
+            _mlp_row(x[i], weights, biases, relu, scratch, out)
             if continuous:
                 for j in range(out.shape[0]):
                     a = np.float32(np.float64(out[j]) + std[j] * act_noise[t, i, j])

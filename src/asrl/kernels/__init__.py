@@ -6,9 +6,10 @@ critic's fit in ``asrl.algos.on_policy``, PPO's and A2C's minibatch steps in ``a
 and ``asrl.algos.a2c``. For the small networks of classic control torch's per-call cost
 dominates, so where the networks allow it the same arithmetic runs here instead:
 
-- ``numpy_mlp``: tanh MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's sampling
-  network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``);
-- ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs;
+- ``numpy_mlp``: tanh and ReLU MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's
+  sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``);
+- ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
+  (categorical logits, or a Gaussian's mean and log std);
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
@@ -38,7 +39,7 @@ from asrl.envs.core import MultiRewardVecEnv
 from asrl.kernels import fused
 from asrl.kernels.closed_form import mlp_policy_fvp, mlp_surrogate_gradients
 from asrl.kernels.numpy_mlp import MLPSnapshot
-from asrl.nets import NetSpec, mlp_layers
+from asrl.nets import NetSpec, mlp_parts
 
 T = TypeVar("T")
 FisherProduct = Callable[[torch.Tensor], torch.Tensor]
@@ -59,8 +60,8 @@ class Kernels:
     """The networks' description (trunk, activation, action kind)."""
     device: torch.device
     numpy: bool
-    """Tanh MLPs on the CPU: sampling, the critic's fit and PPO's / A2C's minibatch steps run in
-    numpy (``numpy_mlp``, ``numpy_steps``)."""
+    """Tanh or ReLU MLPs on the CPU: sampling, the critic's fit and PPO's / A2C's minibatch
+    steps run in numpy (``numpy_mlp``, ``numpy_steps``)."""
     closed_form: bool
     """Plain MLP policies (tanh or ReLU): Fisher products and surrogate gradients in closed
     form (``closed_form``)."""
@@ -72,8 +73,7 @@ class Kernels:
         """The one decision: ``fast`` (the config's switch) off gives torch autograd
         throughout; on, each kernel applies where the networks and the device allow it."""
         mlp = fast and spec.trunk == "mlp" and spec.activation in ("tanh", "relu")
-        tanh = not spec.hidden or spec.activation == "tanh"
-        return cls(spec, device, numpy=mlp and tanh and device.type == "cpu", closed_form=mlp,
+        return cls(spec, device, numpy=mlp and device.type == "cpu", closed_form=mlp,
                    gauss_newton=fast and not mlp and spec.actions == "categorical")  # fmt: skip
 
     @property
@@ -96,17 +96,18 @@ class Kernels:
     # -- the rollout ---------------------------------------------------------------------------
     def fuses(self, env: MultiRewardVecEnv) -> bool:
         """Whole rollouts of ``env`` in one compiled call (``fused``): where the numpy kernels
-        apply (a tanh MLP policy on the CPU) and ``env`` is a built-in classic env with its
+        apply (a tanh or ReLU MLP policy on the CPU) and ``env`` is a built-in classic env with its
         compiled potentials only."""
         return self.numpy and fused.fuses(env)
 
     # -- the rollout's sampling network -------------------------------------------------------
     def policy_outputs(self, actor: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
         """``actor``'s outputs (logits, or the Gaussian's mean) for flat float32 observations
-        (B, obs_dim), frozen at its current weights: numpy for a tanh MLP on the CPU, else a
-        torch forward pass."""
+        (B, obs_dim), frozen at its current weights: numpy for a tanh or ReLU MLP on the CPU,
+        else a torch forward pass."""
         if self.numpy:
-            return MLPSnapshot.of(mlp_layers(actor))
+            layers, activation = mlp_parts(actor)
+            return MLPSnapshot.of(layers, activation == "relu")
         device = self.device
 
         def outputs(obs: np.ndarray) -> np.ndarray:

@@ -3,8 +3,9 @@
 ``asrl.rollout.collect`` steps any env from Python: per step a policy forward, a sample, the
 env's ``step``, the normaliser and the buffer writes, ~15 numpy calls for 2 to 16 rows, ~70 us
 a step on classic control where the arithmetic takes ~6 us. For ``ClassicVecEnv`` with its
-compiled potentials only (``fusable``) and a tanh MLP policy on the CPU, ``fused_collect`` runs
-the same steps in one numba call (``ClassicVecEnv.rollout``) and returns the same ``Rollout``.
+compiled potentials only (``fusable``) and a tanh or ReLU MLP policy on the CPU,
+``fused_collect`` runs the same steps in one numba call (``ClassicVecEnv.rollout``) and returns
+the same ``Rollout``.
 
 What is the same and what is not, against ``collect`` with the same model and seeds: the noise
 (the sampler's, drawn for the whole rollout at once, and the env's, one block per step) is the
@@ -36,10 +37,11 @@ def fuses(env: MultiRewardVecEnv) -> bool:
 
 
 def frozen_mlp(snapshot: MLPSnapshot, std: np.ndarray | None) -> FrozenMLP:
-    """A numpy snapshot of a tanh MLP (and a Gaussian's std) as the compiled rollout takes it."""
+    """A numpy snapshot of an MLP (and a Gaussian's std) as the compiled rollout takes it."""
     return FrozenMLP(tuple(np.ascontiguousarray(w, np.float32) for w in snapshot.weights),
                      tuple(np.ascontiguousarray(b, np.float32) for b in snapshot.biases),
-                     None if std is None else np.asarray(std, np.float64))  # fmt: skip
+                     None if std is None else np.asarray(std, np.float64),
+                     snapshot.relu)  # fmt: skip
 
 
 def obs_stats(normalize: ObsNormalizer) -> ObsStats:
@@ -57,7 +59,7 @@ def fused_collect(
     step_offset: int,
     normalize: ObsNormalizer | None = None,
 ) -> Rollout:
-    """``asrl.rollout.collect`` for ``env`` (``fuses(env)``) and a frozen tanh MLP policy, in one
+    """``asrl.rollout.collect`` for ``env`` (``fuses(env)``) and a frozen MLP policy, in one
     compiled call: the same ``Rollout`` (the module's docstring says how close).
 
     ``obs``: the env's raw observations to start from (already in ``normalize``'s statistics);

@@ -1,4 +1,5 @@
-"""Tanh MLPs in numpy: forward, backward, Adam and RMSprop without autograd (``asrl.kernels``).
+"""Tanh and ReLU MLPs in numpy: forward, backward, Adam and RMSprop without autograd
+(``asrl.kernels``).
 
 The critic's minibatch steps dominate a TRPO update on classic control (48 Adam steps per 1024
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
@@ -19,42 +20,54 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl.nets import NetSpec, mlp_layers
+from asrl.nets import NetSpec, mlp_parts
 
 
 def mlp_forward(
-    weights: list[np.ndarray], biases: list[np.ndarray], x: np.ndarray
+    weights: list[np.ndarray], biases: list[np.ndarray], x: np.ndarray, relu: bool = False
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Output and hidden activations of ``tanh(x W0 + b0) ... W_L + b_L`` (W stored (in, out))."""
+    """Output and hidden activations of ``act(x W0 + b0) ... W_L + b_L`` (W stored (in, out)),
+    ``act`` tanh, or ReLU with ``relu``."""
     hs = []
     h = x
     for w, b in zip(weights[:-1], biases[:-1], strict=True):
-        h = np.tanh(h @ w + b)
+        z = h @ w
+        z += b
+        h = np.maximum(z, 0, out=z) if relu else np.tanh(z, out=z)
         hs.append(h)
     return h @ weights[-1] + biases[-1], hs
 
 
-class MLPSnapshot:
-    """A frozen numpy copy of a tanh MLP's weights, for the rollout's action sampling: ~3x
-    cheaper than torch for a batch of 16 rows."""
+def _act_grad(d: np.ndarray, h: np.ndarray, relu: bool) -> np.ndarray:
+    """``d`` times the activation's derivative at the unit whose output is ``h``: 1 - h^2 for
+    tanh; for ReLU 1 where h > 0, else 0 (torch's, 0 at 0)."""
+    return d * (h > 0) if relu else d * (1.0 - h * h)
 
-    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray]) -> None:
+
+class MLPSnapshot:
+    """A frozen numpy copy of a tanh or ReLU MLP's weights, for the rollout's action sampling:
+    ~3x cheaper than torch for a batch of 16 rows."""
+
+    def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray],
+                 relu: bool = False) -> None:  # fmt: skip
         self.weights = weights
         self.biases = biases
+        self.relu = relu
 
     @classmethod
-    def of(cls, layers: list[nn.Linear]) -> MLPSnapshot:
+    def of(cls, layers: list[nn.Linear], relu: bool = False) -> MLPSnapshot:
         """A snapshot of the current weights of ``layers``."""
         return cls([m.weight.detach().cpu().numpy().T.copy() for m in layers],
-                   [m.bias.detach().cpu().numpy().copy() for m in layers])  # fmt: skip
+                   [m.bias.detach().cpu().numpy().copy() for m in layers], relu)  # fmt: skip
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return mlp_forward(self.weights, self.biases, x)[0]
+        return mlp_forward(self.weights, self.biases, x, self.relu)[0]
 
 
 def mlp_backward(
-    weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray
-) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
+    relu: bool = False,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:  # fmt: skip
     """Gradients (dW, db) per layer of a scalar loss whose output gradient is ``dout``."""
     n = len(weights)
     gw: list[np.ndarray] = [np.empty(0)] * n
@@ -65,14 +78,13 @@ def mlp_backward(
         gw[i] = inp.T @ d
         gb[i] = d.sum(0)
         if i > 0:
-            h = hs[i - 1]
-            d = _back(d, weights[i]) * (1.0 - h * h)
+            d = _act_grad(_back(d, weights[i]), hs[i - 1], relu)
     return gw, gb
 
 
 def mlp_backward_into(
     weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
-    gw: list[np.ndarray], gb: list[np.ndarray],
+    gw: list[np.ndarray], gb: list[np.ndarray], relu: bool = False,
 ) -> None:  # fmt: skip
     """``mlp_backward`` writing the gradients into preallocated arrays (views of one vector)."""
     d = dout
@@ -81,8 +93,7 @@ def mlp_backward_into(
         np.matmul(inp.T, d, out=gw[i])
         np.sum(d, axis=0, out=gb[i])
         if i > 0:
-            h = hs[i - 1]
-            d = _back(d, weights[i]) * (1.0 - h * h)
+            d = _act_grad(_back(d, weights[i]), hs[i - 1], relu)
 
 
 def _back(d: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -148,8 +159,9 @@ class MLPMirror:
     ``params`` interleaves weights and biases in the order of ``module.parameters()``.
     """
 
-    def __init__(self, layers: list[nn.Linear]) -> None:
+    def __init__(self, layers: list[nn.Linear], relu: bool = False) -> None:
         self.layers = layers
+        self.relu = relu
         self.weights = [lin.weight.detach().cpu().numpy().T.copy() for lin in layers]
         self.biases = [lin.bias.detach().cpu().numpy().copy() for lin in layers]
         self.params = _interleave(self.weights, self.biases)
@@ -167,11 +179,11 @@ class MLPMirror:
         self.params = views
 
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-        return mlp_forward(self.weights, self.biases, x)
+        return mlp_forward(self.weights, self.biases, x, self.relu)
 
     def backward(self, hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray) -> list[np.ndarray]:
         """Gradients in the order of ``params``."""
-        gw, gb = mlp_backward(self.weights, hs, x, dout)
+        gw, gb = mlp_backward(self.weights, hs, x, dout, self.relu)
         return _interleave(gw, gb)
 
     def pull(self) -> None:
@@ -186,6 +198,29 @@ class MLPMirror:
             for w, b, lin in zip(self.weights, self.biases, self.layers, strict=True):
                 lin.weight.copy_(torch.from_numpy(w.T))
                 lin.bias.copy_(torch.from_numpy(b))
+
+
+class ParamMirror:
+    """A numpy copy of one torch parameter (a Gaussian policy's ``log_std``), trained beside the
+    ``MLPMirror``s by ``NumpyJointOptimizer`` (the same ``params`` / ``bind`` / ``pull`` /
+    ``push``)."""
+
+    def __init__(self, param: nn.Parameter) -> None:
+        self.param = param
+        self.value = param.detach().cpu().numpy().copy()
+        self.params = [self.value]
+
+    def bind(self, flat: np.ndarray) -> None:
+        flat[...] = self.value.ravel()
+        self.value = flat.reshape(self.value.shape)
+        self.params = [self.value]
+
+    def pull(self) -> None:
+        self.value[...] = self.param.detach().cpu().numpy()
+
+    def push(self) -> None:
+        with torch.no_grad():
+            self.param.copy_(torch.from_numpy(self.value))
 
 
 class NumpyRMSprop:
@@ -242,7 +277,9 @@ class NumpyJointOptimizer:
     norm and updates in place; ``push`` copies the weights to torch (once per update).
     """
 
-    def __init__(self, twins: list[MLPMirror], make_optim: Callable[[list[np.ndarray]], Any]):
+    def __init__(
+        self, twins: list[MLPMirror | ParamMirror], make_optim: Callable[[list[np.ndarray]], Any]
+    ):
         self.twins = twins
         params = [p for tw in twins for p in tw.params]
         self.flat = np.empty(sum(p.size for p in params), dtype=params[0].dtype)
@@ -286,8 +323,8 @@ class NumpyCriticTrainer:
         return True
 
     def __init__(self, critic: nn.Module, lr: float, eps: float = 1e-8) -> None:
-        layers = mlp_layers(critic)
-        self.twin = MLPMirror(layers)
+        layers, activation = mlp_parts(critic)
+        self.twin = MLPMirror(layers, activation == "relu")
         self.layers = layers
         # weights, gradients and Adam's moments each in one vector: a few whole-vector
         # operations per step (elementwise the same arithmetic as per layer)
@@ -332,7 +369,7 @@ class NumpyCriticTrainer:
                 total += float(np.mean(err * err))
                 count += 1
                 mlp_backward_into(self.twin.weights, hs, x, err * (2.0 / err.size),
-                                  self.grad_w, self.grad_b)  # fmt: skip
+                                  self.grad_w, self.grad_b, self.twin.relu)  # fmt: skip
                 self.optim.step([self.grad])
         self.push()
         return total / max(count, 1)

@@ -4,9 +4,11 @@
 The same minibatches (the update body in ``asrl.algos.ppo`` draws them), the same
 per-minibatch advantage standardisation (torch's unbiased std), the losses' gradients in closed
 form (``numpy_losses``, tested against autograd of the torch losses), torch's global-norm
-clipping, Adam and RMSprop (``numpy_mlp.NumpyJointOptimizer``). The policy must be categorical
-(``applies``); a Gaussian one runs the torch step. ``tests/algos/test_ppo.py`` and
-``tests/algos/test_a2c.py`` compare whole updates with the torch steps.
+clipping, Adam and RMSprop (``numpy_mlp.NumpyJointOptimizer``). A categorical policy's loss
+gradients are softmax's; a Gaussian's (``asrl.nets.GaussianActor``: the MLP's output is the
+mean, ``log_std`` a parameter of its own, first in ``actor.parameters()``) are taken at the mean
+and at ``log_std``, which the optimiser updates with the networks. ``tests/algos/test_ppo.py``
+and ``tests/algos/test_a2c.py`` compare whole updates with the torch steps.
 """
 
 from __future__ import annotations
@@ -16,24 +18,56 @@ from typing import Any, ClassVar
 import numpy as np
 from torch import nn
 
-from asrl.kernels.numpy_losses import a2c_policy_grad, log_softmax, ppo_policy_grad, ppo_value_grad
-from asrl.kernels.numpy_mlp import MLPMirror, NumpyAdam, NumpyJointOptimizer, NumpyRMSprop
-from asrl.nets import NetSpec, mlp_layers
+from asrl.kernels.numpy_losses import (
+    a2c_policy_grad,
+    gaussian_a2c_policy_grad,
+    gaussian_logp,
+    gaussian_ppo_policy_grad,
+    log_softmax,
+    ppo_policy_grad,
+    ppo_value_grad,
+)
+from asrl.kernels.numpy_mlp import (
+    MLPMirror,
+    NumpyAdam,
+    NumpyJointOptimizer,
+    NumpyRMSprop,
+    ParamMirror,
+)
+from asrl.nets import NetSpec, mlp_parts
 
 
 class _NumpyJointStep:
-    """Actor and critic mirrored in numpy, trained by one optimiser over both."""
+    """Actor and critic mirrored in numpy, trained by one optimiser over both (and over a
+    Gaussian actor's ``log_std``, first, as in ``actor.parameters()``)."""
 
     state_format: ClassVar[str] = "numpy"
 
     @classmethod
     def applies(cls, spec: NetSpec) -> bool:
-        return spec.actions == "categorical"  # the closed-form loss gradients are softmax's
+        return spec.actions in ("categorical", "gaussian")
 
     def __init__(self, actor: nn.Module, critic: nn.Module, optim: Any) -> None:
-        twins = [MLPMirror(mlp_layers(net)) for net in (actor, critic)]
-        self.opt = NumpyJointOptimizer(twins, optim)
-        self.actor, self.critic = twins
+        log_std = getattr(actor, "log_std", None)
+        self.log_std = None if log_std is None else ParamMirror(log_std)
+        self.actor, self.critic = (MLPMirror(*_relu_parts(net)) for net in (actor, critic))
+        twins: list[Any] = [self.actor, self.critic]
+        self.opt = NumpyJointOptimizer(twins if self.log_std is None else [self.log_std, *twins],
+                                       optim)  # fmt: skip
+
+    def _grads(self, d_log_std: np.ndarray | None, actor: list[np.ndarray],
+               critic: list[np.ndarray]) -> list[list[np.ndarray]]:  # fmt: skip
+        """The optimiser's gradients, in the order of its twins."""
+        if self.log_std is None:
+            return [actor, critic]
+        assert d_log_std is not None
+        return [[d_log_std], actor, critic]
+
+    def _logp(self, out: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log pi(a|s) of ``actions`` from the actor's outputs (logits, or the mean)."""
+        if self.log_std is None:
+            return log_softmax(out)[np.arange(out.shape[0]), actions]
+        return gaussian_logp(out, self.log_std.value, actions)
 
     def set_lr(self, lr: float) -> None:
         self.opt.optim.lr = lr
@@ -62,8 +96,7 @@ class NumpyPPOStep(_NumpyJointStep):
         returns and old values) and pi_old's log-probabilities of its actions."""
         self.obs, self.actions = obs, actions
         self.adv, self.ret, self.old_v = (x.astype(np.float32) for x in (adv, ret, old_values))
-        n = obs.shape[0]
-        self.logp_old = log_softmax(self.actor.forward(obs)[0])[np.arange(n), actions]
+        self.logp_old = self._logp(self.actor.forward(obs)[0], actions)
 
     def step(self, idx: np.ndarray, clip: float, value_clip: float | None) -> list[float]:
         """One Adam step on minibatch ``idx``; its policy loss, value loss, entropy, approximate
@@ -73,13 +106,19 @@ class NumpyPPOStep(_NumpyJointStep):
         a = self.adv[idx]
         a = a - a.mean()
         a /= np.sqrt(np.dot(a, a) / (a.size - 1)) + 1e-8  # torch's std: unbiased
-        logits, ha = self.actor.forward(x)
-        st, dlogits = ppo_policy_grad(logits, self.actions[idx], self.logp_old[idx], a, clip,
-                                      cfg.ent_coef)  # fmt: skip
+        out, ha = self.actor.forward(x)
+        d_log_std = None
+        if self.log_std is None:
+            st, dout = ppo_policy_grad(out, self.actions[idx], self.logp_old[idx], a, clip,
+                                       cfg.ent_coef)  # fmt: skip
+        else:
+            st, dout, d_log_std = gaussian_ppo_policy_grad(
+                out, self.log_std.value, self.actions[idx], self.logp_old[idx], a, clip,
+                cfg.ent_coef)  # fmt: skip
         v, hc = self.critic.forward(x)
         vf, dv = ppo_value_grad(v[:, 0], self.old_v[idx], self.ret[idx], value_clip)
-        grads = [self.actor.backward(ha, x, dlogits),
-                 self.critic.backward(hc, x, (cfg.vf_coef * dv)[:, None])]  # fmt: skip
+        grads = self._grads(d_log_std, self.actor.backward(ha, x, dout),
+                            self.critic.backward(hc, x, (cfg.vf_coef * dv)[:, None]))  # fmt: skip
         self.opt.step(grads, cfg.max_grad_norm)
         return [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
 
@@ -103,14 +142,25 @@ class NumpyA2CStep(_NumpyJointStep):
         """The step on flat float32 ``obs``, (B,) ``actions``, float64 ``adv`` and ``ret``."""
         cfg = self.cfg
         n = obs.shape[0]
-        logits, ha = self.actor.forward(obs)
-        st, dlogits = a2c_policy_grad(logits, actions, adv.astype(np.float32), cfg.ent_coef)
+        out, ha = self.actor.forward(obs)
+        d_log_std = None
+        if self.log_std is None:
+            st, dout = a2c_policy_grad(out, actions, adv.astype(np.float32), cfg.ent_coef)
+        else:
+            st, dout, d_log_std = gaussian_a2c_policy_grad(
+                out, self.log_std.value, actions, adv.astype(np.float32), cfg.ent_coef)  # fmt: skip
         v, hc = self.critic.forward(obs)
         err = v[:, 0] - ret.astype(np.float32)
         dv = (cfg.vf_coef * 2.0 / n) * err
         self.set_lr(lr)
-        grads = [self.actor.backward(ha, obs, dlogits), self.critic.backward(hc, obs, dv[:, None])]
+        grads = self._grads(d_log_std, self.actor.backward(ha, obs, dout),
+                            self.critic.backward(hc, obs, dv[:, None]))  # fmt: skip
         grad_norm = self.opt.step(grads, cfg.max_grad_norm)
         self.opt.push()
         return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
                 "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip
+
+
+def _relu_parts(net: nn.Module) -> tuple[list[nn.Linear], bool]:
+    layers, activation = mlp_parts(net)
+    return layers, activation == "relu"

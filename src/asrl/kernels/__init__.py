@@ -7,7 +7,8 @@ and ``asrl.algos.a2c``. For the small networks of classic control torch's per-ca
 dominates, so where the networks allow it the same arithmetic runs here instead:
 
 - ``numpy_mlp``: tanh and ReLU MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's
-  sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``);
+  sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``); their tanh is
+  ``fast_tanh.tanh32``, a rational approximation within 3.3e-7, 3x faster than ``np.tanh``;
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
   (categorical logits, or a Gaussian's mean and log std);
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
@@ -18,7 +19,7 @@ dominates, so where the networks allow it the same arithmetic runs here instead:
 ``Kernels.select`` decides, once per model (``Algorithm.__init__``), from the config's ``fast``
 switch, the device and the networks (``NetSpec``); the methods call ``model.kernels`` and pass
 no flag. ``fast=False`` runs torch autograd throughout, the reference. The versions agree up to
-float32 rounding: ``tests/test_numpy_mlp.py``, ``tests/test_numpy_losses.py``,
+float32 rounding (and tanh32's 3.3e-7): ``tests/test_numpy_mlp.py``, ``tests/test_numpy_losses.py``,
 ``tests/test_trust_region.py`` and the methods' tests state the tolerances (1e-5 relative on
 gradients, 2e-5 on a whole PPO or A2C update).
 """

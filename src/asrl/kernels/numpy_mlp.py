@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from asrl.kernels.fast_tanh import tanh32
 from asrl.nets import NetSpec, mlp_parts
 
 
@@ -27,13 +28,13 @@ def mlp_forward(
     weights: list[np.ndarray], biases: list[np.ndarray], x: np.ndarray, relu: bool = False
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Output and hidden activations of ``act(x W0 + b0) ... W_L + b_L`` (W stored (in, out)),
-    ``act`` tanh, or ReLU with ``relu``."""
+    ``act`` tanh (``fast_tanh.tanh32``), or ReLU with ``relu``."""
     hs = []
     h = x
     for w, b in zip(weights[:-1], biases[:-1], strict=True):
         z = h @ w
         z += b
-        h = np.maximum(z, 0, out=z) if relu else np.tanh(z, out=z)
+        h = np.maximum(z, 0, out=z) if relu else tanh32(z, out=z)
         hs.append(h)
     return h @ weights[-1] + biases[-1], hs
 

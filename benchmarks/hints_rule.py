@@ -10,6 +10,9 @@ by the lower mean worst slowdown against TRPO over the hint sets, then the highe
 ``benchmarks/learning.py`` JSONs of MountainCarContinuous (``benchmarks/hints_table.py``).
 
     .venv/bin/python benchmarks/hints_rule.py runs/hints benchmarks/results/hints/mcc
+
+Given the runs of the chosen strategy alone (the confirmation on seeds 5-9), it prints the
+verdicts per env and how many envs it passes, and chooses nothing.
 """
 
 from __future__ import annotations
@@ -94,6 +97,12 @@ def main() -> None:
                   f"TRPO {j['a']!s:5s}; b: good within 10% of LSRH {j['b']!s:5s}) worst / TRPO "
                   f"{j['worst']:.2f}x, AUC with good {j['auc_good']:.1f}")  # fmt: skip
     complete = [e for e, v in verdicts.items() if set(v) == set(CANDIDATES)]
+    if not complete:  # the confirmation's runs (the chosen strategy alone): the verdicts above
+        passed = {m: [e for e, v in verdicts.items() if v.get(m, {}).get("passes")]
+                  for m in CANDIDATES if any(m in v for v in verdicts.values())}  # fmt: skip
+        for m, es in passed.items():
+            print(f"{m:14s} passes {len(es)} of {len(verdicts)}: {', '.join(es) or 'none'}")
+        return
     score = {m: (sum(bool(verdicts[e][m]["passes"]) for e in complete),
                  -float(np.mean([verdicts[e][m]["worst"] for e in complete])),
                  float(np.mean([verdicts[e][m]["auc_good"] for e in complete])))

@@ -14,6 +14,7 @@ over seeds; and each method's worst slowdown against TRPO over the hint sets (me
 a run that never reaches the threshold counted as the budget). Written to ``<env>_summary.md``.
 
     .venv/bin/python benchmarks/hints_table.py mcc
+    .venv/bin/python benchmarks/hints_table.py confirm/mcc     # results/hints/confirm/mcc_*.json
 """
 
 from __future__ import annotations
@@ -86,6 +87,8 @@ def table(env: str) -> list[str]:
            "|---|" + "---|" * (len(sets) + 1)]  # fmt: skip
     t0 = _median_steps(trpo["trpo"])
     for m in METHODS:
+        if not any(m in sets[s] for s in sets):  # a study of some of the methods only
+            continue
         cells = [_cell(sets[s][m]) if m in sets[s] else "–" for s in sets]
         worst = max(_median_steps(sets[s][m]) for s in sets if m in sets[s]) / t0
         out.append(f"| {m} | " + " | ".join(cells) + f" | {worst:.2f}x |")

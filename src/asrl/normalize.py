@@ -25,9 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import torch
+
+from asrl.jit import load_numba, numba
+
+load_numba()  # before the first kernel: numba without its scipy BLAS probe (asrl.jit)
 
 
 @dataclass(frozen=True)

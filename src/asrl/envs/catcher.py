@@ -34,12 +34,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 import numpy as np
 from gymnasium import spaces
 
 from asrl.envs.core import MultiRewardVecEnv, SavableState, episode_info
 from asrl.envs.shaping import check_scale, check_time_limit
+from asrl.jit import load_numba, numba
+
+load_numba()  # before the first kernel: numba without its scipy BLAS probe (asrl.jit)
 
 njit = numba.njit(cache=True, nogil=True)
 

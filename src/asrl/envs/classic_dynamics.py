@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from asrl.jit import load_numba, numba
+
+load_numba()  # before the first kernel: numba without its scipy BLAS probe (asrl.jit)
 
 njit = numba.njit(cache=True, nogil=True)
 

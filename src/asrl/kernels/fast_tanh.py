@@ -19,8 +19,11 @@ within the 1e-5 relative tolerance of torch's autograd that their tests state. I
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from asrl.jit import load_numba, numba
+
+load_numba()  # before the first kernel: numba without its scipy BLAS probe (asrl.jit)
 
 _F = np.float32
 _LIM = _F(7.9)

@@ -15,6 +15,8 @@ a run that never reaches the threshold counted as the budget). Written to ``<env
 
     .venv/bin/python benchmarks/hints_table.py mcc
     .venv/bin/python benchmarks/hints_table.py confirm/mcc     # results/hints/confirm/mcc_*.json
+    .venv/bin/python benchmarks/hints_table.py sparse/hopper \
+        benchmarks/results/hints/check_hopper_sparse1.json      # TRPO's runs from the check
 """
 
 from __future__ import annotations
@@ -66,8 +68,8 @@ def _cell(runs: list[dict]) -> str:
     return f"{steps} ({len(hits)}/{len(rs)}); AUC {point:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
-def table(env: str) -> list[str]:
-    trpo, base = _runs(STUDY / f"{env}_trpo.json")
+def table(env: str, trpo_path: Path | None = None) -> list[str]:
+    trpo, base = _runs(trpo_path or STUDY / f"{env}_trpo.json")
     loaded = {s: _runs(p) for s in SETS if (p := STUDY / f"{env}_{s}.json").exists()}
     sets = {s: runs for s, (runs, _) in loaded.items()}
     for s in sets:  # ASR-heldout's runs, made later with the same command and settings
@@ -97,7 +99,8 @@ def table(env: str) -> list[str]:
 
 def main() -> None:
     env = sys.argv[1] if len(sys.argv) > 1 else "mcc"
-    text = "\n".join(table(env)) + "\n"
+    trpo = Path(sys.argv[2]) if len(sys.argv) > 2 else None  # TRPO's runs from another file
+    text = "\n".join(table(env, trpo)) + "\n"
     (STUDY / f"{env}_summary.md").write_text(text)
     print(text)
 

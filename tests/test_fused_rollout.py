@@ -156,7 +156,7 @@ def test_a_nan_action_is_refused_and_the_env_asks_for_a_reset() -> None:
         m.env.step(np.zeros((2, 1), np.float32))
 
 
-def test_normaliser_and_env_noise_are_shared_with_the_generic_path() -> None:
+def test_the_fused_rollout_updates_the_models_own_statistics() -> None:
     """The statistics the fused rollout updates are the model's own (a checkpoint saves
     them), not a copy."""
     m = _model("MountainCar", True)

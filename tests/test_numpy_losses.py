@@ -174,8 +174,8 @@ def test_gaussian_ppo_policy_grad_equals_autograd(seed: int, ent_coef: float) ->
     ent = dist.entropy().mean()
     (pg - ent_coef * ent).backward()
     assert 0.05 < float(clipfrac) < 0.95
-    assert st["policy_loss"] == pytest.approx(float(pg), rel=1e-12)
-    assert st["entropy"] == pytest.approx(float(ent), rel=1e-12)
+    assert st["policy_loss"] == pytest.approx(float(pg.detach()), rel=1e-12)
+    assert st["entropy"] == pytest.approx(float(ent.detach()), rel=1e-12)
     assert st["kl"] == pytest.approx(float(kl), rel=1e-12, abs=1e-14)
     assert st["clip_fraction"] == pytest.approx(float(clipfrac))
     assert m.grad is not None and ls.grad is not None
@@ -194,8 +194,8 @@ def test_gaussian_a2c_policy_grad_equals_autograd() -> None:
     pg, ent = a2c_policy_loss(DiagGaussian(m, ls), torch.from_numpy(actions),
                               torch.from_numpy(adv))  # fmt: skip
     (pg - 0.01 * ent).backward()
-    assert st["policy_loss"] == pytest.approx(float(pg), rel=1e-12)
-    assert st["entropy"] == pytest.approx(float(ent), rel=1e-12)
+    assert st["policy_loss"] == pytest.approx(float(pg.detach()), rel=1e-12)
+    assert st["entropy"] == pytest.approx(float(ent.detach()), rel=1e-12)
     assert m.grad is not None and ls.grad is not None
     np.testing.assert_allclose(dmean, m.grad.numpy(), rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(dlog_std, ls.grad.numpy(), rtol=1e-10, atol=1e-14)

@@ -33,12 +33,9 @@ def _run(code: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_training_loads_no_scipy_linalg() -> None:
-    assert _run(TRAIN) == ["False"]
-
-
-@pytest.mark.slow
-def test_numba_dot_still_compiles_afterwards() -> None:
+def test_training_loads_no_scipy_linalg_and_numba_dot_still_compiles() -> None:
+    """One fresh process (it is the start-up being tested): after a short training run no
+    scipy.linalg is loaded; then numba's np.dot compiles and computes a a^T for
+    a = [[0, 1, 2], [3, 4, 5]], [[5, 14], [14, 50]]: 83 in all."""
     pytest.importorskip("scipy")
-    # a a^T for a = [[0, 1, 2], [3, 4, 5]] is [[5, 14], [14, 50]]: 83 in all
     assert _run(DOT_AFTER) == ["False", "83.0"]

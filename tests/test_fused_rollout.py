@@ -130,7 +130,8 @@ def test_the_compiled_policy_forward_matches_numpy(sizes: tuple[int, ...]) -> No
 
 
 def test_the_fused_path_is_chosen_only_where_it_applies() -> None:
-    assert _model("CartPole", False).kernels.fuses(_model("CartPole", False).env)
+    fast = _model("CartPole", False)
+    assert fast.kernels.fuses(fast.env)
     slow = asrl.TRPO("CartPole", asrl.TRPOConfig(num_envs=2, fast=False))
     assert not slow.kernels.fuses(slow.env)  # the torch reference throughout
     noisy = asrl.TRPO("MountainCar", asrl.TRPOConfig(num_envs=2), hints="good+noise")

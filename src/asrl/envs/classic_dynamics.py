@@ -436,7 +436,9 @@ def _mlp_row(x, weights, biases, relu, scratch, out):  # fmt: skip
 @njit
 def _stats_add(x, mean, var, count):  # fmt: skip
     """``asrl.normalize._rms_update`` of a batch (B, D) of float32 rows, in float64: the same
-    arithmetic (Chan et al.'s combination), repeated here for the cache's sake."""
+    arithmetic (Chan et al.'s combination), repeated here for the cache's sake (a kernel
+    inlined from another file would go stale in numba's cache); ``tests/test_fused_rollout.py``
+    holds the two equal bit for bit."""
     b, d = x.shape
     n = count[0]
     total = n + b

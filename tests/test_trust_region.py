@@ -385,10 +385,11 @@ def test_mlp_fvp_equals_explicit_fisher(activation: type[nn.Module], hidden: tup
     v = torch.randn(5, n_params, generator=g, dtype=F64)
     torch.testing.assert_close(fvp(v), v @ (fisher + 0.1 * torch.eye(n_params, dtype=F64)),
                                rtol=0, atol=1e-10)  # fmt: skip
-    # the kernels of a plain MLP with fast on take exactly these products
+    # the kernels of a plain MLP with fast on take these products (in numpy on the CPU)
     kernels = Kernels.select(True, CPU, NetSpec(3, 2, 1, hidden=(4,)))
     assert kernels.closed_form
-    torch.testing.assert_close(kernels.fisher_product(net, obs, 0.1)(v), fvp(v), rtol=0, atol=0)
+    torch.testing.assert_close(kernels.fisher_product(net, obs, 0.1)(v), fvp(v), rtol=0,
+                               atol=1e-10)  # fmt: skip
 
 
 def test_mlp_fvp_declines_other_architectures() -> None:

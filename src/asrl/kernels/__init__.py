@@ -12,6 +12,8 @@ dominates, so where the networks allow it the same arithmetic runs here instead:
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
   (categorical logits, or a Gaussian's mean and log std);
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
+- ``numpy_fisher``: the Fisher-vector products of TRPO's and ASR's conjugate gradient, the
+  closed forms below with all K vectors in each layer's one matrix product;
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
   policy, layer by layer in torch, without double backward.
@@ -39,6 +41,7 @@ from asrl.distributions import Distribution
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.kernels import fused
 from asrl.kernels.closed_form import mlp_policy_fvp, mlp_surrogate_gradients
+from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_mlp import MLPSnapshot
 from asrl.nets import NetSpec, mlp_parts
 
@@ -122,7 +125,12 @@ class Kernels:
     def fisher_product(self, actor: nn.Module, obs: torch.Tensor, damping: float) -> FisherProduct:
         """``V -> (F + damping I) V`` for the K rows of V, F the policy's Fisher at its current
         weights on ``obs``: closed form for an MLP, Gauss-Newton for another categorical
-        network, else the double-backward reference (``trust_region.kl_fvp``)."""
+        network, else the double-backward reference (``trust_region.kl_fvp``); the closed form
+        in numpy (``numpy_fisher``) where the numpy kernels apply."""
+        if self.numpy:
+            products = NumpyMLPFisher.of(actor, obs, damping)
+            if products is not None:
+                return products
         if self.closed_form:
             fvp = mlp_policy_fvp(actor, obs, damping)
             if fvp is not None:  # None only for a network with frozen parameters

@@ -46,22 +46,8 @@ class MLPLinearization:
 
     @classmethod
     def of(cls, policy: nn.Module, obs: torch.Tensor) -> MLPLinearization | None:
-        found = plain_mlp(getattr(policy, "net", policy))
-        if found is None:
-            return None
-        layers, activation = found
-        params = list(policy.parameters())
-        expected = [p for lin in layers for p in (lin.weight, lin.bias)]
-        log_std = _log_std(policy)
-        if log_std is not None:  # a Gaussian policy: its own log std first, then the mean MLP
-            expected.insert(0, log_std)
-        if (
-            len(params) != len(expected)
-            or any(p is not q for p, q in zip(params, expected, strict=True))
-            or not all(p.requires_grad for p in params)  # frozen: the generic path handles it
-        ):
-            return None
-        return cls(list(layers), activation == "tanh", obs)
+        parts = policy_mlp(policy)
+        return None if parts is None else cls(parts[0], parts[1], obs)
 
     @torch.no_grad()
     def jvp(self, v: torch.Tensor) -> torch.Tensor:
@@ -95,6 +81,29 @@ def _log_std(policy: nn.Module) -> nn.Parameter | None:
     """A Gaussian policy's log std parameter (None: not a Gaussian policy)."""
     p = getattr(policy, "log_std", None)
     return p if isinstance(p, nn.Parameter) else None
+
+
+def policy_mlp(policy: nn.Module) -> tuple[list[nn.Linear], bool, nn.Parameter | None] | None:
+    """A tanh/ReLU MLP policy's Linear layers, whether its activation is tanh, and its log std
+    (a Gaussian's, else None), where every trainable parameter is one of these, in torch's
+    order (the log std first); None for any other network or one with frozen parameters (the
+    generic path handles those)."""
+    found = plain_mlp(getattr(policy, "net", policy))
+    if found is None or found[1] not in ("tanh", "relu", "none"):  # none: one linear layer
+        return None
+    layers, activation = found
+    params = list(policy.parameters())
+    expected = [p for lin in layers for p in (lin.weight, lin.bias)]
+    log_std = _log_std(policy)
+    if log_std is not None:
+        expected.insert(0, log_std)
+    if (
+        len(params) != len(expected)
+        or any(p is not q for p, q in zip(params, expected, strict=True))
+        or not all(p.requires_grad for p in params)
+    ):
+        return None
+    return list(layers), activation == "tanh", log_std
 
 
 def _gaussian(policy: nn.Module) -> bool:

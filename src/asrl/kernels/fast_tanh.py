@@ -59,6 +59,25 @@ def _tanh_in_place(x: np.ndarray) -> None:
         x[i] = _tanh(x[i])
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _bias_tanh_in_place(z: np.ndarray, b: np.ndarray) -> None:
+    n, m = z.shape
+    for i in range(n):
+        for j in range(m):
+            z[i, j] = _tanh(z[i, j] + b[j])
+
+
+def bias_tanh32(z: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``tanh32(z + b)`` into ``z`` (a layer's pre-activation (B, H) and its bias (H,)), in one
+    pass; other dtypes or layouts get the same through ``+=`` and ``tanh32``."""
+    if (z.dtype == b.dtype == np.float32 and z.ndim == 2 and z.flags.c_contiguous
+            and b.shape == (z.shape[1],) and b.flags.c_contiguous):  # fmt: skip
+        _bias_tanh_in_place(z, b)
+        return z
+    z += b
+    return tanh32(z, out=z)
+
+
 def tanh32(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """tanh of a float32 array (into ``out`` if given, which may be ``x``); other dtypes and
     non-contiguous arrays go to ``np.tanh``."""

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl.kernels.fast_tanh import tanh32
+from asrl.kernels.elementwise import act_grad_in_place, adam_step
+from asrl.kernels.fast_tanh import bias_tanh32
 from asrl.nets import NetSpec, mlp_parts
 
 
@@ -28,21 +29,19 @@ def mlp_forward(
     weights: list[np.ndarray], biases: list[np.ndarray], x: np.ndarray, relu: bool = False
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Output and hidden activations of ``act(x W0 + b0) ... W_L + b_L`` (W stored (in, out)),
-    ``act`` tanh (``fast_tanh.tanh32``), or ReLU with ``relu``."""
+    ``act`` tanh (``fast_tanh.tanh32``, the bias added in the same pass), or ReLU with
+    ``relu``."""
     hs = []
     h = x
     for w, b in zip(weights[:-1], biases[:-1], strict=True):
         z = h @ w
-        z += b
-        h = np.maximum(z, 0, out=z) if relu else tanh32(z, out=z)
+        if relu:
+            z += b
+            h = np.maximum(z, 0, out=z)
+        else:
+            h = bias_tanh32(z, b)
         hs.append(h)
     return h @ weights[-1] + biases[-1], hs
-
-
-def _act_grad(d: np.ndarray, h: np.ndarray, relu: bool) -> np.ndarray:
-    """``d`` times the activation's derivative at the unit whose output is ``h``: 1 - h^2 for
-    tanh; for ReLU 1 where h > 0, else 0 (torch's, 0 at 0)."""
-    return d * (h > 0) if relu else d * (1.0 - h * h)
 
 
 class MLPSnapshot:
@@ -77,9 +76,9 @@ def mlp_backward(
     for i in range(n - 1, -1, -1):
         inp = hs[i - 1] if i > 0 else x
         gw[i] = inp.T @ d
-        gb[i] = d.sum(0)
+        gb[i] = column_sums(d)
         if i > 0:
-            d = _act_grad(_back(d, weights[i]), hs[i - 1], relu)
+            d = act_grad_in_place(_back(d, weights[i]), hs[i - 1], relu)
     return gw, gb
 
 
@@ -92,9 +91,17 @@ def mlp_backward_into(
     for i in range(len(weights) - 1, -1, -1):
         inp = hs[i - 1] if i > 0 else x
         np.matmul(inp.T, d, out=gw[i])
-        np.sum(d, axis=0, out=gb[i])
+        column_sums(d, out=gb[i])
         if i > 0:
-            d = _act_grad(_back(d, weights[i]), hs[i - 1], relu)
+            d = act_grad_in_place(_back(d, weights[i]), hs[i - 1], relu)
+
+
+def column_sums(d: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``d.sum(0)`` of a (B, H) array as the product ``1' d``: BLAS's matrix-vector product
+    takes ~5x less time here than numpy's reduction over the first axis, which walks the
+    columns with a stride (the sum is the same up to float rounding)."""
+    ones = np.ones(d.shape[0], dtype=d.dtype)
+    return np.matmul(ones, d, out=out) if out is not None else ones @ d
 
 
 def _back(d: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -124,6 +131,8 @@ class NumpyAdam:
         c1 = 1.0 - b1**self.t
         c2 = np.sqrt(1.0 - b2**self.t)
         for p, g, m, v in zip(self.params, grads, self.m, self.v, strict=True):
+            if adam_step(p, g, m, v, b1, b2, self.lr / c1, float(c2), self.eps):
+                continue  # one compiled pass (float32 vectors; ``elementwise``)
             m *= b1
             m += (1.0 - b1) * g
             v *= b2
@@ -367,9 +376,10 @@ class NumpyCriticTrainer:
                 x, y = obs[idx], returns[idx]
                 out, hs = self.twin.forward(x)
                 err = out - y
-                total += float(np.mean(err * err))
+                total += float(np.vdot(err, err)) / err.size
                 count += 1
-                mlp_backward_into(self.twin.weights, hs, x, err * (2.0 / err.size),
+                err *= 2.0 / err.size
+                mlp_backward_into(self.twin.weights, hs, x, err,
                                   self.grad_w, self.grad_b, self.twin.relu)  # fmt: skip
                 self.optim.step([self.grad])
         self.push()

@@ -1,4 +1,4 @@
-"""The trust-region update's two hot loops on each kernel: Fisher-vector products and the critic's fit.
+"""A trust-region update's two hot loops on each kernel: Fisher products and the critic's fit.
 
     python benchmarks/fvp_kernels.py            # the zoo's classic-control shapes
     python benchmarks/fvp_kernels.py --repeats 9
@@ -26,6 +26,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import torch
@@ -72,11 +73,10 @@ def fisher_rows(repeats: int) -> list[str]:
         p = sum(x.numel() for x in actor.parameters())
         for k in (1, 4):
             v = torch.randn(k, p, generator=torch.Generator().manual_seed(2))
-            ref, closed = kl_fvp(actor, obs, 0.1), mlp_policy_fvp(actor, obs, 0.1)
-            ours = NumpyMLPFisher.of(actor, obs, 0.1)
-            assert closed is not None and ours is not None
-            t = _race({"double backward": lambda: ref(v), "closed form": lambda: closed(v),
-                       "numpy": lambda: ours(v)}, 50, repeats)  # fmt: skip
+            fns = {"double backward": kl_fvp(actor, obs, 0.1),
+                   "closed form": mlp_policy_fvp(actor, obs, 0.1),
+                   "numpy": NumpyMLPFisher.of(actor, obs, 0.1)}  # fmt: skip
+            t = _race({key: partial(f, v) for key, f in fns.items() if f is not None}, 50, repeats)
             rows.append(f"| {name} | {n} | {k} | {t['double backward'] * 1e6:,.0f} | "
                         f"{t['closed form'] * 1e6:,.0f} | {t['numpy'] * 1e6:,.0f} | "
                         f"{t['closed form'] / t['numpy']:.2f} |")  # fmt: skip
@@ -96,10 +96,11 @@ def critic_rows(repeats: int, epochs: int = 20) -> list[str]:
         ret = rng.standard_normal((n, 1)).astype(np.float32)
         perm = np.random.default_rng(1).permutation
         steps = epochs * (n // mb)
-        t = _race({k: (lambda tr=tr: tr.fit(obs, ret, epochs, mb, perm))
+        t = _race({k: partial(tr.fit, obs, ret, epochs, mb, perm)
                    for k, tr in trainers.items()}, 1, repeats)  # fmt: skip
-        rows.append(f"| {name} | {n} | {mb} | {t['torch'] / steps * 1e6:,.0f} | "
-                    f"{t['numpy'] / steps * 1e6:,.0f} | {t['torch'] / t['numpy']:.2f} |")  # fmt: skip
+        per_step = {k: x / steps * 1e6 for k, x in t.items()}
+        rows.append(f"| {name} | {n} | {mb} | {per_step['torch']:,.0f} | "
+                    f"{per_step['numpy']:,.0f} | {t['torch'] / t['numpy']:.2f} |")  # fmt: skip
     return rows
 
 
@@ -109,7 +110,8 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     print(f"# {platform.machine()} python {platform.python_version()} torch {torch.__version__} "
-          f"numpy {np.__version__}; one thread; medians of {args.repeats} alternating rounds\n")  # fmt: skip
+          f"numpy {np.__version__}; one thread; medians of {args.repeats} alternating "
+          "rounds\n")  # fmt: skip
     print("Fisher-vector product, us per call")
     print("| env | rows | K | double backward | torch closed form | numpy | closed / numpy |")
     print("|---|---|---|---|---|---|---|")

@@ -28,9 +28,16 @@ run records when it started and ended (UTC): this machine's speed differs betwee
 2-4x, so walls compare only within one (algo, env) block run in one session, both libraries
 and all its seeds (``--algos`` and ``--envs`` pick a block; delete its runs to redo it).
 
+``--whole-process`` times what a user meets instead: asrl's run is the ``asrl train --preset zoo``
+command, sb3's a process that imports sb3, sb3-contrib and Gymnasium only; the figure is each
+whole process's wall from the parent (start-up, imports, training, writing, exit;
+``process_s``), written to ``vs_zoo_process.json``. Every run records ``process_s`` in both
+modes.
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py                   # all, 5 seeds
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --algos trpo --seeds 0 1
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --section mujoco   # 3 seeds, 1M steps
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/vs_zoo.py --whole-process --seeds 0 1 2 3 4
 """
 
 from __future__ import annotations
@@ -39,19 +46,29 @@ import _common  # first: pins OMP_NUM_THREADS=1 before numpy / torch are importe
 
 # isort: split
 import argparse
+import csv
 import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from asrl.envs.specs import SPECS, thresholds
 
-THRESHOLDS = thresholds("paper-classic")
+def _specs() -> Any:
+    """``asrl.envs.specs``, imported by the parent only: an sb3 child imports nothing of asrl's,
+    so that its whole process is what a user's sb3 script costs."""
+    from asrl.envs import specs
+
+    return specs
+
+
+THRESHOLDS: dict[str, float] = {}
+"""The paper-classic thresholds (filled in by ``main``)."""
 BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
 PLAN = {"trpo": ("CartPole", "MountainCar", "Acrobot"), "ppo": ("MountainCar", "Acrobot"),
         "a2c": ("MountainCar", "Acrobot")}  # fmt: skip
@@ -135,7 +152,7 @@ def child_asrl(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
             "hyperparameters": dataclasses.asdict(cfg)}  # fmt: skip
 
 
-def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
+def child_sb3(algo: str, env: str, seed: int, steps: int, gym_id: str) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
@@ -152,7 +169,7 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
         kwargs["policy_kwargs"] = pk
     cls = {"trpo": TRPO, "ppo": PPO, "a2c": A2C}[algo]
     t0 = time.perf_counter()
-    venv = make_vec_env(SPECS[env].gym_id, n_envs=n_envs, seed=seed)
+    venv = make_vec_env(gym_id, n_envs=n_envs, seed=seed)
     monitors = list(venv.envs)
     vec = VecNormalize(venv, gamma=kwargs.get("gamma", 0.99)) if normalize else venv
     model = cls("MlpPolicy", vec, seed=seed, verbose=0, **kwargs)
@@ -172,15 +189,44 @@ def child_sb3(algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- parent
-def run_child(lib: str, algo: str, env: str, seed: int, steps: int) -> dict[str, Any]:
-    cmd = [sys.executable, __file__, "--child", lib, algo, env, str(seed), str(steps)]
-    # the machine's speed varies between sessions, so a comparison needs both libraries' runs
-    # side by side in time: each run records when it started and ended
+def run_child(
+    lib: str, algo: str, env: str, seed: int, steps: int, whole: bool = False
+) -> dict[str, Any]:
+    """One run in a fresh process: the result, with ``process_s``, the whole process's wall
+    (start-up, imports, construction, training, writing, exit) as the parent sees it.
+
+    ``whole``: asrl's run is the ``asrl train`` command a user types (``--preset zoo``, its
+    run folder in a temporary directory, read back for the episodes), sb3's this script's child,
+    which imports sb3, sb3-contrib and Gymnasium only. Otherwise both children train in-process
+    (``child_asrl``, ``child_sb3``) and ``wall_s`` is construction plus ``learn``."""
+    gym_id = _specs().SPECS[env].gym_id
     started = _utc_now()
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{lib} {algo} {env} seed {seed} failed:\n{proc.stderr[-2000:]}")
-    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    with tempfile.TemporaryDirectory() as tmp:
+        if whole and lib == "asrl":
+            cmd = [sys.executable, "-m", "asrl.cli", "train", "--env", env, "--method", algo,
+                   "--preset", "zoo", "--seed", str(seed), "--steps", str(steps), "--out",
+                   str(Path(tmp) / "run"), "--no-progress"]  # fmt: skip
+        else:
+            cmd = [sys.executable, __file__, "--child", lib, algo, env, str(seed), str(steps),
+                   gym_id]  # fmt: skip
+        # the machine's speed varies between sessions, so a comparison needs both libraries'
+        # runs side by side in time: each run records when it started and ended
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        process_s = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"{lib} {algo} {env} seed {seed} failed:\n{proc.stderr[-2000:]}")
+        if whole and lib == "asrl":
+            run = Path(tmp) / "run"
+            done = json.loads((run / "done.json").read_text())
+            with (run / "episodes.csv").open() as f:
+                rows = list(csv.DictReader(f))
+            res = {"wall_s": done["wall_time_s"], "num_timesteps": done["steps"],
+                   "episodes": [(int(r["step"]), float(r["return"])) for r in rows],
+                   "command": "asrl train " + " ".join(cmd[4:-3] + cmd[-1:])}  # fmt: skip
+        else:
+            res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res["process_s"] = process_s
     threshold = THRESHOLDS.get(env)
     res["steps_to_threshold"] = (None if threshold is None
                                  else steps_to_threshold(res["episodes"], threshold))  # fmt: skip
@@ -229,10 +275,14 @@ def summarise(
                     "median_final": statistics.median([r["final_last20"] for r in rs])
                     if rs else None,
                     "median_wall_s": statistics.median([r["wall_s"] for r in rs]) if rs else None,
+                    "median_process_s": statistics.median(procs) if rs and len(
+                        procs := [r["process_s"] for r in rs if "process_s" in r]) == len(rs)
+                    else None,
                 }  # fmt: skip
             a, b = row["asrl"], row["sb3"]
             row["steps_ratio"] = _ratio(a["median_steps"], b["median_steps"])
             row["wall_speedup"] = _ratio(b["median_wall_s"], a["median_wall_s"])
+            row["process_speedup"] = _ratio(b["median_process_s"], a["median_process_s"])
             rows.append(row)
     return rows
 
@@ -256,10 +306,14 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             f"{a['median_wall_s']:.1f} / {b['median_wall_s']:.1f}" if a["seeds"] and b["seeds"]
             else "-",
             "-" if r["wall_speedup"] is None else f"{r['wall_speedup']:.1f}x",
+            f"{a['median_process_s']:.1f} / {b['median_process_s']:.1f}"
+            if a.get("median_process_s") and b.get("median_process_s") else "-",
+            "-" if r.get("process_speedup") is None else f"{r['process_speedup']:.1f}x",
         ])  # fmt: skip
     print(_common.table(["algo", "env (budget, threshold)", "asrl median steps (reached)",
                          "sb3+zoo median steps (reached)", "steps asrl/sb3",
-                         "final last-20 asrl / sb3", "wall s asrl / sb3", "sb3/asrl wall"],
+                         "final last-20 asrl / sb3", "wall s asrl / sb3", "sb3/asrl wall",
+                         "process s asrl / sb3", "sb3/asrl process"],
                         out))  # fmt: skip
 
 
@@ -279,13 +333,23 @@ def main() -> None:
         help="default: results/vs_zoo.json, or vs_zoo_mujoco.json for --section mujoco",
     )
     p.add_argument("--fresh", action="store_true", help="ignore the runs already in --out")
-    p.add_argument("--child", nargs=5, metavar=("LIB", "ALGO", "ENV", "SEED", "STEPS"))
+    p.add_argument(
+        "--whole-process",
+        action="store_true",
+        help="asrl's runs are `asrl train` commands, sb3's plain sb3 processes; the figure is "
+        "each whole process's wall (default --out: vs_zoo_process.json, "
+        "vs_zoo_mujoco_process.json)",
+    )
+    p.add_argument("--child", nargs=6, metavar=("LIB", "ALGO", "ENV", "SEED", "STEPS", "GYM_ID"))
     args = p.parse_args()
     if args.child:
-        lib, algo, env, seed, steps = args.child
-        fn = child_asrl if lib == "asrl" else child_sb3
-        print(json.dumps(fn(algo, env, int(seed), int(steps))))
+        lib, algo, env, seed, steps, gym_id = args.child
+        if lib == "asrl":
+            print(json.dumps(child_asrl(algo, env, int(seed), int(steps))))
+        else:
+            print(json.dumps(child_sb3(algo, env, int(seed), int(steps), gym_id)))
         return
+    THRESHOLDS.update(_specs().thresholds("paper-classic"))
     _common.set_one_thread()
     plan = {a: tuple(e for e in envs if args.envs is None or e in args.envs)
             for a, envs in SECTIONS[args.section].items()}  # fmt: skip
@@ -293,6 +357,8 @@ def main() -> None:
     args.seeds = args.seeds or ([0, 1, 2] if args.section == "mujoco" else [0, 1, 2, 3, 4])
     budgets = {e: args.steps or BUDGETS[e] for envs in plan.values() for e in envs}
     default_out = OUT if args.section == "classic" else OUT.with_name("vs_zoo_mujoco.json")
+    if args.whole_process:
+        default_out = default_out.with_name(default_out.stem + "_process.json")
     out = Path(args.out or default_out)
     env_info = _common.environment(("sb3_contrib", "stable_baselines3", "gymnasium", "mujoco"))
     _common.print_environment(env_info)
@@ -312,7 +378,8 @@ def main() -> None:
                                                       budgets)})  # fmt: skip
 
     with ThreadPoolExecutor(args.workers) as pool:
-        futures = {pool.submit(run_child, *job, budgets[job[2]]): job for job in todo}
+        futures = {pool.submit(run_child, *job, budgets[job[2]], args.whole_process): job
+                   for job in todo}  # fmt: skip
         # save each run as it ends, so a stop loses only the runs still going
         for fut in as_completed(futures):
             job = futures[fut]
@@ -320,7 +387,8 @@ def main() -> None:
             runs[key(*job)] = res
             print(
                 f"{key(*job)}: steps to threshold {res['steps_to_threshold']}, "
-                f"final {res['final_last20']:.1f}, wall {res['wall_s']:.1f} s",
+                f"final {res['final_last20']:.1f}, wall {res['wall_s']:.1f} s, "
+                f"process {res['process_s']:.1f} s",
                 flush=True,
             )
             save()

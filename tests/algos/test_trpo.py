@@ -287,3 +287,43 @@ def test_a_resume_that_cannot_restore_the_envs_starts_new_episodes(tmp_path) -> 
     back = TRPO.load(tmp_path / "b.pt")
     assert back._obs is not None
     np.testing.assert_array_equal(back.reward_scaler.returns, built_in.reward_scaler.returns)
+
+
+@pytest.mark.parametrize(("method", "env"), [("trpo", "CartPole"),
+                                             ("trpo", "MountainCarContinuous"),
+                                             ("asr-selection", "Acrobot"),
+                                             ("asr-maxgrad", "MountainCar")])  # fmt: skip
+def test_a_whole_fast_update_equals_the_reference_update(method: str, env: str) -> None:
+    """One update on one rollout, the fast kernels (numpy Fisher products, closed-form
+    gradients, the numpy critic) against torch autograd throughout (``fast=False``): the
+    policy and the critic after it, and the update's statistics, within float32 rounding
+    grown over 15 conjugate-gradient iterations and 20 epochs of Adam."""
+    import copy
+
+    from asrl.algos import METHODS
+
+    spec = METHODS[method]
+    cfg = spec.config("zoo", {}, env)
+    fast = spec.cls(env, cfg, seed=5)
+    ref = spec.cls(env, dataclasses.replace(cfg, fast=False), seed=5)
+    assert fast.kernels.numpy and ref.kernels.name == "torch"
+    fast._obs, _ = fast.env.reset(seed=5)
+    roll = fast._collect(fast._obs, fast.n_steps, 0)
+    fast._scale_rewards(roll)
+    ref._scale_rewards(copy.deepcopy(roll))  # the reward scaler's statistics, in step
+    before = [p.detach().clone() for p in fast.actor.parameters()]
+    got, want = fast._update(copy.deepcopy(roll)), ref._update(copy.deepcopy(roll))
+    moved = max(
+        float((p.detach() - q).abs().max())
+        for p, q in zip(fast.actor.parameters(), before, strict=True)
+    )
+    assert moved > 1e-4  # the step was taken
+    # measured: the actor within 1.5e-4 of its step (CartPole, whose damping of 1e-3 leaves
+    # CG ill-conditioned), 1e-6 elsewhere; the critic within 1.4e-6
+    for net, atol in (("actor", 1e-3 * moved), ("critic", 1e-5)):
+        for p, q in zip(getattr(fast, net).parameters(), getattr(ref, net).parameters(),
+                        strict=True):  # fmt: skip
+            np.testing.assert_allclose(p.detach().numpy(), q.detach().numpy(), rtol=0, atol=atol)
+    for key in ("train/kl", "train/value_loss", "train/entropy", "train/backtracks"):
+        if key in want:
+            assert got[key] == pytest.approx(want[key], rel=2e-3, abs=1e-6), key

@@ -73,10 +73,9 @@ def adam_step(p: np.ndarray, g: np.ndarray, m: np.ndarray, v: np.ndarray, b1: fl
     """One Adam update of the flat float32 vector ``p`` in place (torch's rule: m, v the moving
     moments, ``step`` = lr / (1 - b1^t), ``c2`` = sqrt(1 - b2^t)); False, doing nothing, for
     arrays it does not take (another dtype, not contiguous, not one dimension)."""
-    arrays = (p, g, m, v)
-    if not all(a.dtype == np.float32 and a.ndim == 1 and a.flags.c_contiguous
-               and a.shape == p.shape for a in arrays):  # fmt: skip
-        return False
+    for a in (p, g, m, v):
+        if a.dtype != np.float32 or a.ndim != 1 or not a.flags.c_contiguous or a.size != p.size:
+            return False
     _adam(p, g, m, v, b1, b2, step, c2, eps)
     return True
 

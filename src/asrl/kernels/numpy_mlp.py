@@ -88,10 +88,11 @@ def mlp_backward_into(
 ) -> None:  # fmt: skip
     """``mlp_backward`` writing the gradients into preallocated arrays (views of one vector)."""
     d = dout
+    ones = np.ones(d.shape[0], dtype=d.dtype)  # the bias gradients: 1' d (``column_sums``)
     for i in range(len(weights) - 1, -1, -1):
         inp = hs[i - 1] if i > 0 else x
         np.matmul(inp.T, d, out=gw[i])
-        column_sums(d, out=gb[i])
+        np.matmul(ones, d, out=gb[i])
         if i > 0:
             d = act_grad_in_place(_back(d, weights[i]), hs[i - 1], relu)
 

@@ -6,7 +6,8 @@ learns from column 0 only, so one set of runs serves every hint set) and
 ``bad``, ``noise``, ``good_bad`` for ``good+bad``, ``good_noise`` for ``good+noise``; the
 hint sets of ``asrl.envs.hints``), the same seeds, budget, potential scale and settings for all;
 ``<env>_heldout_<set>.json``, ASR-heldout's runs (``asrl.heldout_weights``), made later with
-the same command.
+the same command; ``<stem>+<tag>.json`` beside any of these, more runs of it (other methods or
+seeds) added later, merged in (a method's seed in two files is an error).
 Printed per method and hint set: median steps until the last-20 mean original return reaches
 the threshold (checked at every update; seeds that reached it) and the area under the curve of
 that last-20 mean, sampled at every tenth of the budget, with a 95% percentile bootstrap interval
@@ -22,6 +23,7 @@ a run that never reaches the threshold counted as the budget). Written to ``<env
 from __future__ import annotations
 
 import json
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -68,20 +70,48 @@ def _cell(runs: list[dict]) -> str:
     return f"{steps} ({len(hits)}/{len(rs)}); AUC {point:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
+def _merged(paths: list[Path]) -> tuple[dict[str, list[dict]], list[dict]]:
+    """The runs of several JSONs by method (one run per method and seed: a repeat is an error),
+    and the JSONs' headers."""
+    by: dict[str, list[dict]] = {}
+    headers = []
+    for path in paths:
+        runs, data = _runs(path)
+        headers.append(data)
+        for m, rs in runs.items():
+            have = {r["seed"] for r in by.get(m, [])}
+            if clash := have & {r["seed"] for r in rs}:
+                raise SystemExit(f"{path}: {m} seed(s) {sorted(clash)} are in another file too")
+            by.setdefault(m, []).extend(rs)
+    return by, headers
+
+
+def _files(stem: str) -> list[Path]:
+    """``<stem>.json`` and ``<stem>+<tag>.json`` (runs added later: other methods or seeds)."""
+    main = STUDY / f"{stem}.json"
+    return ([main] if main.exists() else []) + sorted(STUDY.glob(f"{stem}+*.json"))
+
+
+def _command_form(command: str) -> str:
+    return re.sub(r"--out \S+", "--out ...", re.sub(r"hints=\S+", "hints=<set>", command))
+
+
 def table(env: str, trpo_path: Path | None = None) -> list[str]:
-    trpo, base = _runs(trpo_path or STUDY / f"{env}_trpo.json")
-    loaded = {s: _runs(p) for s in SETS if (p := STUDY / f"{env}_{s}.json").exists()}
-    sets = {s: runs for s, (runs, _) in loaded.items()}
-    for s in sets:  # ASR-heldout's runs, made later with the same command and settings
-        if (p := STUDY / f"{env}_heldout_{s}.json").exists():
-            sets[s].update(_runs(p)[0])
-    first = base["runs"][0]
-    example = next(data for _, data in loaded.values())["command"]
-    dates = sorted({data["date"][:10] for _, data in loaded.values()} | {base["date"][:10]})
+    trpo, trpo_headers = _merged(([trpo_path] if trpo_path else []) + _files(f"{env}_trpo"))
+    sets, headers = {}, list(trpo_headers)
+    for s in SETS:
+        files = _files(f"{env}_{s}") + _files(f"{env}_heldout_{s}")  # ASR-heldout's: made later
+        if files:
+            sets[s], more = _merged(files)
+            headers += more
+    first = trpo["trpo"][0]
+    seeds = sorted({r["seed"] for runs in sets.values() for rs in runs.values() for r in rs})
+    commands = list(dict.fromkeys(_command_form(h["command"]) for h in headers))
+    dates = sorted({h["date"][:10] for h in headers})
     out = [f"## {first['env']} ({first['steps'] // 1000}k steps, threshold "
-           f"{first['threshold']:g}, seeds {sorted({r['seed'] for r in base['runs']})})", "",
-           f"Commands: `{base['command']}`, then for each hint set `{example}` with its `hints=`. "
-           f"Dates {', '.join(dates)}; host {base['machine']}.", "",
+           f"{first['threshold']:g}, seeds {seeds})", "",
+           "Commands: " + "; ".join(f"`{c}`" for c in commands) + " (`<set>`: each hint set's "
+           f"name). Dates {', '.join(dates)}; host {trpo_headers[0]['machine']}.", "",
            "Cells: median steps to the threshold (seeds reached); AUC of the last-20 mean over "
            "tenths of the budget [95% bootstrap CI]. TRPO learns from the original reward only: "
            f"{_cell(trpo['trpo'])}.", "",

@@ -7,7 +7,8 @@ the conjugate-gradient iterations (``cg_max_steps``, each one Fisher-vector prod
 batch) and the line search. This script prices that work on this core:
 
 1. **Kernels.** Every matrix product and ``tanh`` the work needs, timed alone at its exact shape
-   (numpy float32, one thread, the best of 5 repeats): a critic minibatch step is its forward
+   (numpy float32, one thread, the best of 5 repeats; ``tanh`` the faster of ``np.tanh`` and
+   ``asrl.kernels.fast_tanh.tanh32``): a critic minibatch step is its forward
    (3 products, 2 ``tanh``) and its backward (the weights' gradients of 3 layers and the inputs'
    gradients of the 2 upper ones); a Fisher-vector product is a tangent forward (5 products:
    one for the first layer, two for each above) and a backward (5) on the whole batch, its
@@ -93,9 +94,14 @@ class Kernels:
     def tanh(self, m: int, n: int) -> float:
         key = ("tanh", m, n)
         if key not in self.cache:
+            from asrl.kernels.fast_tanh import tanh32
+
             x = self.rng.standard_normal((m, n)).astype(np.float32)
             out = np.empty_like(x)
-            self.cache[key] = best_time(lambda: np.tanh(x, out=out))
+            # the faster of numpy's and asrl's rational one (within 3.3e-7): a floor for any
+            # implementation, asrl's own included
+            self.cache[key] = min(best_time(lambda: np.tanh(x, out=out)),
+                                  best_time(lambda: tanh32(x, out=out)))  # fmt: skip
         return self.cache[key]
 
     def forward(self, rows: int, dims: list[int]) -> float:

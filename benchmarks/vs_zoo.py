@@ -68,7 +68,7 @@ def _specs() -> Any:
 
 
 THRESHOLDS: dict[str, float] = {}
-"""The paper-classic thresholds (filled in by ``main``)."""
+"""The paper-classic thresholds (filled in by the parent's first run or ``main``)."""
 BUDGETS = {"CartPole": 100_000, "MountainCar": 150_000, "Acrobot": 100_000}
 PLAN = {"trpo": ("CartPole", "MountainCar", "Acrobot"), "ppo": ("MountainCar", "Acrobot"),
         "a2c": ("MountainCar", "Acrobot")}  # fmt: skip
@@ -200,6 +200,7 @@ def run_child(
     which imports sb3, sb3-contrib and Gymnasium only. Otherwise both children train in-process
     (``child_asrl``, ``child_sb3``) and ``wall_s`` is construction plus ``learn``."""
     gym_id = _specs().SPECS[env].gym_id
+    THRESHOLDS.update(THRESHOLDS or _specs().thresholds("paper-classic"))
     started = _utc_now()
     with tempfile.TemporaryDirectory() as tmp:
         if whole and lib == "asrl":

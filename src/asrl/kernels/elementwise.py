@@ -5,17 +5,17 @@ Between its matrix products a critic minibatch step does elementwise work: the a
 derivative times the back-propagated error at every hidden layer, and Adam's update of every
 weight. In numpy each is several whole-array operations with a temporary each (Adam's is eight
 on the critic's 4,545 weights: ~27 us, against ~5 us here); here each is one compiled loop over
-the arrays, in place. With ``numpy_mlp.column_sums`` (the bias gradients as a matrix-vector
-product) and ``fast_tanh.bias_tanh32`` (bias and tanh in one pass), a minibatch step of the
-zoo's CartPole critic (64 x 64 tanh, 512 rows) took ~450 us against ~600 us before.
+the arrays, in place (with ``numpy_mlp.column_sums``, the bias gradients as a matrix-vector
+product, and ``fast_tanh.bias_tanh32``, bias and tanh in one pass).
 
 The Fisher products' middle step, the output-space Fisher applied to J v at every row, works
-on a few action dimensions per row: numpy's loops over an axis of length 2 or 3 cost more than
-the rest of the product there; one compiled loop does it.
+on a few action dimensions per row: numpy's loops over an axis of length 2 or 3 took about a
+quarter of a product's time on CartPole's shapes; one compiled loop does it.
 
-The arithmetic per element is the one numpy did, in float32 like torch's (Adam's bias
-corrections are float64 scalars, cast once): ``tests/test_numpy_mlp.py`` holds the steps to
-``torch.optim.Adam`` and autograd within its tolerances.
+The arithmetic per element is float32, as torch's (Adam's bias corrections are float64 scalars,
+cast once; the numpy fallback divides by them in float64): ``tests/test_numpy_fisher.py`` holds
+each pass to ``torch.optim.Adam`` or its numpy formula, ``tests/test_numpy_mlp.py`` the steps
+to autograd.
 """
 
 from __future__ import annotations

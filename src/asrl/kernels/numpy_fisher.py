@@ -8,7 +8,7 @@ product for all K vectors (``(B*K, in) @ W'`` and ``h @ [dW_1' ... dW_K']`` forw
 ``h' @ U`` and ``U @ W`` backwards), and nothing else runs between them but in-place
 elementwise work (each layer's bias is one more row of its weight, against a column of ones).
 On the zoo's classic-control shapes (64 x 64 tanh, 1,024 to 4,096 rows, K = 1 or 4) a product
-takes 1.2-2.6x less time than the torch closed form (``benchmarks/fvp_kernels.py``).
+takes 1.2-1.6x less time than the torch closed form (``benchmarks/fvp_kernels.py``).
 
 In the policy's dtype (float32 in training), as the torch version; ``tests/test_numpy_fisher.py``
 holds them to the explicit Fisher matrix (float64, 1e-10), to the torch closed form and the

@@ -173,8 +173,9 @@ def first_reset_s(env: str) -> float:
 
 def phases(env: str, steps: int) -> dict[str, float]:
     """Seconds per phase of one asrl run in this process (seed 0, after a warm-up run): the
-    rollout (and the env's ``step`` inside it), the policy step, the critic fit, the whole."""
-    from asrl.algos import METHODS, base, on_policy, trpo
+    rollout (and the env's ``step`` or fused ``rollout`` inside it), the policy step, the
+    critic fit, the whole."""
+    from asrl.algos import METHODS, on_policy, trpo
 
     acc: dict[str, float] = {}
 
@@ -194,9 +195,14 @@ def phases(env: str, steps: int) -> dict[str, float]:
     spec = METHODS["trpo"]
     spec.cls(env, spec.config("zoo", {}, env), seed=0).learn(steps // 10)  # warm-up
     model = spec.cls(env, spec.config("zoo", {}, env), seed=0)
-    undo = [timed(base, "collect", "rollout"), timed(type(model.env), "step", "env.step"),
+    # the rollout; inside it the env's ``step`` (the generic path) or, for a built-in classic
+    # env, its fused ``rollout`` kernel (env, policy, potentials and buffers in one call)
+    undo = [timed(type(model), "_collect", "rollout"),
+            timed(type(model.env), "step", "env.step"),
             timed(trpo, "trust_region_step", "policy step"),
             timed(on_policy.TrustRegionAlgorithm, "_fit_critic", "critic fit")]  # fmt: skip
+    if hasattr(type(model.env), "rollout"):
+        undo.append(timed(type(model.env), "rollout", "fused rollout kernel"))
     t = time.perf_counter()
     try:
         model.learn(steps)

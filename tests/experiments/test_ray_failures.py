@@ -22,7 +22,7 @@ from asrl.experiments.sweep import run_sweep
 
 pytestmark = pytest.mark.slow
 
-STEPS = 24_000
+STEPS = 72_000  # long enough that no run ends between two polls of its checkpoints
 SPECS = expand("quick", methods=["trpo"], seeds=[0, 1], steps=STEPS)
 CLI = [sys.executable, "-m", "asrl.cli", "sweep", "--preset", "quick", "--methods", "trpo",
        "--seeds", "0", "1", "--steps", str(STEPS), "--workers", "2", "--backend", "ray",

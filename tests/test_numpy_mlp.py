@@ -15,15 +15,12 @@ import torch
 from torch import nn
 
 from asrl.kernels import Kernels
-from asrl.kernels.numpy_mlp import (
-    MLPMirror,
+from asrl.kernels.numpy_mlp import MLPMirror, NumpyCriticTrainer, mlp_backward, mlp_forward
+from asrl.kernels.numpy_optim import (
     NumpyAdam,
-    NumpyCriticTrainer,
     NumpyJointOptimizer,
     NumpyRMSprop,
     clip_global_norm,
-    mlp_backward,
-    mlp_forward,
 )
 from asrl.kernels.numpy_steps import NumpyPPOStep
 from asrl.nets import Critic, NetSpec, mlp_layers, plain_mlp

@@ -89,7 +89,9 @@ def clip_actions(space: spaces.Space, actions: np.ndarray) -> np.ndarray:
     Box's dtype; discrete actions unchanged."""
     if not isinstance(space, spaces.Box):
         return actions
-    return np.clip(actions, space.low, space.high).astype(space.dtype, copy=False)
+    # np.minimum(np.maximum()) gives np.clip's values (NaN stays NaN) at a fraction of its
+    # dispatch, which this pays every env step
+    return np.minimum(np.maximum(actions, space.low), space.high).astype(space.dtype, copy=False)
 
 
 @dataclass

@@ -195,7 +195,13 @@ class ExternalVecEnv(MultiRewardVecEnv):
         gives; for a Box, without its dispatch, as this runs twice an env step)."""
         space = self.single_observation_space
         if type(space) is spaces.Box:
-            return np.stack(items, axis=0, out=np.empty((self.num_envs, *space.shape), space.dtype))
+            batch = np.empty((self.num_envs, *space.shape), space.dtype)
+            if all(type(o) is np.ndarray and o.shape == batch.shape[1:] and o.dtype == batch.dtype
+                   for o in items):  # fmt: skip
+                for i, o in enumerate(items):  # ~4x less time than np.stack for a few rows
+                    batch[i] = o
+                return batch
+            return np.stack(items, axis=0, out=batch)  # it names a wrong shape, casts safely
         out: Any = create_empty_array(space, self.num_envs)
         return concatenate(space, items, out)
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from asrl.envs.shaping import Potential, shaped_rewards
+from asrl.envs.shaping import Potential, non_finite_message, shaped_rewards
 
 
 class ShapedScalarReward:
@@ -23,12 +23,21 @@ class ShapedScalarReward:
         self.gamma = gamma
         self.names = ("original", *(p.name for p in potentials))
         self._phi = np.zeros((0, len(potentials)))
+        scales = np.array([p.scale for p in potentials], dtype=np.float64)
+        self._scales = None if (scales == 1.0).all() else scales
 
     def _eval(self, obs: Any) -> np.ndarray:
-        """Phi of a batch of observations: ``(len(obs), P)``."""
+        """Phi of a batch of observations: ``(len(obs), P)``, each column what its
+        ``Potential`` returns, the finiteness check and the scales applied once to the whole
+        matrix (this runs every env step)."""
         out = np.empty((len(obs), len(self.potentials)))
         for j, p in enumerate(self.potentials):
-            out[:, j] = p(obs)
+            out[:, j] = p.unscaled(obs)
+        if not np.isfinite(out).all():
+            j = int(np.flatnonzero(~np.isfinite(out).all(axis=0))[0])
+            raise ValueError(non_finite_message(self.potentials[j].name, out[:, j]))
+        if self._scales is not None:
+            out *= self._scales
         return out
 
     def start(self, obs: Any) -> None:

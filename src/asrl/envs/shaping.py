@@ -36,6 +36,15 @@ class Potential:
     def __call__(self, features: np.ndarray) -> np.ndarray:
         """Phi of a batch; the function gets a copy, so one that writes into its input cannot
         change the observations the env returns."""
+        values = self.unscaled(features)
+        if not np.isfinite(values).all():
+            raise ValueError(non_finite_message(self.name, values))
+        return values * self.scale
+
+    def unscaled(self, features: np.ndarray) -> np.ndarray:
+        """The function's values on a copy of the batch, float64 ``(N,)``, checked for their
+        shape but not for finiteness and not yet times ``scale`` (``__call__`` does both; the
+        env's reward columns do them once for all potentials)."""
         batch = np.array(features)
         try:
             values = np.asarray(self.fn(batch), dtype=np.float64)
@@ -50,9 +59,12 @@ class Potential:
                 f"potential {self.name!r} returned shape {values.shape} for a batch of "
                 f"{len(features)} observations; it must return one float per observation"
             )
-        if not np.isfinite(values).all():  # the method: this runs every env step
-            raise ValueError(f"potential {self.name!r} returned a non-finite value: {values}")
-        return values * self.scale
+        return values
+
+
+def non_finite_message(name: str, values: np.ndarray) -> str:
+    """What a potential that returned NaN or an infinity is told."""
+    return f"potential {name!r} returned a non-finite value: {values}"
 
 
 def check_time_limit(name: str, value: object) -> int | None:

@@ -1,5 +1,6 @@
-"""Tanh and ReLU MLPs in numpy: forward, backward, Adam and RMSprop without autograd
-(``asrl.kernels``).
+"""Tanh and ReLU MLPs in numpy: forward and backward without autograd, the numpy copies of
+torch networks that are trained or sampled from, and the critic's fit (``asrl.kernels``; the
+optimisers are ``numpy_optim``).
 
 The critic's minibatch steps dominate a TRPO update on classic control (48 Adam steps per 1024
 env steps at Baselines' defaults). For a 2 x 64 network torch spends ~430 us per step in
@@ -7,21 +8,21 @@ dispatch and autograd bookkeeping; these few numpy calls take ~80 us
 (``benchmarks/throughput.py``). PPO and A2C take whole actor-critic steps here for the same
 reason (``numpy_losses`` gives the loss gradients at the network outputs, ``numpy_steps`` the
 steps).
-``tests/test_numpy_mlp.py`` checks the gradients against autograd and the optimisers against
-``torch.optim.Adam``, ``torch.optim.RMSprop`` and ``clip_grad_norm_``.
+``tests/test_numpy_mlp.py`` checks the gradients against autograd.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-from asrl.kernels.elementwise import act_grad_in_place, adam_step
+from asrl.kernels.elementwise import act_grad_in_place
 from asrl.kernels.fast_tanh import bias_tanh32
+from asrl.kernels.numpy_optim import NumpyAdam, views_of
 from asrl.nets import NetSpec, mlp_parts
 
 
@@ -113,56 +114,6 @@ def _back(d: np.ndarray, w: np.ndarray) -> np.ndarray:
     return d @ w.T
 
 
-class NumpyAdam:
-    """Adam (Kingma and Ba 2015) with torch's defaults and update rule, on numpy arrays in place."""
-
-    def __init__(
-        self, params: list[np.ndarray], lr: float, betas: tuple[float, float] = (0.9, 0.999),
-        eps: float = 1e-8,
-    ) -> None:  # fmt: skip
-        self.params = params
-        self.lr, self.betas, self.eps = lr, betas, eps
-        self.m = [np.zeros_like(p) for p in params]
-        self.v = [np.zeros_like(p) for p in params]
-        self.t = 0
-
-    def step(self, grads: list[np.ndarray]) -> None:
-        self.t += 1
-        b1, b2 = self.betas
-        c1 = 1.0 - b1**self.t
-        c2 = np.sqrt(1.0 - b2**self.t)
-        for p, g, m, v in zip(self.params, grads, self.m, self.v, strict=True):
-            if adam_step(p, g, m, v, b1, b2, self.lr / c1, float(c2), self.eps):
-                continue  # one compiled pass (float32 vectors; ``elementwise``)
-            m *= b1
-            m += (1.0 - b1) * g
-            v *= b2
-            v += (1.0 - b2) * (g * g)
-            # torch.optim.Adam: p -= lr / c1 * m / (sqrt(v) / c2 + eps)
-            p -= (self.lr / c1) * m / (np.sqrt(v) / c2 + self.eps)
-
-    def state_dict(self) -> dict[str, object]:
-        return {"t": self.t, "m": [torch.from_numpy(a.copy()) for a in self.m],
-                "v": [torch.from_numpy(a.copy()) for a in self.v]}  # fmt: skip
-
-    def load_state_dict(self, sd: dict[str, object]) -> None:
-        self.t = int(sd["t"])  # type: ignore[call-overload]
-        for dst, key in ((self.m, "m"), (self.v, "v")):
-            src = sd[key]
-            if not isinstance(src, list) or sum(x.numel() for x in src) != sum(
-                    a.size for a in dst):  # fmt: skip
-                raise ValueError(f"Adam state {key!r} does not fit the network")
-            if len(src) == len(dst):
-                for a, x in zip(dst, src, strict=True):
-                    a[...] = x.numpy().reshape(a.shape)
-            else:  # the same moments, saved per layer or as one vector
-                flat = np.concatenate([x.numpy().ravel() for x in src])
-                off = 0
-                for a in dst:
-                    a[...] = flat[off : off + a.size].reshape(a.shape)
-                    off += a.size
-
-
 class MLPMirror:
     """A numpy copy of a tanh MLP's Linear layers (W stored (in, out)) that is trained in numpy
     and copied back to torch (``push``; ``MLPSnapshot`` is a frozen copy, for sampling).
@@ -196,6 +147,11 @@ class MLPMirror:
         """Gradients in the order of ``params``."""
         gw, gb = mlp_backward(self.weights, hs, x, dout, self.relu)
         return _interleave(gw, gb)
+
+    def backward_into(self, hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
+                      grads: list[np.ndarray]) -> None:  # fmt: skip
+        """``backward`` written into ``grads`` (arrays shaped as ``params``, in their order)."""
+        mlp_backward_into(self.weights, hs, x, dout, grads[0::2], grads[1::2], self.relu)
 
     def pull(self) -> None:
         """Copy the torch weights in (after a load)."""
@@ -234,95 +190,6 @@ class ParamMirror:
             self.param.copy_(torch.from_numpy(self.value))
 
 
-class NumpyRMSprop:
-    """RMSprop with torch's update rule (no momentum, not centred), on numpy arrays in place.
-
-    ``s = alpha s + (1 - alpha) g^2``; ``p -= lr g / (sqrt(s) + eps)``; ``s`` starts at 0.
-    ``lr`` may be changed between steps (schedules).
-    """
-
-    def __init__(self, params: list[np.ndarray], lr: float, alpha: float = 0.99,
-                 eps: float = 1e-8) -> None:  # fmt: skip
-        self.params = params
-        self.lr, self.alpha, self.eps = lr, alpha, eps
-        self.s = [np.zeros_like(p) for p in params]
-        self.t = 0
-
-    def step(self, grads: list[np.ndarray]) -> None:
-        self.t += 1
-        a = self.alpha
-        for p, g, s in zip(self.params, grads, self.s, strict=True):
-            s *= a
-            s += (1.0 - a) * (g * g)
-            p -= self.lr * g / (np.sqrt(s) + self.eps)
-
-    def state_dict(self) -> dict[str, object]:
-        return {"t": self.t, "s": [torch.from_numpy(a.copy()) for a in self.s]}
-
-    def load_state_dict(self, sd: dict[str, object]) -> None:
-        self.t = int(sd["t"])  # type: ignore[call-overload]
-        src = sd["s"]
-        assert isinstance(src, list) and len(src) == len(self.s), "bad RMSprop state"
-        for a, x in zip(self.s, src, strict=True):
-            a[...] = x.numpy()
-
-
-def clip_global_norm(grads: list[np.ndarray], max_norm: float) -> float:
-    """Scale ``grads`` in place as ``torch.nn.utils.clip_grad_norm_``; returns the norm before.
-
-    coef = min(1, max_norm / (norm + 1e-6)), applied always (as torch does).
-    """
-    norm = float(np.sqrt(sum(float(np.vdot(g, g)) for g in grads)))
-    coef = min(1.0, max_norm / (norm + 1e-6))
-    if coef < 1.0:
-        for g in grads:
-            g *= coef
-    return norm
-
-
-class NumpyJointOptimizer:
-    """One optimiser over several ``MLPMirror``s (PPO and A2C: actor and critic together).
-
-    The twins' weights live in one flat vector, so that clipping and the optimiser's update are
-    a few whole-vector operations. ``step`` takes the gradients of each twin, clips their global
-    norm and updates in place; ``push`` copies the weights to torch (once per update).
-    """
-
-    def __init__(
-        self, twins: list[MLPMirror | ParamMirror], make_optim: Callable[[list[np.ndarray]], Any]
-    ):
-        self.twins = twins
-        params = [p for tw in twins for p in tw.params]
-        self.flat = np.empty(sum(p.size for p in params), dtype=params[0].dtype)
-        off = 0
-        for tw in twins:
-            size = sum(p.size for p in tw.params)
-            tw.bind(self.flat[off : off + size])
-            off += size
-        self.optim = make_optim([self.flat])
-
-    def step(self, grads: list[list[np.ndarray]], max_norm: float | None) -> float:
-        g = np.concatenate([x.ravel() for gs in grads for x in gs])
-        norm = clip_global_norm([g], max_norm) if max_norm is not None else float("nan")
-        self.optim.step([g])
-        return norm
-
-    def push(self) -> None:
-        for tw in self.twins:
-            tw.push()
-
-    def pull(self) -> None:
-        for tw in self.twins:
-            tw.pull()
-
-    def state_dict(self) -> dict[str, object]:
-        return self.optim.state_dict()  # type: ignore[no-any-return]
-
-    def load_state_dict(self, sd: dict[str, object]) -> None:
-        self.pull()
-        self.optim.load_state_dict(sd)
-
-
 class NumpyCriticTrainer:
     """``asrl.algos.on_policy.TorchCriticTrainer`` in numpy: keeps a copy of a tanh-MLP critic
     and its Adam state; syncs weights with torch."""
@@ -342,7 +209,7 @@ class NumpyCriticTrainer:
         flat = np.empty(sum(p.size for p in self.twin.params), dtype=self.twin.params[0].dtype)
         self.twin.bind(flat)
         self.grad = np.zeros_like(flat)
-        views = _views(self.grad, self.twin.params)
+        views = views_of(self.grad, self.twin.params)
         self.grad_w, self.grad_b = views[0::2], views[1::2]
         self.weights = self.twin.weights
         self.biases = self.twin.biases
@@ -385,15 +252,6 @@ class NumpyCriticTrainer:
                 self.optim.step([self.grad])
         self.push()
         return total / max(count, 1)
-
-
-def _views(flat: np.ndarray, like: list[np.ndarray]) -> list[np.ndarray]:
-    """Views of consecutive slices of ``flat`` with the shapes of ``like``."""
-    out, off = [], 0
-    for p in like:
-        out.append(flat[off : off + p.size].reshape(p.shape))
-        off += p.size
-    return out
 
 
 def _interleave(ws: list[np.ndarray], bs: list[np.ndarray]) -> list[np.ndarray]:

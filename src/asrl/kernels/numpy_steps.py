@@ -4,7 +4,7 @@
 The same minibatches (the update body in ``asrl.algos.ppo`` draws them), the same
 per-minibatch advantage standardisation (torch's unbiased std), the losses' gradients in closed
 form (``numpy_losses``, tested against autograd of the torch losses), torch's global-norm
-clipping, Adam and RMSprop (``numpy_mlp.NumpyJointOptimizer``). A categorical policy's loss
+clipping, Adam and RMSprop (``numpy_optim.NumpyJointOptimizer``). A categorical policy's loss
 gradients are softmax's; a Gaussian's (``asrl.nets.GaussianActor``: the MLP's output is the
 mean, ``log_std`` a parameter of its own, first in ``actor.parameters()``) are taken at the mean
 and at ``log_std``, which the optimiser updates with the networks. ``tests/algos/test_ppo.py``
@@ -27,13 +27,8 @@ from asrl.kernels.numpy_losses import (
     ppo_policy_grad,
     ppo_value_grad,
 )
-from asrl.kernels.numpy_mlp import (
-    MLPMirror,
-    NumpyAdam,
-    NumpyJointOptimizer,
-    NumpyRMSprop,
-    ParamMirror,
-)
+from asrl.kernels.numpy_mlp import MLPMirror, ParamMirror
+from asrl.kernels.numpy_optim import NumpyAdam, NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import NetSpec, mlp_parts
 
 
@@ -55,13 +50,16 @@ class _NumpyJointStep:
         self.opt = NumpyJointOptimizer(twins if self.log_std is None else [self.log_std, *twins],
                                        optim)  # fmt: skip
 
-    def _grads(self, d_log_std: np.ndarray | None, actor: list[np.ndarray],
-               critic: list[np.ndarray]) -> list[list[np.ndarray]]:  # fmt: skip
-        """The optimiser's gradients, in the order of its twins."""
-        if self.log_std is None:
-            return [actor, critic]
-        assert d_log_std is not None
-        return [[d_log_std], actor, critic]
+    def _backward(self, d_log_std: np.ndarray | None, x: np.ndarray, ha: list[np.ndarray],
+                  dout: np.ndarray, hc: list[np.ndarray], dv: np.ndarray) -> None:  # fmt: skip
+        """Write the gradients of actor (its output's ``dout``), critic (``dv``) and
+        ``log_std`` into the optimiser's gradient vector, in the order of its twins."""
+        grads = self.opt.grads
+        if self.log_std is not None:
+            assert d_log_std is not None
+            grads[0][0][...] = d_log_std
+        self.actor.backward_into(ha, x, dout, grads[-2])
+        self.critic.backward_into(hc, x, dv, grads[-1])
 
     def _logp(self, out: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """log pi(a|s) of ``actions`` from the actor's outputs (logits, or the mean)."""
@@ -117,9 +115,8 @@ class NumpyPPOStep(_NumpyJointStep):
                 cfg.ent_coef)  # fmt: skip
         v, hc = self.critic.forward(x)
         vf, dv = ppo_value_grad(v[:, 0], self.old_v[idx], self.ret[idx], value_clip)
-        grads = self._grads(d_log_std, self.actor.backward(ha, x, dout),
-                            self.critic.backward(hc, x, (cfg.vf_coef * dv)[:, None]))  # fmt: skip
-        self.opt.step(grads, cfg.max_grad_norm)
+        self._backward(d_log_std, x, ha, dout, hc, (cfg.vf_coef * dv)[:, None])
+        self.opt.step_written(cfg.max_grad_norm)
         return [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
 
     def finish(self) -> None:
@@ -153,9 +150,8 @@ class NumpyA2CStep(_NumpyJointStep):
         err = v[:, 0] - ret.astype(np.float32)
         dv = (cfg.vf_coef * 2.0 / n) * err
         self.set_lr(lr)
-        grads = self._grads(d_log_std, self.actor.backward(ha, obs, dout),
-                            self.critic.backward(hc, obs, dv[:, None]))  # fmt: skip
-        grad_norm = self.opt.step(grads, cfg.max_grad_norm)
+        self._backward(d_log_std, obs, ha, dout, hc, dv[:, None])
+        grad_norm = self.opt.step_written(cfg.max_grad_norm)
         self.opt.push()
         return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
                 "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip

@@ -21,42 +21,14 @@ from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_mlp import column_sums
 from asrl.nets import GaussianActor, NetSpec, actor_for
 from asrl.trust_region import conjugate_gradient, kl_fvp
+from fisher_reference import categorical_fisher, random_mlp
 
 F64 = torch.float64
 CPU = torch.device("cpu")
 
 
 def mlp(dims: list[int], activation: type[nn.Module], seed: int) -> nn.Sequential:
-    g = torch.Generator().manual_seed(seed)
-    layers: list[nn.Module] = []
-    for i in range(len(dims) - 1):
-        layers.append(nn.Linear(dims[i], dims[i + 1]))
-        if i < len(dims) - 2:
-            layers.append(activation())
-    net = nn.Sequential(*layers).to(F64)
-    with torch.no_grad():
-        for prm in net.parameters():
-            prm.copy_(torch.randn(prm.shape, generator=g, dtype=F64))
-    return net
-
-
-def categorical_fisher(net: nn.Module, obs: torch.Tensor) -> torch.Tensor:
-    """mean_b J_b' (diag p_b - p_b p_b') J_b by autograd Jacobians (float64)."""
-    params = list(net.parameters())
-    names = [n for n, _ in net.named_parameters()]
-    sizes = [p.numel() for p in params]
-    theta = torch.cat([p.detach().reshape(-1) for p in params])
-
-    def logits_of(t: torch.Tensor) -> torch.Tensor:
-        parts = torch.split(t, sizes)
-        d = {n: x.reshape(p.shape) for n, x, p in zip(names, parts, params, strict=True)}
-        return torch.func.functional_call(net, d, (obs,))
-
-    with torch.no_grad():
-        p = torch.softmax(logits_of(theta), -1)
-    jac = torch.autograd.functional.jacobian(logits_of, theta)  # (B, A, P)
-    m = torch.diag_embed(p) - p[:, :, None] * p[:, None, :]
-    return torch.einsum("bap,bac,bcq->pq", jac, m, jac) / obs.shape[0]
+    return random_mlp(dims, seed, activation)
 
 
 @pytest.mark.parametrize("activation", [nn.Tanh, nn.ReLU])

@@ -14,6 +14,7 @@ from asrl.kernels import Kernels
 from asrl.kernels.closed_form import mlp_categorical_fvp
 from asrl.nets import Actor, NetSpec
 from asrl.trust_region import backtracking_line_search, conjugate_gradient, flat_grad, kl_fvp
+from fisher_reference import explicit_fisher_and_kl_hessian, random_mlp
 
 CPU = torch.device("cpu")
 
@@ -182,40 +183,7 @@ def test_flat_grad_closed_form_and_unused_params() -> None:
 
 # --------------------------------------------------------------------------- Fisher-vector product
 def tiny_net(seed: int) -> nn.Sequential:
-    g = torch.Generator().manual_seed(seed)
-    net = nn.Sequential(nn.Linear(3, 4), nn.Tanh(), nn.Linear(4, 3)).to(F64)
-    with torch.no_grad():
-        for prm in net.parameters():
-            prm.copy_(torch.randn(prm.shape, generator=g, dtype=F64))
-    return net
-
-
-def explicit_fisher_and_kl_hessian(net: nn.Module, obs: torch.Tensor):
-    """F = mean_s J^T (diag p - p p^T) J by autograd Jacobians, and the Hessian of the mean KL."""
-    names = [n for n, prm in net.named_parameters() if prm.requires_grad]
-    params = [prm for prm in net.parameters() if prm.requires_grad]
-    frozen = {n: prm.detach() for n, prm in net.named_parameters() if not prm.requires_grad}
-    shapes = [prm.shape for prm in params]
-    sizes = [prm.numel() for prm in params]
-    theta0 = torch.cat([prm.detach().reshape(-1) for prm in params])
-
-    def logits_of(theta: torch.Tensor) -> torch.Tensor:
-        parts = torch.split(theta, sizes)
-        d = {n: t.reshape(s) for n, t, s in zip(names, parts, shapes, strict=True)}
-        return torch.func.functional_call(net, {**d, **frozen}, (obs,))
-
-    with torch.no_grad():
-        p_old = torch.softmax(logits_of(theta0), -1)
-    jac = torch.autograd.functional.jacobian(logits_of, theta0)  # (B, A, P)
-    m = torch.diag_embed(p_old) - p_old[:, :, None] * p_old[:, None, :]  # (B, A, A)
-    fisher = torch.einsum("bap,bac,bcq->pq", jac, m, jac) / obs.shape[0]
-
-    def mean_kl(theta: torch.Tensor) -> torch.Tensor:
-        logq = torch.log_softmax(logits_of(theta), -1)
-        return (p_old * (torch.log(p_old) - logq)).sum(-1).mean()
-
-    hess = torch.autograd.functional.hessian(mean_kl, theta0)
-    return fisher, hess
+    return random_mlp([3, 4, 3], seed)
 
 
 @pytest.mark.parametrize("damping", [0.0, 0.1])

@@ -14,7 +14,7 @@ from asrl.kernels import Kernels
 from asrl.kernels.closed_form import mlp_categorical_fvp
 from asrl.nets import Actor, NetSpec
 from asrl.trust_region import backtracking_line_search, conjugate_gradient, flat_grad, kl_fvp
-from fisher_reference import explicit_fisher_and_kl_hessian, random_mlp
+from fisher_reference import categorical_fisher, explicit_fisher_and_kl_hessian, random_mlp
 
 CPU = torch.device("cpu")
 
@@ -334,19 +334,10 @@ def test_line_search_gives_up_after_max_backtracks(max_backtracks: int) -> None:
 @pytest.mark.parametrize("activation", [nn.Tanh, nn.ReLU])
 @pytest.mark.parametrize("hidden", [(), (4,), (5, 3)])
 def test_mlp_fvp_equals_explicit_fisher(activation: type[nn.Module], hidden: tuple) -> None:
-    g = torch.Generator().manual_seed(len(hidden))
-    dims = [3, *hidden, 4]
-    layers: list[nn.Module] = []
-    for i in range(len(dims) - 1):
-        layers.append(nn.Linear(dims[i], dims[i + 1]))
-        if i < len(dims) - 2:
-            layers.append(activation())
-    net = nn.Sequential(*layers).to(F64)
-    with torch.no_grad():
-        for prm in net.parameters():
-            prm.copy_(torch.randn(prm.shape, generator=g, dtype=F64))
+    net = random_mlp([3, *hidden, 4], len(hidden), activation)
+    g = torch.Generator().manual_seed(10 + len(hidden))
     obs = torch.randn(9, 3, generator=g, dtype=F64)
-    fisher, _ = explicit_fisher_and_kl_hessian(net, obs)
+    fisher = categorical_fisher(net, obs)
     n_params = fisher.shape[0]
     fvp = mlp_categorical_fvp(net, obs, 0.1)
     assert fvp is not None

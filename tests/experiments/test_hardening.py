@@ -52,27 +52,37 @@ def test_folder_lock_refuses_a_second_holder_and_names_the_first(tmp_path) -> No
 
 def test_two_writers_on_one_run_folder(tmp_path) -> None:
     out = tmp_path / "run"
-    args = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "150000",
+    # 5M steps: the first writer must still hold the folder when the second process has
+    # started (a few seconds); it is stopped, not waited for, once the second is refused
+    args = ["train", "--env", "CartPole", "--method", "trpo", "--steps", "5000000",
             "--no-progress", "--preset", "paper"]  # fmt: skip
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first writer's lock")
         with pytest.raises(FolderBusyError, match=f"pid {first.pid}"):
-            train_run("CartPole", "trpo", 0, 150000, out, resume=True)
+            train_run("CartPole", "trpo", 0, 5_000_000, out, resume=True)
         second = subprocess.run([*CLI, *args, "--out", str(out), "--resume"],
                                 capture_output=True, text=True)  # fmt: skip
         assert second.returncode == 2 and "Traceback" not in second.stderr
         assert f"in use by another asrl process (pid {first.pid})" in second.stderr
         assert len(second.stderr.strip().splitlines()) == 1
+        assert first.poll() is None, "the first writer ended before the second was refused"
     finally:
+        first.send_signal(signal.SIGTERM)  # stopped as Ctrl-C stops it: the work kept
         _, err = first.communicate(timeout=240)
-    assert first.returncode == 0, err
+    # the first writer was unharmed by the second: it stops as an interrupted run does
+    assert first.returncode == 130 and "Traceback" not in err, err
+    assert (out / "checkpoint.pt").exists() and not (out / "done.json").exists()
+    # and its files are those of a run nobody else touched, stopped at the same update
+    last_update = (out / "updates.csv").read_text().strip().splitlines()[-1]
+    reached = int(last_update.split(",")[0])
     solo = tmp_path / "solo"
-    train_run("CartPole", "trpo", 0, 150000, solo)
-    for name in ("episodes.csv", "config.json"):
-        a, b = (out / name).read_bytes(), (solo / name).read_bytes()
-        assert a == b or name == "config.json" and json.loads(a) == json.loads(b)
+    train_run("CartPole", "trpo", 0, reached, solo)
+    assert (out / "episodes.csv").read_bytes() == (solo / "episodes.csv").read_bytes()
+    config, solo_config = (json.loads((f / "config.json").read_text()) for f in (out, solo))
+    assert config.pop("steps") == 5_000_000 and solo_config.pop("steps") == reached
+    assert config == solo_config
 
 
 def test_two_sweeps_on_one_folder(tmp_path) -> None:

@@ -37,6 +37,14 @@ def _lock_holder(folder: Path) -> int | None:
     return int(text) if text else None
 
 
+def _rows(csv: Path) -> int:
+    """Data rows written so far (0 while the file is missing)."""
+    try:
+        return max(len(csv.read_text().strip().splitlines()) - 1, 0)
+    except OSError:
+        return 0
+
+
 # --------------------------------------------------------------------------- locks
 def test_folder_lock_refuses_a_second_holder_and_names_the_first(tmp_path) -> None:
     with FolderLock(tmp_path / "f", "run folder"):
@@ -68,6 +76,7 @@ def test_two_writers_on_one_run_folder(tmp_path) -> None:
         assert f"in use by another asrl process (pid {first.pid})" in second.stderr
         assert len(second.stderr.strip().splitlines()) == 1
         assert first.poll() is None, "the first writer ended before the second was refused"
+        wait_for(lambda: _rows(out / "updates.csv") > 0, 60, "the first run's updates")
     finally:
         first.send_signal(signal.SIGTERM)  # stopped as Ctrl-C stops it: the work kept
         _, err = first.communicate(timeout=240)
@@ -87,22 +96,28 @@ def test_two_writers_on_one_run_folder(tmp_path) -> None:
 
 def test_two_sweeps_on_one_folder(tmp_path) -> None:
     out = tmp_path / "sweep"
+    # 5M steps: the first sweep must outlast the second's start-up; stopped once it is refused
     args = ["sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
-            "100000", "--workers", "1", "--no-progress"]  # fmt: skip
+            "5000000", "--workers", "1", "--no-progress"]  # fmt: skip
     first = subprocess.Popen([*CLI, *args, "--out", str(out)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    run = Path("MountainCar/trpo/seed0")
     try:
         wait_for(lambda: _lock_holder(out) == first.pid, 60, "the first sweep's lock")
         second = subprocess.run([*CLI, *args, "--out", str(out)], capture_output=True,
                                 text=True)  # fmt: skip
         assert second.returncode == 2 and "Traceback" not in second.stderr
         assert f"sweep folder is in use by another asrl process (pid {first.pid})" in second.stderr
+        assert first.poll() is None, "the first sweep ended before the second was refused"
+        wait_for(lambda: _rows(out / run / "updates.csv") > 0, 60, "the first run's updates")
     finally:
+        first.send_signal(signal.SIGTERM)  # stopped as Ctrl-C stops it: the work kept
         _, err = first.communicate(timeout=240)
-    assert first.returncode == 0, err
+    assert first.returncode == 130 and "Traceback" not in err, err
+    # its run's files are those of a run nobody else touched, stopped at the same update
+    reached = int((out / run / "updates.csv").read_text().strip().splitlines()[-1].split(",")[0])
     solo = tmp_path / "solo"
-    run_sweep([RunSpec("MountainCar", "trpo", 0, 100000)], solo, workers=1, progress=False)
-    run = Path("MountainCar/trpo/seed0")
+    run_sweep([RunSpec("MountainCar", "trpo", 0, reached)], solo, workers=1, progress=False)
     assert (out / run / "episodes.csv").read_bytes() == (solo / run / "episodes.csv").read_bytes()
 
 

@@ -438,11 +438,10 @@ def test_joint_optimizer_equals_torch_over_two_networks() -> None:
     for _ in range(5):
         x = rng.normal(size=(11, 3))
         c = [rng.normal(size=(11, 2)), rng.normal(size=(11, 1))]
-        grads = []
-        for tw, ci in zip(twins, c, strict=True):
+        for tw, ci, views in zip(twins, c, opt.grads, strict=True):
             _, hs = tw.forward(x)
-            grads.append(tw.backward(hs, x, ci))
-        norm = opt.step(grads, max_norm=0.5)
+            tw.backward_into(hs, x, ci, views)
+        norm = opt.step(max_norm=0.5)
         topt.zero_grad()
         sum((n(torch.from_numpy(x)) * torch.from_numpy(ci)).sum()
             for n, ci in zip(ref, c, strict=True)).backward()  # fmt: skip

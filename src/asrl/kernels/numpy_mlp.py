@@ -69,17 +69,12 @@ def mlp_backward(
     weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
     relu: bool = False,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:  # fmt: skip
-    """Gradients (dW, db) per layer of a scalar loss whose output gradient is ``dout``."""
-    n = len(weights)
-    gw: list[np.ndarray] = [np.empty(0)] * n
-    gb: list[np.ndarray] = [np.empty(0)] * n
-    d = dout
-    for i in range(n - 1, -1, -1):
-        inp = hs[i - 1] if i > 0 else x
-        gw[i] = inp.T @ d
-        gb[i] = column_sums(d)
-        if i > 0:
-            d = act_grad_in_place(_back(d, weights[i]), hs[i - 1], relu)
+    """Gradients (dW, db) per layer of a scalar loss whose output gradient is ``dout``
+    (``mlp_backward_into`` into fresh arrays)."""
+    dtype = np.result_type(x, dout, *weights)
+    gw = [np.empty(w.shape, dtype) for w in weights]
+    gb = [np.empty(w.shape[1], dtype) for w in weights]
+    mlp_backward_into(weights, hs, x, dout, gw, gb, relu)
     return gw, gb
 
 
@@ -87,7 +82,8 @@ def mlp_backward_into(
     weights: list[np.ndarray], hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
     gw: list[np.ndarray], gb: list[np.ndarray], relu: bool = False,
 ) -> None:  # fmt: skip
-    """``mlp_backward`` writing the gradients into preallocated arrays (views of one vector)."""
+    """The gradients (dW, db) per layer of a scalar loss whose output gradient is ``dout``,
+    written into ``gw`` and ``gb`` (preallocated: views of one vector in training)."""
     d = dout
     ones = np.ones(d.shape[0], dtype=d.dtype)  # the bias gradients: 1' d (``column_sums``)
     for i in range(len(weights) - 1, -1, -1):
@@ -143,14 +139,9 @@ class MLPMirror:
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
         return mlp_forward(self.weights, self.biases, x, self.relu)
 
-    def backward(self, hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray) -> list[np.ndarray]:
-        """Gradients in the order of ``params``."""
-        gw, gb = mlp_backward(self.weights, hs, x, dout, self.relu)
-        return _interleave(gw, gb)
-
     def backward_into(self, hs: list[np.ndarray], x: np.ndarray, dout: np.ndarray,
                       grads: list[np.ndarray]) -> None:  # fmt: skip
-        """``backward`` written into ``grads`` (arrays shaped as ``params``, in their order)."""
+        """The gradients written into ``grads`` (arrays shaped as ``params``, in their order)."""
         mlp_backward_into(self.weights, hs, x, dout, grads[0::2], grads[1::2], self.relu)
 
     def pull(self) -> None:

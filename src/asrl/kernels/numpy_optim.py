@@ -120,8 +120,9 @@ class NumpyJointOptimizer:
     """One optimiser over several ``MLPMirror``s (PPO and A2C: actor and critic together).
 
     The twins' weights live in one flat vector, so that clipping and the optimiser's update are
-    a few whole-vector operations. ``step`` takes the gradients of each twin, clips their global
-    norm and updates in place; ``push`` copies the weights to torch (once per update).
+    a few whole-vector operations. Each twin writes its gradient into its part of ``grad``
+    (``grads[j]``); ``step`` clips their global norm and updates in place; ``push`` copies the
+    weights to torch (once per update).
     """
 
     def __init__(
@@ -142,16 +143,10 @@ class NumpyJointOptimizer:
         self.grads = [views[a:b] for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
         self.optim = make_optim([self.flat])
 
-    def step(self, grads: list[list[np.ndarray]], max_norm: float | None) -> float:
-        """A step on the gradients of each twin (copied into ``grad``); the norm before
-        clipping (NaN without ``max_norm``)."""
-        for views, gs in zip(self.grads, grads, strict=True):
-            for view, g in zip(views, gs, strict=True):
-                view[...] = g
-        return self.step_written(max_norm)
-
-    def step_written(self, max_norm: float | None) -> float:
-        """A step on the gradient already written into ``grads``' views (every entry)."""
+    def step(self, max_norm: float | None) -> float:
+        """A step on the gradient written into ``grads``' views (every entry: each twin's
+        ``backward_into``), its global norm clipped to ``max_norm``; the norm before clipping
+        (NaN without ``max_norm``)."""
         g = self.grad
         norm = clip_global_norm([g], max_norm) if max_norm is not None else float("nan")
         self.optim.step([g])

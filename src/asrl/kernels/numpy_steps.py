@@ -116,7 +116,7 @@ class NumpyPPOStep(_NumpyJointStep):
         v, hc = self.critic.forward(x)
         vf, dv = ppo_value_grad(v[:, 0], self.old_v[idx], self.ret[idx], value_clip)
         self._backward(d_log_std, x, ha, dout, hc, (cfg.vf_coef * dv)[:, None])
-        self.opt.step_written(cfg.max_grad_norm)
+        self.opt.step(cfg.max_grad_norm)
         return [st["policy_loss"], vf, st["entropy"], st["kl"], st["clip_fraction"]]
 
     def finish(self) -> None:
@@ -151,7 +151,7 @@ class NumpyA2CStep(_NumpyJointStep):
         dv = (cfg.vf_coef * 2.0 / n) * err
         self.set_lr(lr)
         self._backward(d_log_std, obs, ha, dout, hc, dv[:, None])
-        grad_norm = self.opt.step_written(cfg.max_grad_norm)
+        grad_norm = self.opt.step(cfg.max_grad_norm)
         self.opt.push()
         return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
                 "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip

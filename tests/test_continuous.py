@@ -209,8 +209,13 @@ def test_the_linear_ensemble_acts_from_the_exact_mixture_density() -> None:
     torch.testing.assert_close(model._mixture_log_prob(obs, a), brute.detach(), rtol=1e-5,
                                atol=1e-6)  # fmt: skip
     # sampling: each state's action comes from one member, picked uniformly
-    draws = model._mixture_draw(torch.zeros(4000, 2), np.random.default_rng(0))[:, 0]
+    draws = model._mixture_draw(np.zeros((4000, 2), np.float32), np.random.default_rng(0),
+                                model._outputs(), model._stds())[:, 0]  # fmt: skip
     assert abs(draws.mean() - np.mean([k - 1.5 for k in range(4)])) < 0.1
+    # the mixture's variance: the mean of the members' variances plus that of their means
+    var = np.mean(np.exp(2 * np.array([-0.5 + 0.2 * k for k in range(4)]))) + np.var(
+        [k - 1.5 for k in range(4)])  # fmt: skip
+    assert abs(draws.var() / var - 1) < 0.1
 
 
 @pytest.mark.parametrize("cls", [TRPO, ASR, PPO])

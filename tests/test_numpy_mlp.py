@@ -457,7 +457,7 @@ def test_joint_optimizer_equals_torch_over_two_networks() -> None:
 def test_the_config_switch_turns_every_accelerated_path_off() -> None:
     from asrl.algos import METHODS
 
-    for method in ("trpo", "asr-selection", "ppo", "a2c"):
+    for method in ("trpo", "asr-selection", "ppo", "a2c", "acer"):
         spec = METHODS[method]
         on = spec.cls("CartPole", spec.config("paper", {}), seed=0)
         off = spec.cls("CartPole", spec.config("paper", {"fast": False}), seed=0)

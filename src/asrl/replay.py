@@ -99,3 +99,39 @@ class TrajectoryBuffer:
             keys = [(int(t), int(n)) for t, n in f["index"].tolist()]
             obs = f["obs"].numpy() if f["obs"] is not None else []
             self.finals.append({k: np.array(o) for k, o in zip(keys, obs, strict=True)})
+
+
+@dataclass(frozen=True)
+class SegmentBatch:
+    """A (T, N) batch of segments as one ACER training step takes it (``segment_batch``)."""
+
+    x: np.ndarray
+    """float32 ((T + 1) N + F, obs_dim): s_0 .. s_T of every env (row t N + n), then the F
+    final observations of ``Trajectories.final_obs``, in its order."""
+    actions: np.ndarray  # (T N,) int64
+    rewards: np.ndarray  # (T, N) float32
+    done: np.ndarray  # (T, N) bool: an episode ended (terminated or truncated)
+    mu: np.ndarray  # (T N, A) float32
+    boot_at: tuple[np.ndarray, np.ndarray]
+    """The (t, n) of the time limits that bootstrap from V(final obs) (int64 arrays)."""
+    boot_rows: np.ndarray
+    """Their final observations' indices among the F (int64), ``boot_at``'s order."""
+
+
+def segment_batch(tr: Trajectories, bootstrap_truncated: bool = True) -> SegmentBatch:
+    """``tr`` flattened for a training step; with ``bootstrap_truncated`` every time limit that
+    is not also a termination bootstraps from its final observation's value."""
+    t, n = tr.shape
+    keys = list(tr.final_obs)
+    x = tr.obs.reshape((t + 1) * n, -1)
+    if keys:
+        x = np.concatenate([x, np.stack([tr.final_obs[k] for k in keys]).reshape(len(keys), -1)])
+    boot = [(j, ti, ni) for j, (ti, ni) in enumerate(keys)
+            if bootstrap_truncated and not tr.terminated[ti, ni]]  # fmt: skip
+    idx = np.array(boot, dtype=np.int64).reshape(-1, 3)
+    return SegmentBatch(
+        x=x.astype(np.float32, copy=False), actions=tr.actions.reshape(-1).astype(np.int64),
+        rewards=np.asarray(tr.rewards, dtype=np.float32), done=tr.terminated | tr.truncated,
+        mu=tr.mu.reshape(t * n, -1).astype(np.float32, copy=False),
+        boot_at=(idx[:, 1], idx[:, 2]), boot_rows=idx[:, 0],
+    )  # fmt: skip

@@ -1,5 +1,6 @@
 """ACER: Retrace targets and the policy loss on hand-worked numbers, the trust-region projection
-against a brute-force constrained solve, the replay buffer, learning, resume."""
+against a brute-force constrained solve, the replay buffer, the numpy step against the torch
+step, learning, resume."""
 
 from __future__ import annotations
 
@@ -12,8 +13,15 @@ import torch
 from scipy.optimize import minimize
 
 from asrl import ACER, ACERConfig
-from asrl.algos.acer import acer_policy_loss, retrace_targets, trust_region_projection
-from asrl.replay import Trajectories, TrajectoryBuffer
+from asrl.algos.acer import (
+    TorchACERStep,
+    acer_policy_loss,
+    retrace_targets,
+    trust_region_projection,
+)
+from asrl.kernels import numpy_acer
+from asrl.nets import mlp_parts
+from asrl.replay import Trajectories, TrajectoryBuffer, segment_batch
 
 F64 = torch.float64
 
@@ -214,6 +222,85 @@ def test_acer_resumes_exactly_with_its_buffer(tmp_path) -> None:
         assert torch.equal(a, b)
     for a, b in zip(whole.avg_actor.parameters(), resumed.avg_actor.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_numpy_retrace_equals_torch_retrace() -> None:
+    rng = np.random.default_rng(0)
+    t, n = 20, 6
+    r, qa, v, boot = (rng.standard_normal((t, n)).astype(np.float32) for _ in range(4))
+    rho = rng.uniform(0, 1, (t, n)).astype(np.float32)
+    done = rng.random((t, n)) < 0.15
+    last = rng.standard_normal(n).astype(np.float32)
+    want = retrace_targets(*(torch.from_numpy(a) for a in (r, qa, v, rho, done, boot, last)), 0.99)
+    got = numpy_acer.retrace_targets(r, qa, v, rho, done, boot, last, 0.99)
+    np.testing.assert_allclose(got, want.numpy(), rtol=1e-6, atol=1e-6)
+
+
+def test_a_segment_batch_bootstraps_only_time_limits_that_are_not_terminations() -> None:
+    obs = np.arange(3 * 2 * 1, dtype=np.float32).reshape(3, 2, 1)
+    term = np.array([[False, False], [False, True]])
+    trunc = np.array([[True, False], [False, True]])
+    tr = Trajectories(obs=obs, actions=np.zeros((2, 2), np.int64), rewards=np.ones((2, 2)),
+                      terminated=term, truncated=trunc, mu=np.full((2, 2, 2), 0.5),
+                      final_obs={(0, 0): np.array([7.0]), (1, 1): np.array([9.0])})  # fmt: skip
+    b = segment_batch(tr)
+    assert b.x[:, 0].tolist() == [0, 1, 2, 3, 4, 5, 7, 9]  # s_0..s_T by env, then the finals
+    assert b.done.tolist() == [[True, False], [False, True]]
+    assert [b.boot_at[0].tolist(), b.boot_at[1].tolist(), b.boot_rows.tolist()] == [[0], [0], [0]]
+    off = segment_batch(tr, bootstrap_truncated=False)
+    assert off.boot_rows.size == 0 and off.x.shape == (8, 1)
+
+
+@pytest.mark.parametrize(
+    ("activation", "trust_region", "atol"),
+    [("tanh", True, 1e-4), ("tanh", False, 1e-4), ("relu", True, 2e-6)],
+)
+def test_numpy_step_equals_torch_step(activation: str, trust_region: bool, atol: float) -> None:
+    # the numpy step (asrl.kernels.numpy_acer) against the torch reference over 20 rollouts,
+    # 70 steps with the replayed ones; tanh's atol is tanh32's 3.3e-7 grown over them
+    cfg = ACERConfig(num_envs=4, replay_start=160, activation=activation,
+                     trust_region=trust_region)  # fmt: skip
+    fast, ref = ACER("CartPole", cfg, seed=3), ACER("CartPole", cfg, seed=3)
+    assert type(fast.step) is numpy_acer.NumpyACERStep
+    assert type(ACER("CartPole", dataclasses.replace(cfg, fast=False)).step) is TorchACERStep
+    ref.step = TorchACERStep(ref.actor, ref.q_net, ref.avg_actor, cfg)
+    fast.learn(1600)
+    ref.learn(1600)
+    start = ACER("CartPole", cfg, seed=3)
+    moved = 0.0
+    for net in ("actor", "q_net", "avg_actor"):
+        for a, b, c in zip(*(getattr(m, net).parameters() for m in (fast, ref, start)),
+                           strict=True):  # fmt: skip
+            np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), atol=atol)
+            moved = max(moved, float((a - c).detach().abs().max()))
+    assert moved > 1e-2
+    rows = list(zip(fast.logger.update_rows, ref.logger.update_rows, strict=True))
+    assert sum(r["train/replay_steps"] for r, _ in rows) > 50
+    for key in ("train/policy_loss", "train/q_loss", "train/entropy", "train/grad_norm",
+                "train/mean_rho"):  # fmt: skip
+        for f, r in rows:
+            assert f[key] == pytest.approx(r[key], rel=1e-4, abs=1e-6), key
+    if trust_region:
+        assert max(f["train/trust_region_adj"] for f, _ in rows) > 0.1
+        for f, r in rows:
+            assert f["train/trust_region_adj"] == pytest.approx(r["train/trust_region_adj"],
+                                                                rel=1e-3, abs=1e-6)  # fmt: skip
+
+
+def test_a_torch_step_checkpoint_continues_on_the_numpy_step() -> None:
+    # the optimiser's state does not convert between the layouts: it restarts, with a warning,
+    # and the numpy copies take the checkpoint's weights (actor, Q and the average policy)
+    cfg = ACERConfig(num_envs=4, replay_start=160)
+    old = ACER("CartPole", dataclasses.replace(cfg, fast=False), seed=0).learn(480)
+    new = ACER("CartPole", cfg, seed=1)
+    with pytest.warns(UserWarning, match="optim state saved by other kernels"):
+        new.load_state_dict(old.state_dict())
+    for net, twin in (("actor", "actor"), ("q_net", "q"), ("avg_actor", "avg")):
+        layers = mlp_parts(getattr(old, net))[0]
+        for w, lin in zip(getattr(new.step, twin).weights, layers, strict=True):
+            np.testing.assert_array_equal(w, lin.weight.detach().numpy().T)
+    new.learn(160, reset_num_timesteps=False)
+    assert new.num_timesteps == 640
 
 
 def test_acer_config_errors() -> None:

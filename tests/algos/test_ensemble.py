@@ -13,7 +13,7 @@ from asrl.algos.ensemble import behaviour_policy
 from asrl.envs import make
 
 # three members, one state, three actions
-PROBS = torch.tensor([[[0.6, 0.3, 0.1]], [[0.2, 0.5, 0.3]], [[0.5, 0.1, 0.4]]], dtype=torch.float64)
+PROBS = np.array([[[0.6, 0.3, 0.1]], [[0.2, 0.5, 0.3]], [[0.5, 0.1, 0.4]]])
 
 
 def softmax(x: list[float], tau: float = 1.0) -> list[float]:
@@ -33,7 +33,7 @@ def test_majority_vote_counts_most_probable_actions() -> None:
 
 
 def test_majority_vote_splits_ties() -> None:
-    probs = torch.tensor([[[0.4, 0.4, 0.2]], [[0.1, 0.2, 0.7]]], dtype=torch.float64)
+    probs = np.array([[[0.4, 0.4, 0.2]], [[0.1, 0.2, 0.7]]])
     # member 0 is tied between actions 0 and 1: half a vote each; member 1 votes for 2
     mu = behaviour_policy(probs, "majority")
     assert mu[0].tolist() == pytest.approx(softmax([0.5, 0.5, 1.0]))
@@ -46,7 +46,7 @@ def test_rank_vote_gives_borda_points() -> None:
 
 
 def test_rank_vote_averages_tied_points() -> None:
-    probs = torch.tensor([[[0.4, 0.4, 0.2]], [[0.25, 0.25, 0.5]]], dtype=torch.float64)
+    probs = np.array([[[0.4, 0.4, 0.2]], [[0.25, 0.25, 0.5]]])
     # member 0: actions 0 and 1 share points 3 and 2 -> 2.5 each, action 2 gets 1;
     # member 1: action 2 gets 3, actions 0 and 1 share 2 and 1 -> 1.5 each
     mu = behaviour_policy(probs, "rank", temperature=2.0)
@@ -55,11 +55,11 @@ def test_rank_vote_averages_tied_points() -> None:
 
 @pytest.mark.parametrize("vote", ["linear", "majority", "rank"])
 def test_mu_is_a_distribution(vote: str) -> None:
-    gen = torch.Generator().manual_seed(0)
-    probs = torch.softmax(torch.randn(4, 50, 5, generator=gen, dtype=torch.float64), -1)
+    logits = np.random.default_rng(0).standard_normal((4, 50, 5))
+    probs = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
     mu = behaviour_policy(probs, vote, 0.7)
-    assert torch.all(mu > 0)
-    assert torch.allclose(mu.sum(-1), torch.ones(50, dtype=torch.float64))
+    assert np.all(mu > 0)
+    np.testing.assert_allclose(mu.sum(-1), np.ones(50), rtol=1e-12)
 
 
 @pytest.mark.parametrize("vote", ["linear", "majority", "rank"])
@@ -69,7 +69,7 @@ def test_sampled_actions_follow_mu(vote: str) -> None:
         for i, actor in enumerate(model.members):
             actor.net[-1].bias.copy_(torch.tensor([1.5, 0.0, -1.0]).roll(i))
     obs = np.zeros((20_000, 6), dtype=np.float32)
-    mu = model._mu(torch.as_tensor(obs[:1]))[0].numpy()
+    mu = model._mu(obs[:1])[0]
     actions = model._sampler()(obs)
     freq = np.bincount(actions, minlength=3) / len(actions)
     sd = np.sqrt(mu * (1 - mu) / len(actions))

@@ -20,6 +20,10 @@ Poisson(``replay_ratio``) (4) steps on segments drawn from the buffer once it ho
 - Q regression 0.5 E[(Q_ret - Q(s,a))^2] with weight ``q_coef``, one RMSprop step (lr 7e-4
   decaying linearly to 0, alpha 0.99, eps 1e-5) after clipping the global gradient norm to 10.
 
+The step is a kernel (``TorchACERStep``, the reference; for tanh and ReLU MLPs on the CPU
+``asrl.kernels.numpy_acer.NumpyACERStep``: the same arithmetic in numpy, without autograd's
+per-call cost; ``config.fast=False`` turns it off).
+
 Deviations: separate actor and Q networks (Baselines shares the trunk); buffer size and replay
 start are counted in transitions over all envs (Baselines counts per env column, so with 16 envs
 its buffer holds 16 times as many); a time limit bootstraps from V(final obs).
@@ -36,9 +40,10 @@ import torch
 
 from asrl.algos.base import Algorithm
 from asrl.algos.config import AlgoConfig, check_range
+from asrl.kernels.numpy_acer import NumpyACERStep, acer_stats
 from asrl.logger import FINITE, Schema, schema
 from asrl.nets import Actor, QNet
-from asrl.replay import Trajectories, TrajectoryBuffer
+from asrl.replay import SegmentBatch, Trajectories, TrajectoryBuffer, segment_batch
 from asrl.rollout import Rollout
 
 EPS = 1e-6  # Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (f + eps)
@@ -156,6 +161,93 @@ def categorical_entropy_probs(probs: torch.Tensor) -> torch.Tensor:
     return -(probs * torch.log(probs + EPS)).sum(-1)
 
 
+# --------------------------------------------------------------------------- the step
+class TorchACERStep:
+    """One ACER training step in torch, the reference (``asrl.kernels.numpy_acer.NumpyACERStep``
+    is the same in numpy): the Retrace targets, the policy loss projected on the trust region,
+    the Q regression, one RMSprop step of actor and Q after global-norm clipping, the average
+    policy's Polyak update. Its state is the RMSprop's."""
+
+    state_format: ClassVar[str] = "torch"
+
+    def __init__(self, actor: Actor, q_net: QNet, avg_actor: Actor, cfg: ACERConfig) -> None:
+        self.actor, self.q_net, self.avg_actor, self.cfg = actor, q_net, avg_actor, cfg
+        self.params = [*actor.parameters(), *q_net.parameters()]
+        self.optim = torch.optim.RMSprop(self.params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+        self.device = next(actor.parameters()).device
+
+    def _tensor(self, x: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        return torch.as_tensor(x, dtype=dtype, device=self.device)
+
+    def probs(self, x: np.ndarray) -> np.ndarray:
+        """pi(.|s) of flat float32 observations (B, A): the behaviour policy stored for replay."""
+        with torch.no_grad():
+            return torch.softmax(self.actor(self._tensor(x)), -1).cpu().numpy()  # type: ignore[no-any-return]
+
+    def __call__(self, batch: SegmentBatch, lr: float) -> dict[str, Any]:
+        """One step on ``batch``, the RMSprop's learning rate set to ``lr``."""
+        cfg = self.cfg
+        t, n = batch.rewards.shape
+        b = t * n
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+        x_t = self._tensor(batch.x)
+        actions = self._tensor(batch.actions, torch.int64)
+        probs = torch.softmax(self.actor(x_t[:b]), -1)  # pi(.|s_t), with gradient
+        q_all = self.q_net(x_t)
+        q = q_all[:b]
+        with torch.no_grad():
+            pi_rest = torch.softmax(self.actor(x_t[b:]), -1)
+            v_rest = (pi_rest * q_all[b:]).sum(-1)
+            v = (probs * q).sum(-1)
+            boot = torch.zeros((t, n), device=self.device)  # 0 at terminations
+            rows = self._tensor(batch.boot_rows, torch.int64)
+            boot[self._tensor(batch.boot_at[0], torch.int64),
+                 self._tensor(batch.boot_at[1], torch.int64)] = v_rest[n + rows]  # fmt: skip
+            mu = self._tensor(batch.mu)
+            rho_a = (probs / (mu + EPS)).gather(1, actions[:, None])[:, 0]
+            q_a = q.gather(1, actions[:, None])[:, 0]
+            q_ret = retrace_targets(
+                self._tensor(batch.rewards), q_a.reshape(t, n), v.reshape(t, n),
+                torch.clamp(rho_a, max=1.0).reshape(t, n), self._tensor(batch.done, torch.bool),
+                boot, v_rest[:n], cfg.gamma,
+            ).reshape(b)  # fmt: skip
+            f_avg = torch.softmax(self.avg_actor(x_t[:b]), -1)
+        loss_pi, rho = acer_policy_loss(probs, actions, q.detach(), v, q_ret, mu, cfg.c)
+        entropy = categorical_entropy_probs(probs).mean()
+        q_taken = q.gather(1, actions[:, None])[:, 0]
+        loss_q = 0.5 * ((q_ret - q_taken) ** 2).mean()
+        objective = loss_pi - cfg.ent_coef * entropy
+        self.optim.zero_grad(set_to_none=True)
+        adj_mean = 0.0
+        if cfg.trust_region:
+            # g: ascent direction of the objective in the space of distributions, per row
+            (g,) = torch.autograd.grad(-objective * b, probs, retain_graph=True)
+            k = -f_avg / (probs.detach() + EPS)
+            g, adj = trust_region_projection(g, k, cfg.delta)
+            adj_mean = float(adj.mean())
+            torch.autograd.backward([probs, cfg.q_coef * loss_q], [-g / b, None])
+        else:
+            (objective + cfg.q_coef * loss_q).backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+        self.optim.step()
+        with torch.no_grad():
+            for pa, p in zip(self.avg_actor.parameters(), self.actor.parameters(), strict=True):
+                pa.mul_(cfg.polyak).add_(p, alpha=1.0 - cfg.polyak)
+        return acer_stats(float(loss_pi.detach()), float(loss_q.detach()),
+                          float(entropy.detach()), float(grad_norm), adj_mean, float(rho.mean()),
+                          q_ret.cpu().numpy(), q_taken.detach().cpu().numpy())  # fmt: skip
+
+    def finish(self) -> None:
+        """Nothing to copy: the torch networks are the trained ones."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.optim.state_dict()
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        self.optim.load_state_dict(sd)
+
+
 # --------------------------------------------------------------------------- the method
 class ACER(Algorithm):
     """ACER on the original reward (column 0).
@@ -182,8 +274,8 @@ class ACER(Algorithm):
         self.actor = Actor(self.net_spec, self._init_gen).to(self.device)
         self.q_net = QNet(self.net_spec, self._init_gen).to(self.device)
         self.avg_actor: Actor = copy.deepcopy(self.actor).requires_grad_(False)
-        self.optim = torch.optim.RMSprop(self._joint_params(), lr=cfg.lr, alpha=cfg.alpha,
-                                         eps=cfg.eps)  # fmt: skip
+        step: type = self.kernels.choose(TorchACERStep, NumpyACERStep)
+        self.step = step(self.actor, self.q_net, self.avg_actor, cfg)
         slots = cfg.buffer_size // (cfg.n_steps * self.env.num_envs)
         self.buffer = TrajectoryBuffer(max(slots, 1), cfg.n_steps, self.env.num_envs)
 
@@ -195,7 +287,7 @@ class ACER(Algorithm):
         return {"actor": self.actor, "critic": self.q_net, "avg_actor": self.avg_actor}
 
     def _optimizers(self) -> dict[str, Any]:
-        return {"optim": self.optim}
+        return {"optim": self.step}
 
     def stat_keys(self) -> Schema:
         return schema(("train/policy_loss", FINITE), ("train/q_loss", FINITE), "train/entropy",
@@ -213,9 +305,7 @@ class ACER(Algorithm):
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
         t, n = roll.actions.shape
-        with torch.no_grad():
-            x = self._tensor(roll.obs.reshape(t * n, -1))
-            mu = torch.softmax(self.actor(x), -1).cpu().numpy().reshape(t, n, -1)
+        mu = self.step.probs(self._flat_obs(roll)).reshape(t, n, -1)
         space_dtype = getattr(self.env.single_observation_space, "dtype", None)
         # pixels and RAM: 4x smaller as bytes (unless normalised, then they are floats)
         raw_bytes = space_dtype == np.uint8 and self.obs_norm is None
@@ -227,82 +317,16 @@ class ACER(Algorithm):
         )  # fmt: skip
         self.buffer.put(tr)
         lr = self._decayed(cfg.lr, cfg.lr_decay, roll)
-        for group in self.optim.param_groups:
-            group["lr"] = lr
-        stats = self._train(tr)
+        stats = self.step(segment_batch(tr, cfg.bootstrap_truncated), lr)
         replays = 0
         if cfg.replay_ratio > 0 and len(self.buffer) >= cfg.replay_start:
             replays = int(self.shuffle_rng.poisson(cfg.replay_ratio))
             for _ in range(replays):
-                self._train(self.buffer.sample(self.shuffle_rng))
+                self.step(segment_batch(self.buffer.sample(self.shuffle_rng),
+                                     cfg.bootstrap_truncated), lr)  # fmt: skip
+        self.step.finish()
         stats["train/replay_steps"] = replays
         stats["train/buffer"] = len(self.buffer)
         stats["train/lr"] = lr
         stats["weight/original"] = 1.0
         return stats
-
-    def _train(self, tr: Trajectories) -> dict[str, Any]:
-        """One ACER step on a (T, N) batch of segments."""
-        cfg = self.config
-        t, n = tr.shape
-        b = t * n
-        keys = list(tr.final_obs)
-        x = tr.obs.reshape((t + 1) * n, -1)
-        if keys:
-            x = np.concatenate(
-                [x, np.stack([tr.final_obs[k] for k in keys]).reshape(len(keys), -1)]
-            )
-        x_t = self._tensor(x)
-        actions = self._tensor(tr.actions.reshape(-1), torch.int64)
-        probs = torch.softmax(self.actor(x_t[:b]), -1)  # pi(.|s_t), with gradient
-        q_all = self.q_net(x_t)
-        q = q_all[:b]
-        with torch.no_grad():
-            pi_rest = torch.softmax(self.actor(x_t[b:]), -1)
-            v_rest = (pi_rest * q_all[b:]).sum(-1)
-            v = (probs * q).sum(-1)
-            last_v = v_rest[:n]
-            term = self._tensor(tr.terminated, torch.bool)
-            trunc = self._tensor(tr.truncated, torch.bool)
-            boot = torch.zeros((t, n), device=self.device)  # 0 at terminations
-            if cfg.bootstrap_truncated:
-                for j, (ti, ni) in enumerate(keys):
-                    if not tr.terminated[ti, ni]:
-                        boot[ti, ni] = v_rest[n + j]
-            mu = self._tensor(tr.mu.reshape(b, -1))
-            rho_a = (probs / (mu + EPS)).gather(1, actions[:, None])[:, 0]
-            q_a = q.gather(1, actions[:, None])[:, 0]
-            q_ret = retrace_targets(
-                self._tensor(tr.rewards), q_a.reshape(t, n), v.reshape(t, n),
-                torch.clamp(rho_a, max=1.0).reshape(t, n), term | trunc, boot, last_v, cfg.gamma,
-            ).reshape(b)  # fmt: skip
-            f_avg = torch.softmax(self.avg_actor(x_t[:b]), -1)
-        loss_pi, rho = acer_policy_loss(probs, actions, q.detach(), v, q_ret, mu, cfg.c)
-        entropy = categorical_entropy_probs(probs).mean()
-        q_taken = q.gather(1, actions[:, None])[:, 0]
-        loss_q = 0.5 * ((q_ret - q_taken) ** 2).mean()
-        objective = loss_pi - cfg.ent_coef * entropy
-        self.optim.zero_grad(set_to_none=True)
-        adj_mean = 0.0
-        if cfg.trust_region:
-            # g: ascent direction of the objective in the space of distributions, per row
-            (g,) = torch.autograd.grad(-objective * b, probs, retain_graph=True)
-            k = -f_avg / (probs.detach() + EPS)
-            g, adj = trust_region_projection(g, k, cfg.delta)
-            adj_mean = float(adj.mean())
-            torch.autograd.backward([probs, cfg.q_coef * loss_q], [-g / b, None])
-        else:
-            (objective + cfg.q_coef * loss_q).backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self._joint_params(), cfg.max_grad_norm)
-        self.optim.step()
-        with torch.no_grad():
-            for pa, p in zip(self.avg_actor.parameters(), self.actor.parameters(), strict=True):
-                pa.mul_(cfg.polyak).add_(p, alpha=1.0 - cfg.polyak)
-        var = float(q_ret.var())
-        ev = float("nan") if var == 0 else 1.0 - float((q_ret - q_taken.detach()).var()) / var
-        return {
-            "train/policy_loss": float(loss_pi.detach()), "train/q_loss": float(loss_q.detach()),
-            "train/entropy": float(entropy.detach()), "train/grad_norm": float(grad_norm),
-            "train/trust_region_adj": adj_mean, "train/mean_rho": float(rho.mean()),
-            "train/explained_variance": ev,
-        }  # fmt: skip

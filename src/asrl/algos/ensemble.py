@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -36,7 +37,7 @@ from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.distributions import DiagGaussian
 from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
-from asrl.nets import Actor, GaussianActor, Policy, actor_for, gumbel_sample
+from asrl.nets import GaussianActor, Policy, actor_for, gumbel_sample
 from asrl.rollout import Rollout, clip_actions
 from asrl.trust_region import trust_region_step
 
@@ -63,13 +64,14 @@ class EnsembleConfig(TrustRegionConfig):
                 raise ValueError(f"EnsembleConfig.{name} must be > 0, got {getattr(self, name)}")
 
 
-def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -> torch.Tensor:
+def behaviour_policy(probs: np.ndarray, vote: str, temperature: float = 1.0) -> np.ndarray:
     """mu(.|s) (B, A) from the members' action distributions ``probs`` (K, B, A)."""
+    probs = np.asarray(probs)
     if vote == "linear":
-        return probs.mean(0)
+        return probs.mean(0)  # type: ignore[no-any-return]
     if vote == "majority":
-        best = probs == probs.max(-1, keepdim=True).values
-        prefs = (best / best.sum(-1, keepdim=True)).sum(0)
+        best = probs == probs.max(-1, keepdims=True)
+        prefs = (best / best.sum(-1, keepdims=True)).sum(0)
     elif vote == "rank":
         # 1-based ascending rank with ties averaged: 1 + #lower + (#equal - 1) / 2
         lower = (probs[..., None, :] < probs[..., :, None]).sum(-1)
@@ -77,7 +79,9 @@ def behaviour_policy(probs: torch.Tensor, vote: str, temperature: float = 1.0) -
         prefs = (1.0 + lower + (equal - 1) / 2.0).sum(0)
     else:
         raise ValueError(f"unknown vote {vote!r}; valid: {', '.join(VOTES)}")
-    return torch.softmax(prefs.to(probs.dtype) / temperature, -1)
+    z = prefs.astype(probs.dtype) / temperature
+    e = np.exp(z - z.max(-1, keepdims=True))
+    return e / e.sum(-1, keepdims=True)  # type: ignore[no-any-return]
 
 
 class Ensemble(TrustRegionAlgorithm):
@@ -124,10 +128,17 @@ class Ensemble(TrustRegionAlgorithm):
         return schema(*(key for keys in per_member for key in keys), "train/kl",
                       ("train/value_loss", FINITE), "train/explained_variance")  # fmt: skip
 
-    def _mu(self, obs: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            probs = torch.stack([a.log_probs(obs).exp() for a in self.members
-                                 if isinstance(a, Actor)])  # fmt: skip
+    def _outputs(self) -> list[Callable[[np.ndarray], np.ndarray]]:
+        """Each member's outputs (logits, or the Gaussian's mean) for flat float32
+        observations, frozen at its current weights (``Kernels.policy_outputs``: numpy for an
+        MLP on the CPU)."""
+        return [self.kernels.policy_outputs(a) for a in self.members]
+
+    def _mu(self, obs: np.ndarray, outputs: list[Any] | None = None) -> np.ndarray:
+        """mu(.|s) (B, A) of flat float32 observations."""
+        logits = np.stack([f(obs) for f in outputs or self._outputs()])  # (K, B, A)
+        probs = np.exp(logits - logits.max(-1, keepdims=True))
+        probs /= probs.sum(-1, keepdims=True)  # every member's softmax at once
         return behaviour_policy(probs, self.config.vote, self.config.temperature)
 
     def _members_gaussian(self, obs: torch.Tensor) -> list[DiagGaussian]:
@@ -140,50 +151,50 @@ class Ensemble(TrustRegionAlgorithm):
         return torch.logsumexp(logps, 0) - math.log(len(self.members))
 
     def _sampler(self, num_steps: int | None = None) -> Any:
+        """Actions from mu, the members frozen for the rollout: a categorical vote sampled by
+        the Gumbel-max trick, or the Gaussian mixture (a member picked uniformly per state,
+        then its Gaussian sampled, unclipped)."""
         num_actions = self.net_spec.num_actions
-        if self.gaussian:
-            return self._mixture_sampler()
+        outputs = self._outputs()
+        stds = self._stds() if self.gaussian else None
 
         def sample(obs: np.ndarray) -> np.ndarray:
-            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-            mu = self._mu(x.reshape(obs.shape[0], -1)).cpu().numpy()
+            x = obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False)
+            if stds is not None:
+                return self._mixture_draw(x, self.action_rng, outputs, stds)
+            mu = self._mu(x, outputs)
             u = self.action_rng.random((obs.shape[0], num_actions))
             return gumbel_sample(np.log(np.maximum(mu, 1e-30)), u)
 
         return sample
 
-    def _mixture_sampler(self) -> Any:
-        """Pick a member uniformly per state, then sample its Gaussian (unclipped)."""
+    def _stds(self) -> np.ndarray:
+        """The Gaussian members' stds, exp(log_std), float64 (K, A)."""
+        return np.stack([np.exp(a.log_std.detach().cpu().numpy().astype(np.float64))
+                         for a in self.members if isinstance(a, GaussianActor)])  # fmt: skip
 
-        def sample(obs: np.ndarray) -> np.ndarray:
-            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-            return self._mixture_draw(x.reshape(obs.shape[0], -1), self.action_rng)
-
-        return sample
-
-    def _mixture_draw(self, x: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
-        dists = self._members_gaussian(x)
-        means = np.stack([d.mean.float().cpu().numpy() for d in dists])  # (K, B, A)
-        stds = np.stack([np.exp(d.log_std.cpu().numpy().astype(np.float64)) for d in dists])
+    @staticmethod
+    def _mixture_draw(x: np.ndarray, rng: np.random.Generator, outputs: list[Any],
+                      stds: np.ndarray) -> np.ndarray:  # fmt: skip
+        means = np.stack([f(x) for f in outputs])  # (K, B, A)
         b = x.shape[0]
-        pick = rng.integers(len(dists), size=b)
+        pick = rng.integers(len(outputs), size=b)
         noise = rng.standard_normal((b, means.shape[-1]))
-        rows = np.arange(b)
-        return (means[pick, rows] + stds[pick] * noise).astype(np.float32)
+        return (means[pick, np.arange(b)] + stds[pick] * noise).astype(np.float32)
 
     def act(self, obs: Any, deterministic: bool = True) -> np.ndarray:
         obs, single = self._check_obs(obs)
-        x = torch.as_tensor(self.policy_input(obs[None] if single else obs), device=self.device)
+        x = self.policy_input(obs[None] if single else obs)
         x = x.reshape(x.shape[0], -1)
+        outputs = self._outputs()
         if self.gaussian:
             if deterministic:
-                dists = self._members_gaussian(x)
-                a = torch.stack([d.mean for d in dists]).mean(0).float().cpu().numpy()
+                a = np.stack([f(x) for f in outputs]).mean(0).astype(np.float32)
             else:
-                a = self._mixture_draw(x, self.predict_rng)
+                a = self._mixture_draw(x, self.predict_rng, outputs, self._stds())
             a = clip_actions(self.env.single_action_space, a)
             return a[0] if single else a
-        mu = self._mu(x).cpu().numpy()
+        mu = self._mu(x, outputs)
         if deterministic:
             a = np.argmax(mu, -1)
         else:
@@ -200,7 +211,8 @@ class Ensemble(TrustRegionAlgorithm):
         if self.gaussian:
             log_mu_a = self._mixture_log_prob(obs, actions)
         else:
-            mu_a = self._mu(obs).gather(1, actions[:, None])[:, 0]
+            mu = self._mu(self._flat_obs(roll))
+            mu_a = self._tensor(mu[np.arange(mu.shape[0]), self._flat_actions(roll)])
         stats: dict[str, Any] = {}
         for k, (name, actor) in enumerate(zip(self.env.reward_names, self.members, strict=True)):
             with torch.no_grad():

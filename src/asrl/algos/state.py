@@ -139,8 +139,11 @@ class Persistence:
             if same_format:
                 optim.load_state_dict(state[key])
                 continue
-            # saved on another device: the optimiser's moments start afresh
-            warnings.warn(f"{key} state saved on another device; restarting it", stacklevel=3)
+            # saved by the other kernels (another device, fast=False, or a version whose step
+            # for this method was torch's): the optimiser's moments start afresh
+            warnings.warn(f"{key} state saved by other kernels ({data.get('optim_format')} "
+                          f"layout, this model's is {self.optim_format()}); restarting it",
+                          stacklevel=3)  # fmt: skip
             if hasattr(optim, "pull"):
                 optim.pull()
         self.num_timesteps = int(data["num_timesteps"])

@@ -3,8 +3,9 @@
 Every method is written once, in torch, each step's reference beside the loss it computes:
 the surrogate's gradients and the KL's Fisher-vector products in ``asrl.trust_region``, the
 critic's fit in ``asrl.algos.on_policy``, PPO's and A2C's minibatch steps in ``asrl.algos.ppo``
-and ``asrl.algos.a2c``. For the small networks of classic control torch's per-call cost
-dominates, so where the networks allow it the same arithmetic runs here instead:
+and ``asrl.algos.a2c``, ACER's step in ``asrl.algos.acer``. For the small networks of classic
+control torch's per-call cost dominates, so where the networks allow it the same arithmetic runs
+here instead:
 
 - ``numpy_mlp``: tanh and ReLU MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's
   sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``); their tanh is
@@ -12,6 +13,7 @@ dominates, so where the networks allow it the same arithmetic runs here instead:
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
   (categorical logits, or a Gaussian's mean and log std);
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
+- ``numpy_acer``: ACER's training step (``NumpyACERStep``);
 - ``numpy_fisher``: the Fisher-vector products of TRPO's and ASR's conjugate gradient, the
   closed forms below with all K vectors in each layer's one matrix product;
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
@@ -64,8 +66,8 @@ class Kernels:
     """The networks' description (trunk, activation, action kind)."""
     device: torch.device
     numpy: bool
-    """Tanh or ReLU MLPs on the CPU: sampling, the critic's fit and PPO's / A2C's minibatch
-    steps run in numpy (``numpy_mlp``, ``numpy_steps``)."""
+    """Tanh or ReLU MLPs on the CPU: sampling, the critic's fit, PPO's / A2C's minibatch
+    steps and ACER's step run in numpy (``numpy_mlp``, ``numpy_steps``, ``numpy_acer``)."""
     closed_form: bool
     """Plain MLP policies (tanh or ReLU): Fisher products and surrogate gradients in closed
     form (``closed_form``)."""

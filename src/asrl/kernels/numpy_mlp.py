@@ -124,6 +124,12 @@ class MLPMirror:
         self.biases = [lin.bias.detach().cpu().numpy().copy() for lin in layers]
         self.params = _interleave(self.weights, self.biases)
 
+    @classmethod
+    def of(cls, net: nn.Module) -> MLPMirror:
+        """A mirror of a tanh or ReLU MLP module (``asrl.nets.mlp_parts`` finds its layers)."""
+        layers, activation = mlp_parts(net)
+        return cls(layers, activation == "relu")
+
     def bind(self, flat: np.ndarray) -> None:
         """Move the weights into ``flat`` (the order of ``params``, raveled) and use views of it."""
         off = 0

@@ -29,7 +29,7 @@ from asrl.kernels.numpy_losses import (
 )
 from asrl.kernels.numpy_mlp import MLPMirror, ParamMirror
 from asrl.kernels.numpy_optim import NumpyAdam, NumpyJointOptimizer, NumpyRMSprop
-from asrl.nets import NetSpec, mlp_parts
+from asrl.nets import NetSpec
 
 
 class _NumpyJointStep:
@@ -45,7 +45,7 @@ class _NumpyJointStep:
     def __init__(self, actor: nn.Module, critic: nn.Module, optim: Any) -> None:
         log_std = getattr(actor, "log_std", None)
         self.log_std = None if log_std is None else ParamMirror(log_std)
-        self.actor, self.critic = (MLPMirror(*_relu_parts(net)) for net in (actor, critic))
+        self.actor, self.critic = MLPMirror.of(actor), MLPMirror.of(critic)
         twins: list[Any] = [self.actor, self.critic]
         self.opt = NumpyJointOptimizer(twins if self.log_std is None else [self.log_std, *twins],
                                        optim)  # fmt: skip
@@ -155,8 +155,3 @@ class NumpyA2CStep(_NumpyJointStep):
         self.opt.push()
         return {"train/policy_loss": st["policy_loss"], "train/value_loss": float(np.mean(err**2)),
                 "train/entropy": st["entropy"], "train/grad_norm": grad_norm}  # fmt: skip
-
-
-def _relu_parts(net: nn.Module) -> tuple[list[nn.Linear], bool]:
-    layers, activation = mlp_parts(net)
-    return layers, activation == "relu"

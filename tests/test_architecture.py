@@ -10,7 +10,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "asrl"
 LAYERS = [
     ("start-up", ("jit",)),
-    ("math", ("distributions", "weight_strategies", "heldout_weights", "advantage_scaling",
+    ("math", ("distributions", "votes", "weight_strategies", "heldout_weights", "advantage_scaling",
               "normalize", "replay", "device")),
     ("networks", ("nets",)),
     ("envs", ("envs",)),

@@ -13,11 +13,12 @@ import copy
 
 import numpy as np
 import pytest
+import torch
 
 import asrl
-from asrl.envs.classic_dynamics import _mlp_row
-from asrl.kernels.fused import fuses
-from asrl.kernels.numpy_mlp import mlp_forward
+from asrl.envs.classic_dynamics import _mlp_row, _vote_row
+from asrl.kernels.fused import frozen_policy, fuses
+from asrl.kernels.numpy_mlp import MLPSnapshot, VoteSnapshot, mlp_forward
 from asrl.normalize import ObsNormalizer
 from asrl.rollout import Rollout, clip_actions, collect
 
@@ -77,6 +78,58 @@ def test_discrete_rollouts_equal_the_generic_path(env: str, normalize: bool) -> 
         assert generic.obs_norm.rms.count == fused.obs_norm.rms.count
 
 
+@pytest.mark.parametrize("vote", ["linear", "majority", "rank"])
+@pytest.mark.parametrize("env", ["CartPole", "Acrobot"])
+def test_an_ensembles_rollouts_equal_the_generic_path(env: str, vote: str) -> None:
+    # the compiled vote (classic_dynamics._vote_row) against asrl.votes.behaviour_policy on the
+    # members' numpy outputs: members with distinct preferences, so that every vote differs
+    def model() -> asrl.Ensemble:
+        m = asrl.Ensemble(env, asrl.EnsembleConfig(num_envs=4, vote=vote, temperature=0.7),
+                          seed=3)  # fmt: skip
+        with torch.no_grad():
+            for i, actor in enumerate(m.members):
+                bias = actor.net[-1].bias
+                bias.copy_(torch.linspace(-0.6, 0.6, bias.numel()).roll(i))
+        m._obs, _ = m.env.reset(seed=4)
+        return m
+
+    generic, fused = model(), model()
+    sampler = model()._sampler(STEPS)
+    assert frozen_policy(sampler.outputs, sampler.std) is not None  # the fused path is taken
+    obs_g, obs_f = generic._obs, fused._obs
+    for r in range(2):
+        a = collect(generic.env, obs_g, STEPS, generic._sampler(STEPS), r * STEPS * 4,
+                    generic.obs_norm)  # fmt: skip
+        b = fused._collect(obs_f, STEPS, r * STEPS * 4)
+        _assert_same(a, b)
+        obs_g, obs_f = a.next_raw_obs, b.next_raw_obs
+    assert a.episodes
+    assert len(np.unique(b.actions)) == fused.net_spec.num_actions
+    assert generic.action_rng.bit_generator.state == fused.action_rng.bit_generator.state
+
+
+def test_the_compiled_vote_matches_the_numpy_vote_on_ties() -> None:
+    # tied probabilities (equal logits) split a majority vote and share Borda points
+    rng = np.random.default_rng(1)
+    k, a, x = 3, 3, rng.normal(size=(20, 4)).astype(np.float32)
+    ws = [rng.normal(size=(4, 8)).astype(np.float32), np.zeros((8, a), np.float32)]
+    members = []
+    for i in range(k):
+        bias = np.array([0.5, 0.5, -1.0], np.float32) if i < 2 else np.array([0, 1, 0], np.float32)
+        members.append(MLPSnapshot([ws[0], ws[1]], [np.zeros(8, np.float32), bias]))
+    for vote in ("linear", "majority", "rank"):
+        snap = VoteSnapshot(members, vote, 0.5)
+        frozen = frozen_policy(snap, None)
+        assert frozen is not None and frozen.members == k
+        scratch = np.empty((2, 8), np.float32)
+        out = np.empty(a, np.float32)
+        probs, prefs = np.empty((k, a), np.float32), np.empty(a)
+        for i in range(x.shape[0]):
+            _vote_row(x[i], frozen.weights, frozen.biases, False, scratch, out, k, frozen.vote,
+                      0.5, probs, prefs)  # fmt: skip
+            np.testing.assert_allclose(out, snap(x[i : i + 1])[0], rtol=1e-6, atol=1e-6)
+
+
 def test_continuous_rollout_replayed_through_the_env_is_equal() -> None:
     """MountainCarContinuous with normalisation: the fused rollout's sampled actions, clipped
     and stepped through a copy of the env as it was, give its observations, rewards, flags,
@@ -124,7 +177,8 @@ def test_the_compiled_policy_forward_matches_numpy(sizes: tuple[int, ...]) -> No
     out = np.empty(sizes[-1], np.float32)
     got = np.empty_like(want)
     for i in range(x.shape[0]):
-        _mlp_row(x[i], tuple(ws), tuple(bs), False, scratch, out)
+        _mlp_row(x[i], tuple(w[None] for w in ws), tuple(b[None] for b in bs), False, scratch,
+                 out)  # fmt: skip
         got[i] = out
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max())
 
@@ -143,6 +197,15 @@ def test_the_fused_path_is_chosen_only_where_it_applies() -> None:
         own.env.rollout(own.env.reset(seed=0)[0], 3, None, np.zeros((3, 2, 2)), None)  # type: ignore[arg-type]
     noisy.learn(1)  # and it still trains, by collect: one whole rollout
     assert noisy.num_timesteps == noisy.n_steps * 2
+    # an ensemble's vote fuses only when every member is a numpy MLP of one shape
+    snap = fast._sampler(3).outputs
+    other = MLPSnapshot([w[:, :3] for w in snap.weights[:-1]] + [snap.weights[-1][:3]],
+                        [b[:3] for b in snap.biases[:-1]] + [snap.biases[-1]])  # fmt: skip
+    assert frozen_policy(VoteSnapshot([snap, snap], "rank", 1.0), None) is not None
+    assert frozen_policy(VoteSnapshot([snap, other], "rank", 1.0), None) is None
+    assert frozen_policy(VoteSnapshot([snap, lambda x: x], "rank", 1.0), None) is None
+    torch_members = asrl.Ensemble("CartPole", asrl.EnsembleConfig(num_envs=2, fast=False))
+    assert frozen_policy(torch_members._sampler(3).outputs, None) is None
 
 
 def test_a_nan_action_is_refused_and_the_env_asks_for_a_reset() -> None:

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from asrl import Ensemble, EnsembleConfig
-from asrl.algos.ensemble import behaviour_policy
 from asrl.envs import make
+from asrl.votes import behaviour_policy
 
 # three members, one state, three actions
 PROBS = np.array([[[0.6, 0.3, 0.1]], [[0.2, 0.5, 0.3]], [[0.5, 0.1, 0.4]]])

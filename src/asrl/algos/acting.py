@@ -16,8 +16,7 @@ import torch
 
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.kernels import Kernels
-from asrl.kernels.fused import frozen_mlp, fused_collect
-from asrl.kernels.numpy_mlp import MLPSnapshot
+from asrl.kernels.fused import frozen_policy, fused_collect
 from asrl.nets import GaussianActor, NetSpec, Policy, gumbel_noise, gumbel_sample
 from asrl.normalize import ObsNormalizer
 from asrl.rollout import Rollout, clip_actions, collect
@@ -82,12 +81,12 @@ class Acting:
         kernels fuse this env and policy (``Kernels.fuses``, ``kernels.fused``); the same
         noise either way."""
         sampler = self._sampler(num_steps)
-        if (self.kernels.fuses(self.env) and isinstance(sampler, PolicySampler)
-                and isinstance(sampler.outputs, MLPSnapshot)):  # fmt: skip
-            assert sampler.noise is not None
-            return fused_collect(self.env, obs, num_steps,  # type: ignore[arg-type]
-                                 frozen_mlp(sampler.outputs, sampler.std), sampler.noise,
-                                 step_offset, self.obs_norm)  # fmt: skip
+        if self.kernels.fuses(self.env) and isinstance(sampler, PolicySampler):
+            frozen = frozen_policy(sampler.outputs, sampler.std)
+            if frozen is not None:
+                assert sampler.noise is not None
+                return fused_collect(self.env, obs, num_steps,  # type: ignore[arg-type]
+                                     frozen, sampler.noise, step_offset, self.obs_norm)  # fmt: skip
         return collect(self.env, obs, num_steps, sampler, step_offset, self.obs_norm)
 
     def _sampler(self, num_steps: int | None = None) -> Sampler:

@@ -33,15 +33,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from asrl.algos.acting import PolicySampler
 from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.distributions import DiagGaussian
+from asrl.kernels.numpy_mlp import VoteSnapshot
 from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.nets import GaussianActor, Policy, actor_for, gumbel_sample
 from asrl.rollout import Rollout, clip_actions
 from asrl.trust_region import trust_region_step
-
-VOTES = ("linear", "majority", "rank")
+from asrl.votes import VOTES
 
 
 @dataclass(frozen=True)
@@ -62,26 +63,6 @@ class EnsembleConfig(TrustRegionConfig):
         for name in ("temperature", "ratio_cap"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"EnsembleConfig.{name} must be > 0, got {getattr(self, name)}")
-
-
-def behaviour_policy(probs: np.ndarray, vote: str, temperature: float = 1.0) -> np.ndarray:
-    """mu(.|s) (B, A) from the members' action distributions ``probs`` (K, B, A)."""
-    probs = np.asarray(probs)
-    if vote == "linear":
-        return probs.mean(0)  # type: ignore[no-any-return]
-    if vote == "majority":
-        best = probs == probs.max(-1, keepdims=True)
-        prefs = (best / best.sum(-1, keepdims=True)).sum(0)
-    elif vote == "rank":
-        # 1-based ascending rank with ties averaged: 1 + #lower + (#equal - 1) / 2
-        lower = (probs[..., None, :] < probs[..., :, None]).sum(-1)
-        equal = (probs[..., None, :] == probs[..., :, None]).sum(-1)
-        prefs = (1.0 + lower + (equal - 1) / 2.0).sum(0)
-    else:
-        raise ValueError(f"unknown vote {vote!r}; valid: {', '.join(VOTES)}")
-    z = prefs.astype(probs.dtype) / temperature
-    e = np.exp(z - z.max(-1, keepdims=True))
-    return e / e.sum(-1, keepdims=True)  # type: ignore[no-any-return]
 
 
 class Ensemble(TrustRegionAlgorithm):
@@ -134,12 +115,13 @@ class Ensemble(TrustRegionAlgorithm):
         MLP on the CPU)."""
         return [self.kernels.policy_outputs(a) for a in self.members]
 
-    def _mu(self, obs: np.ndarray, outputs: list[Any] | None = None) -> np.ndarray:
+    def _vote(self) -> VoteSnapshot:
+        """The members frozen at their current weights, with the vote."""
+        return VoteSnapshot(self._outputs(), self.config.vote, self.config.temperature)
+
+    def _mu(self, obs: np.ndarray) -> np.ndarray:
         """mu(.|s) (B, A) of flat float32 observations."""
-        logits = np.stack([f(obs) for f in outputs or self._outputs()])  # (K, B, A)
-        probs = np.exp(logits - logits.max(-1, keepdims=True))
-        probs /= probs.sum(-1, keepdims=True)  # every member's softmax at once
-        return behaviour_policy(probs, self.config.vote, self.config.temperature)
+        return self._vote().mu(obs)
 
     def _members_gaussian(self, obs: torch.Tensor) -> list[DiagGaussian]:
         with torch.no_grad():
@@ -151,20 +133,19 @@ class Ensemble(TrustRegionAlgorithm):
         return torch.logsumexp(logps, 0) - math.log(len(self.members))
 
     def _sampler(self, num_steps: int | None = None) -> Any:
-        """Actions from mu, the members frozen for the rollout: a categorical vote sampled by
-        the Gumbel-max trick, or the Gaussian mixture (a member picked uniformly per state,
-        then its Gaussian sampled, unclipped)."""
-        num_actions = self.net_spec.num_actions
-        outputs = self._outputs()
-        stds = self._stds() if self.gaussian else None
+        """Actions from mu, the members frozen for the rollout: the categorical vote sampled by
+        the Gumbel-max trick (a ``PolicySampler`` of the vote's log-probabilities, which the
+        compiled classic-control rollout takes whole), or the Gaussian mixture (a member picked
+        uniformly per state, then its Gaussian sampled, unclipped)."""
+        if not self.gaussian:
+            spec = self.net_spec
+            return PolicySampler(self._vote(), self.action_rng, spec.num_actions, None,
+                                 self.env.num_envs, num_steps)  # fmt: skip
+        outputs, stds = self._outputs(), self._stds()
 
         def sample(obs: np.ndarray) -> np.ndarray:
             x = obs.reshape(obs.shape[0], -1).astype(np.float32, copy=False)
-            if stds is not None:
-                return self._mixture_draw(x, self.action_rng, outputs, stds)
-            mu = self._mu(x, outputs)
-            u = self.action_rng.random((obs.shape[0], num_actions))
-            return gumbel_sample(np.log(np.maximum(mu, 1e-30)), u)
+            return self._mixture_draw(x, self.action_rng, outputs, stds)
 
         return sample
 
@@ -194,7 +175,7 @@ class Ensemble(TrustRegionAlgorithm):
                 a = self._mixture_draw(x, self.predict_rng, outputs, self._stds())
             a = clip_actions(self.env.single_action_space, a)
             return a[0] if single else a
-        mu = self._mu(x, outputs)
+        mu = VoteSnapshot(outputs, self.config.vote, self.config.temperature).mu(x)
         if deterministic:
             a = np.argmax(mu, -1)
         else:

@@ -324,12 +324,15 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         assert self._rng is not None
         n, d, t_len = self.num_envs, self._obs_dim, int(num_steps)
         cont = self.spec.continuous
-        width = policy.weights[-1].shape[1]
+        width = policy.weights[-1].shape[2]
         if act_noise.shape != (t_len, n, width):
             raise ValueError(f"{self.name}: act_noise of shape {act_noise.shape}, expected "
                              f"{(t_len, n, width)}")  # fmt: skip
-        if policy.weights[0].shape[0] != d or width != (1 if cont else self.spec.num_actions):
-            raise ValueError(f"{self.name}: a policy of {policy.weights[0].shape[0]} inputs and "
+        if policy.members > 1 and cont:
+            raise ValueError(f"{self.name}: an ensemble's rollout takes categorical members "
+                             f"only, not {policy.members} Gaussian ones")  # fmt: skip
+        if policy.weights[0].shape[1] != d or width != (1 if cont else self.spec.num_actions):
+            raise ValueError(f"{self.name}: a policy of {policy.weights[0].shape[1]} inputs and "
                              f"{width} outputs does not fit this env")  # fmt: skip
         reset_noise = self._rng.random((t_len, n, self.spec.state_dim))
         buf = RolloutBuffers.empty(t_len, n, d, self.num_rewards, width if cont else 0,
@@ -341,7 +344,7 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             self.spec.env_id, cont, self.spec.num_actions, self.state, self.elapsed,
             self.max_episode_steps, reset_noise, self._phi, self._scales, self.gamma,
             self._builtin, self._ep_ret, self._ep_len, policy.weights, policy.biases,
-            policy.relu, std,
+            policy.relu, std, policy.vote, float(policy.temperature),
             np.ascontiguousarray(act_noise, dtype=np.float64), stats is not None, norm.mean,
             norm.var, norm.count, norm.eps, norm.clip, x, buf.obs, buf.raw_obs, buf.act_int,
             buf.act_float, buf.rewards, buf.terminated, buf.truncated, buf.final_raw,

@@ -10,14 +10,23 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FrozenMLP:
-    """A policy's MLP at fixed weights, for ``ClassicVecEnv.rollout``: float32 weights (in, out)
-    and biases per layer, C-contiguous, tanh or (``relu``) ReLU between them, and a Gaussian's
-    std (float64), else None."""
+    """A policy's MLP at fixed weights, for ``ClassicVecEnv.rollout``: float32 weights
+    (members, in, out) and biases (members, out) per layer, C-contiguous, tanh or (``relu``)
+    ReLU between them, and a Gaussian's std (float64), else None.
+
+    One policy is one member. Several are an ensemble of categorical policies (``asrl.votes``),
+    acting by ``vote`` (its index in ``asrl.votes.VOTES``) at ``temperature``."""
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
     std: np.ndarray | None = None
     relu: bool = False
+    vote: int = 0
+    temperature: float = 1.0
+
+    @property
+    def members(self) -> int:
+        return int(self.weights[0].shape[0])
 
 
 @dataclass

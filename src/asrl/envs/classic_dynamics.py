@@ -410,14 +410,15 @@ def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
 
 
 @njit
-def _mlp_row(x, weights, biases, relu, scratch, out):  # fmt: skip
+def _mlp_row(x, weights, biases, relu, scratch, out, member=0):  # fmt: skip
     """``out`` = act(... act(x W0 + b0) ...) W_L + b_L for one row ``x`` (float32), ``act``
     tanh or (``relu``) max(0, .), each product summed over its inputs in order, in float32;
-    ``scratch`` (layers, width)."""
+    ``scratch`` (layers, width). Each layer's weights are (members, in, out) and its biases
+    (members, out), ``member`` the policy's index (an ensemble's; 0 for one policy)."""
     last = len(weights) - 1
     for layer in range(last + 1):
-        w = weights[layer]
-        b = biases[layer]
+        w = weights[layer][member]
+        b = biases[layer][member]
         n_in, n_out = w.shape
         dst = out if layer == last else scratch[layer]
         for j in range(n_out):
@@ -431,6 +432,59 @@ def _mlp_row(x, weights, biases, relu, scratch, out):  # fmt: skip
             if layer < last:
                 v = max(v, np.float32(0.0)) if relu else np.tanh(v)
             dst[j] = v
+
+
+@njit
+def _vote_row(x, weights, biases, relu, scratch, out, members, vote, temperature, probs,
+              prefs):  # fmt: skip
+    """``asrl.votes.behaviour_policy`` of one row, its log written into ``out``: the members'
+    logits (``_mlp_row``), each softmax, then the vote (0 linear, 1 majority, 2 rank, the
+    order of ``asrl.votes.VOTES``) in float32, as numpy computes it; ``probs`` (members, A)
+    and ``prefs`` (A,) scratch. log(max(mu, 1e-30)), as the sampler takes it."""
+    n_a = out.shape[0]
+    for k in range(members):
+        _mlp_row(x, weights, biases, relu, scratch, out, k)
+        top = out[0]
+        for j in range(1, n_a):
+            top = max(top, out[j])
+        total = np.float32(0.0)
+        for j in range(n_a):
+            probs[k, j] = np.exp(out[j] - top)
+            total += probs[k, j]
+        for j in range(n_a):
+            probs[k, j] = probs[k, j] / total
+    if vote == 0:
+        for j in range(n_a):
+            s = probs[0, j]
+            for k in range(1, members):
+                s += probs[k, j]
+            out[j] = s / np.float32(members)
+    else:
+        for j in range(n_a):
+            prefs[j] = 0.0
+        for k in range(members):
+            for j in range(n_a):
+                lower, equal = 0, 0
+                for m in range(n_a):
+                    lower += probs[k, m] < probs[k, j]
+                    equal += probs[k, m] == probs[k, j]
+                if vote == 1:  # a share of the vote where j is (one of) the most probable
+                    if lower == n_a - equal:
+                        prefs[j] += 1.0 / equal
+                else:  # Borda points, ties averaged
+                    prefs[j] += 1.0 + lower + (equal - 1) / 2.0
+        top = np.float32(-np.inf)
+        for j in range(n_a):
+            out[j] = np.float32(prefs[j]) / np.float32(temperature)
+            top = max(top, out[j])
+        total = np.float32(0.0)
+        for j in range(n_a):
+            out[j] = np.exp(out[j] - top)
+            total += out[j]
+        for j in range(n_a):
+            out[j] = out[j] / total
+    for j in range(n_a):
+        out[j] = np.log(max(out[j], np.float32(1e-30)))
 
 
 @njit
@@ -470,24 +524,29 @@ def _standardize(x, mean, var, eps, clip, out):  # fmt: skip
 @njit
 def _rollout_kernel(
     env_id, continuous, n_actions, state, elapsed, max_steps, reset_noise, phi, scales, gamma,
-    builtin, ep_ret, ep_len, weights, biases, relu, std, act_noise, normalize, mean, var, count,
+    builtin, ep_ret, ep_len, weights, biases, relu, std, vote, temperature, act_noise, normalize,
+    mean, var, count,
     eps, clip, raw, obs_buf, raw_buf, act_int, act_float, rewards, terminated, truncated,
     final_raw, final_obs, done_ret, done_len,
 ):  # fmt: skip
     """``T = obs_buf.shape[0]`` steps of all rows from the raw observations ``raw`` (N, D),
     updated in place to the last step's. Per step: each row's policy input (normalised with the
-    statistics, frozen, or the raw observation), the policy's outputs (``_mlp_row``), the
+    statistics, frozen, or the raw observation), the policy's outputs (``_mlp_row``; for an
+    ensemble, weights of several members, the log of their ``vote``, ``_vote_row``), the
     action (argmax(logits + Gumbel noise), or mean + std * noise for a Gaussian, clipped to
     [-1, 1] for the env), the dynamics and ``_after_phys``; then the statistics take the step's
     new observations (``_stats_add``) and a truncated row's final observation is normalised
     with them. Returns -1, or ``t * N + i`` of a NaN continuous action (nothing of step
     t is applied: the env's state is that after step t - 1)."""
     t_len, n, d = obs_buf.shape
+    members = weights[0].shape[0]
     width = 1
     for w in weights:
-        width = max(width, w.shape[1])
+        width = max(width, w.shape[2])
     scratch = np.empty((len(weights), width), dtype=np.float32)
-    out = np.empty(weights[len(weights) - 1].shape[1], dtype=np.float32)
+    out = np.empty(weights[len(weights) - 1].shape[2], dtype=np.float32)
+    probs = np.empty((members, out.shape[0]), dtype=np.float32)
+    prefs = np.empty(out.shape[0])
     x = np.empty((n, d), dtype=np.float32)
     tmp = np.empty(max(phi.shape[1], 1))
     if normalize:
@@ -500,7 +559,11 @@ def _rollout_kernel(
         if normalize:
             raw_buf[t] = raw
         for i in range(n):  # all actions first: the env's rows step after
-            _mlp_row(x[i], weights, biases, relu, scratch, out)
+            if members == 1:
+                _mlp_row(x[i], weights, biases, relu, scratch, out)
+            else:  # an ensemble: the log of its vote (categorical only)
+                _vote_row(x[i], weights, biases, relu, scratch, out, members, vote,
+                          temperature, probs, prefs)  # fmt: skip
             if continuous:
                 for j in range(out.shape[0]):
                     a = np.float32(np.float64(out[j]) + std[j] * act_noise[t, i, j])

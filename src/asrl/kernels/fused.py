@@ -3,9 +3,9 @@
 ``asrl.rollout.collect`` steps any env from Python: per step a policy forward, a sample, the
 env's ``step``, the normaliser and the buffer writes, ~15 numpy calls for 2 to 16 rows, ~70 us
 a step on classic control where the arithmetic takes ~6 us. For ``ClassicVecEnv`` with its
-compiled potentials only (``fusable``) and a tanh or ReLU MLP policy on the CPU,
-``fused_collect`` runs the same steps in one numba call (``ClassicVecEnv.rollout``) and returns
-the same ``Rollout``.
+compiled potentials only (``fusable``) and a tanh or ReLU MLP policy on the CPU (or an
+ensemble of categorical ones acting by their vote), ``fused_collect`` runs the same steps in one
+numba call (``ClassicVecEnv.rollout``) and returns the same ``Rollout``.
 
 What is the same and what is not, against ``collect`` with the same model and seeds: the noise
 (the sampler's, drawn for the whole rollout at once, and the env's, one block per step) is the
@@ -25,9 +25,10 @@ import numpy as np
 from asrl.envs.classic import ClassicVecEnv
 from asrl.envs.classic_buffers import FrozenMLP, ObsStats
 from asrl.envs.core import MultiRewardVecEnv
-from asrl.kernels.numpy_mlp import MLPSnapshot
+from asrl.kernels.numpy_mlp import MLPSnapshot, VoteSnapshot
 from asrl.normalize import ObsNormalizer
 from asrl.rollout import Rollout, check_finite_rollout
+from asrl.votes import VOTES
 
 
 def fuses(env: MultiRewardVecEnv) -> bool:
@@ -37,11 +38,37 @@ def fuses(env: MultiRewardVecEnv) -> bool:
 
 
 def frozen_mlp(snapshot: MLPSnapshot, std: np.ndarray | None) -> FrozenMLP:
-    """A numpy snapshot of an MLP (and a Gaussian's std) as the compiled rollout takes it."""
-    return FrozenMLP(tuple(np.ascontiguousarray(w, np.float32) for w in snapshot.weights),
-                     tuple(np.ascontiguousarray(b, np.float32) for b in snapshot.biases),
+    """A numpy snapshot of an MLP (and a Gaussian's std) as the compiled rollout takes it: one
+    member."""
+    return FrozenMLP(tuple(np.ascontiguousarray(w[None], np.float32) for w in snapshot.weights),
+                     tuple(np.ascontiguousarray(b[None], np.float32) for b in snapshot.biases),
                      None if std is None else np.asarray(std, np.float64),
                      snapshot.relu)  # fmt: skip
+
+
+def frozen_policy(outputs: object, std: np.ndarray | None) -> FrozenMLP | None:
+    """What a sampler's ``outputs`` are, as the compiled rollout takes them: an
+    ``MLPSnapshot`` (with a Gaussian's ``std``), or a ``VoteSnapshot`` of categorical
+    ``MLPSnapshot`` members of one shape (each layer's weights stacked, member by member);
+    None for anything else (a torch network, members of other shapes), which the generic path
+    runs."""
+    if isinstance(outputs, MLPSnapshot):
+        return frozen_mlp(outputs, std)
+    if not isinstance(outputs, VoteSnapshot) or std is not None:
+        return None
+    members = [m for m in outputs.members if isinstance(m, MLPSnapshot)]
+    if len(members) != len(outputs.members):
+        return None
+    first = members[0]
+    shapes = [w.shape for w in first.weights]
+    if any(m.relu != first.relu or [w.shape for w in m.weights] != shapes for m in members):
+        return None
+    layers = range(len(shapes))
+    return FrozenMLP(
+        tuple(np.stack([m.weights[i] for m in members]).astype(np.float32) for i in layers),
+        tuple(np.stack([m.biases[i] for m in members]).astype(np.float32) for i in layers),
+        None, first.relu, VOTES.index(outputs.vote), float(outputs.temperature),
+    )  # fmt: skip
 
 
 def obs_stats(normalize: ObsNormalizer) -> ObsStats:

@@ -24,6 +24,7 @@ from asrl.kernels.elementwise import act_grad_in_place
 from asrl.kernels.fast_tanh import bias_tanh32
 from asrl.kernels.numpy_optim import NumpyAdam, views_of
 from asrl.nets import NetSpec, mlp_parts
+from asrl.votes import behaviour_policy
 
 
 def mlp_forward(
@@ -63,6 +64,31 @@ class MLPSnapshot:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return mlp_forward(self.weights, self.biases, x, self.relu)[0]
+
+
+class VoteSnapshot:
+    """An ensemble's members frozen for a rollout and their vote (``asrl.votes``): called on
+    flat float32 observations, log(max(mu(.|s), 1e-30)) (B, A) float32, the logits a
+    Gumbel-max sampler takes. ``members``: each member's outputs (its logits), an
+    ``MLPSnapshot`` on the numpy kernels (then the compiled rollout can take the vote whole)."""
+
+    def __init__(self, members: list[Callable[[np.ndarray], np.ndarray]], vote: str,
+                 temperature: float) -> None:  # fmt: skip
+        self.members, self.vote, self.temperature = members, vote, temperature
+
+    def probs(self, x: np.ndarray) -> np.ndarray:
+        """The members' action distributions (K, B, A), every softmax at once."""
+        logits = np.stack([f(x) for f in self.members])
+        p = np.exp(logits - logits.max(-1, keepdims=True))
+        p /= p.sum(-1, keepdims=True)
+        return p
+
+    def mu(self, x: np.ndarray) -> np.ndarray:
+        """mu(.|s) (B, A)."""
+        return behaviour_policy(self.probs(x), self.vote, self.temperature)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.log(np.maximum(self.mu(x), 1e-30))  # type: ignore[no-any-return]
 
 
 def mlp_backward(

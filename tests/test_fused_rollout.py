@@ -16,6 +16,7 @@ import pytest
 import torch
 
 import asrl
+from asrl.envs.classic_buffers import FrozenMLP
 from asrl.envs.classic_dynamics import _mlp_row, _vote_row
 from asrl.kernels.fused import frozen_policy, fuses
 from asrl.kernels.numpy_mlp import MLPSnapshot, VoteSnapshot, mlp_forward
@@ -204,6 +205,10 @@ def test_the_fused_path_is_chosen_only_where_it_applies() -> None:
     assert frozen_policy(VoteSnapshot([snap, snap], "rank", 1.0), None) is not None
     assert frozen_policy(VoteSnapshot([snap, other], "rank", 1.0), None) is None
     assert frozen_policy(VoteSnapshot([snap, lambda x: x], "rank", 1.0), None) is None
+    assert frozen_policy(VoteSnapshot([snap], "rank", 1.0), None) is None  # one member: no vote
+    flat = FrozenMLP(tuple(snap.weights), tuple(snap.biases))  # 2-D weights: not (members, ...)
+    with pytest.raises(ValueError, match=r"\(members, in, out\) weights"):
+        fast.env.rollout(fast._obs, 3, flat, np.zeros((3, 4, 2)), None)
     torch_members = asrl.Ensemble("CartPole", asrl.EnsembleConfig(num_envs=2, fast=False))
     assert frozen_policy(torch_members._sampler(3).outputs, None) is None
 

@@ -252,21 +252,24 @@ def test_a_segment_batch_bootstraps_only_time_limits_that_are_not_terminations()
 
 
 @pytest.mark.parametrize(
-    ("activation", "trust_region", "atol"),
-    [("tanh", True, 1e-4), ("tanh", False, 1e-4), ("relu", True, 2e-6)],
-)
-def test_numpy_step_equals_torch_step(activation: str, trust_region: bool, atol: float) -> None:
+    ("env", "activation", "trust_region", "atol"),
+    [("CartPole", "tanh", True, 1e-4), ("CartPole", "tanh", False, 1e-4),
+     ("CartPole", "relu", True, 2e-6), ("MountainCar", "tanh", True, 1e-4)],
+)  # fmt: skip
+def test_numpy_step_equals_torch_step(env: str, activation: str, trust_region: bool,
+                                      atol: float) -> None:  # fmt: skip
     # the numpy step (asrl.kernels.numpy_acer) against the torch reference over 20 rollouts,
-    # 70 steps with the replayed ones; tanh's atol is tanh32's 3.3e-7 grown over them
+    # 70 steps with the replayed ones; tanh's atol is tanh32's 3.3e-7 grown over them;
+    # MountainCar's 200-step time limits bootstrap from the final observations' values
     cfg = ACERConfig(num_envs=4, replay_start=160, activation=activation,
                      trust_region=trust_region)  # fmt: skip
-    fast, ref = ACER("CartPole", cfg, seed=3), ACER("CartPole", cfg, seed=3)
+    fast, ref = ACER(env, cfg, seed=3), ACER(env, cfg, seed=3)
     assert type(fast.step) is numpy_acer.NumpyACERStep
     assert type(ACER("CartPole", dataclasses.replace(cfg, fast=False)).step) is TorchACERStep
     ref.step = TorchACERStep(ref.actor, ref.q_net, ref.avg_actor, cfg)
     fast.learn(1600)
     ref.learn(1600)
-    start = ACER("CartPole", cfg, seed=3)
+    start = ACER(env, cfg, seed=3)
     moved = 0.0
     for net in ("actor", "q_net", "avg_actor"):
         for a, b, c in zip(*(getattr(m, net).parameters() for m in (fast, ref, start)),
@@ -276,6 +279,9 @@ def test_numpy_step_equals_torch_step(activation: str, trust_region: bool, atol:
     assert moved > 1e-2
     rows = list(zip(fast.logger.update_rows, ref.logger.update_rows, strict=True))
     assert sum(r["train/replay_steps"] for r, _ in rows) > 50
+    if env == "MountainCar":  # episodes that ended at the time limit, bootstrapped
+        assert len(fast.logger.episode_rows) >= 4
+        assert all(length == 200 for _, _, _, length, *_ in fast.logger.episode_rows)
     for key in ("train/policy_loss", "train/q_loss", "train/entropy", "train/grad_norm",
                 "train/mean_rho"):  # fmt: skip
         for f, r in rows:

@@ -40,13 +40,11 @@ import torch
 
 from asrl.algos.base import Algorithm
 from asrl.algos.config import AlgoConfig, check_range
-from asrl.kernels.numpy_acer import NumpyACERStep, acer_stats
+from asrl.kernels.numpy_acer import EPS, NumpyACERStep, acer_stats
 from asrl.logger import FINITE, Schema, schema
 from asrl.nets import Actor, QNet
 from asrl.replay import SegmentBatch, Trajectories, TrajectoryBuffer, segment_batch
 from asrl.rollout import Rollout
-
-EPS = 1e-6  # Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (f + eps)
 
 
 @dataclass(frozen=True)

@@ -321,6 +321,14 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         if not self.fusable:
             raise ValueError(f"{self.name}: a rollout in one call needs the compiled potentials "
                              "only; this env has Python potentials")  # fmt: skip
+        w_dims = {w.ndim for w in policy.weights} | {b.ndim + 1 for b in policy.biases}
+        members = {w.shape[0] for w in (*policy.weights, *policy.biases)}
+        if w_dims != {3} or len(members) != 1 or not 0 <= policy.vote < 3:
+            raise ValueError(f"{self.name}: a frozen policy takes (members, in, out) weights and "
+                             "(members, out) biases for every layer, and a vote code 0-2 "
+                             f"(asrl.votes.VOTES); got weights of shapes "
+                             f"{[w.shape for w in policy.weights]}, biases of shapes "
+                             f"{[b.shape for b in policy.biases]}, vote {policy.vote}")  # fmt: skip
         assert self._rng is not None
         n, d, t_len = self.num_envs, self._obs_dim, int(num_steps)
         cont = self.spec.continuous

@@ -57,8 +57,8 @@ def frozen_policy(outputs: object, std: np.ndarray | None) -> FrozenMLP | None:
     if not isinstance(outputs, VoteSnapshot) or std is not None:
         return None
     members = [m for m in outputs.members if isinstance(m, MLPSnapshot)]
-    if len(members) != len(outputs.members):
-        return None
+    if len(members) != len(outputs.members) or len(members) < 2:
+        return None  # (the compiled rollout reads one member as a plain policy, without a vote)
     first = members[0]
     shapes = [w.shape for w in first.weights]
     if any(m.relu != first.relu or [w.shape for w in m.weights] != shapes for m in members):

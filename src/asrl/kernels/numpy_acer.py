@@ -33,7 +33,8 @@ from asrl.kernels.numpy_optim import NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import NetSpec
 from asrl.replay import SegmentBatch
 
-EPS = 1e-6  # as asrl.algos.acer.EPS (Baselines' eps)
+EPS = 1e-6
+"""Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (f + eps) (both steps')."""
 
 
 def softmax(logits: np.ndarray) -> np.ndarray:

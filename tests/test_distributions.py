@@ -96,3 +96,19 @@ def test_closed_form_fvp_equals_the_explicit_fisher_and_the_kl_hessian() -> None
     v = torch.randn(4, p_mean + 2, generator=torch.Generator().manual_seed(3), dtype=F64)
     ref = v @ (fisher + damping * torch.eye(p_mean + 2, dtype=F64))
     torch.testing.assert_close(fvp(v), ref, rtol=1e-10, atol=1e-10)
+
+
+def test_a_detached_gaussian_keeps_its_log_std_when_the_policy_moves() -> None:
+    """pi_old of a line search: the actor's log std is a parameter the search moves in place,
+    and a detached view of it would move too (the KL to pi_old would lose its log-std terms)."""
+    from asrl.nets import GaussianActor, NetSpec
+
+    actor = GaussianActor(NetSpec(3, 2, 1, actions="gaussian"), torch.Generator().manual_seed(0))
+    obs = torch.randn(5, 3, generator=torch.Generator().manual_seed(1))
+    old = actor.dist(obs).detach()
+    with torch.no_grad():
+        actor.log_std.add_(0.5)
+    new = actor.dist(obs)
+    assert torch.equal(old.log_std, new.log_std - 0.5)
+    want = kl_divergence(_dist(old.mean, old.log_std), _dist(new.mean, new.log_std))
+    torch.testing.assert_close(old.kl(new), want)

@@ -126,7 +126,10 @@ class DiagGaussian:
         return gaussian_kl(self.mean, self.log_std, other.mean, other.log_std)
 
     def detach(self) -> DiagGaussian:
-        return DiagGaussian(self.mean.detach(), self.log_std.detach())
+        """A copy outside the graph. The log std is cloned: it is the policy's parameter itself,
+        which a line search then moves in place, and a detached view would move with it (the
+        old policy's KL would lose its log-std terms)."""
+        return DiagGaussian(self.mean.detach(), self.log_std.detach().clone())
 
     def mode(self) -> torch.Tensor:
         """The mean, (B, A)."""

@@ -6,7 +6,7 @@
 Per call, medians over ``--repeats`` rounds that alternate the versions (one thread):
 
 - the Fisher-vector product of the policy on a batch, for K = 1 vector (TRPO, LSRH) and K = 4
-  (ASR with three potentials): torch's double backward (``trust_region.kl_fvp``, the
+  (ASR with three potentials): torch's double backward (``fisher.kl_fvp``, the
   reference), the torch closed form (``kernels.closed_form``) and the numpy one
   (``kernels.numpy_fisher``, what ``fast`` runs on the CPU), with the ratio torch closed form /
   numpy;
@@ -32,11 +32,11 @@ import numpy as np
 import torch
 
 from asrl.algos.on_policy import TorchCriticTrainer
+from asrl.fisher import kl_fvp
 from asrl.kernels.closed_form import mlp_policy_fvp
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_mlp import NumpyCriticTrainer
 from asrl.nets import Critic, NetSpec, actor_for
-from asrl.trust_region import kl_fvp
 
 SHAPES = (  # name, obs dim, actions, kind, rows, critic minibatch
     ("CartPole", 4, 2, "categorical", 1024, 512),

@@ -62,14 +62,12 @@ def _weights(mode: str, noise_std: float, seed: int, t: int, n: int = 8) -> np.n
     act = (rng.random(b) < p1).astype(np.int64)
     informative = 5.0 * np.where(act == (obs[:, 0] > 0), 1.0, -1.0) + rng.normal(0, 5.0, b)
     raw = np.stack([rng.normal(0, noise_std, b), informative], 1)
-    o, a = torch.as_tensor(obs), torch.as_tensor(act)
+    batch = kernels.policy_batch(actor, torch.as_tensor(obs), torch.as_tensor(act))
     adv = scale_columns(raw, mode, 0.1)
     if mode == "snr":
-        mask = torch.as_tensor(batch_halves(t, n))
-        adv = adv * snr_weights(*half_gradients(kernels, actor, o, a,
-                                                torch.as_tensor(adv).float(), mask))  # fmt: skip
+        adv = adv * snr_weights(*half_gradients(batch, adv, batch_halves(t, n)))
     cfg = ASRConfig(strategy="shrinking", max_kl=0.01)
-    _, w = asr_step(actor, o, a, torch.as_tensor(adv).float(), cfg, kernels, ("noise", "signal"))
+    _, w = asr_step(batch, adv, cfg, ("noise", "signal"))
     assert w is not None
     return w
 

@@ -15,6 +15,7 @@ LAYERS = [
     ("networks", ("nets",)),
     ("envs", ("envs",)),
     ("rollouts", ("rollout", "logger")),
+    ("Fisher products", ("fisher",)),
     ("trust region", ("trust_region",)),
     ("kernels", ("kernels",)),
     ("methods", ("algos", "callbacks", "evaluation", "methods_info")),

@@ -17,11 +17,12 @@ from asrl.algos import METHODS
 from asrl.distributions import DiagGaussian
 from asrl.envs import make
 from asrl.envs.core import MultiRewardVecEnv, episode_info
+from asrl.fisher import kl_fvp
 from asrl.kernels import Kernels
 from asrl.kernels.closed_form import mlp_gaussian_fvp, mlp_surrogate_gradients
 from asrl.nets import GaussianActor, NetSpec, action_kind
 from asrl.rollout import collect
-from asrl.trust_region import kl_fvp, surrogate_gradients
+from asrl.trust_region import surrogate_gradients
 
 F64 = torch.float64
 

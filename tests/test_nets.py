@@ -142,7 +142,7 @@ def test_relu_actor_snapshot_equals_its_torch_forward() -> None:
     kernels = Kernels.select(True, torch.device("cpu"), spec)
     assert kernels.numpy and kernels.closed_form
     assert isinstance(actor.net[1], torch.nn.ReLU)
-    snap = kernels.policy_outputs(actor)
+    snap = kernels.frozen_outputs(actor)
     assert isinstance(snap, MLPSnapshot) and snap.relu
     x = np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32)
     with torch.no_grad():

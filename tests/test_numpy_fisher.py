@@ -8,6 +8,7 @@ import pytest
 import torch
 from torch import nn
 
+from asrl.fisher import kl_fvp
 from asrl.kernels import Kernels
 from asrl.kernels.closed_form import mlp_policy_fvp
 from asrl.kernels.elementwise import (
@@ -20,7 +21,7 @@ from asrl.kernels.fast_tanh import bias_tanh32
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_mlp import column_sums
 from asrl.nets import GaussianActor, NetSpec, actor_for
-from asrl.trust_region import conjugate_gradient, kl_fvp
+from asrl.trust_region import conjugate_gradient
 from fisher_reference import categorical_fisher, random_mlp
 
 F64 = torch.float64

@@ -158,7 +158,7 @@ def test_every_dotted_name_and_path_in_the_docs_and_docstrings_exists() -> None:
 
 def test_the_check_finds_a_planted_dangling_name() -> None:
     planted = [("planted", "see ``trust_region.policy_fvp``, asrl.fast.mlp and tests/nope.py; "
-                           "``trust_region.kl_fvp``, ``Kernels.select`` and ``np.random`` exist "
+                           "``fisher.kl_fvp``, ``Kernels.select`` and ``np.random`` exist "
                            "or are not asrl's")]  # fmt: skip
     assert dangling(planted) == ["planted: asrl.fast.mlp", "planted: tests/nope.py",
                                  "planted: trust_region.policy_fvp"]  # fmt: skip

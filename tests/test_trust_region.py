@@ -10,10 +10,11 @@ import pytest
 import torch
 from torch import nn
 
+from asrl.fisher import flat_grad, kl_fvp
 from asrl.kernels import Kernels
 from asrl.kernels.closed_form import mlp_categorical_fvp
 from asrl.nets import Actor, NetSpec
-from asrl.trust_region import backtracking_line_search, conjugate_gradient, flat_grad, kl_fvp
+from asrl.trust_region import backtracking_line_search, conjugate_gradient
 from fisher_reference import categorical_fisher, explicit_fisher_and_kl_hessian, random_mlp
 
 CPU = torch.device("cpu")
@@ -362,7 +363,7 @@ def test_mlp_fvp_declines_other_architectures() -> None:
 
 
 def test_gauss_newton_fvp_equals_explicit_fisher_on_a_conv_net() -> None:
-    from asrl.trust_region import gauss_newton_fvp
+    from asrl.fisher import gauss_newton_fvp
 
     torch.manual_seed(0)
     net = nn.Sequential(nn.Conv2d(1, 2, 3), nn.Tanh(), nn.Flatten(), nn.Linear(2 * 4 * 4, 3)).to(
@@ -380,7 +381,7 @@ def test_gauss_newton_fvp_equals_explicit_fisher_on_a_conv_net() -> None:
 
 
 def test_cnn_actor_takes_the_gauss_newton_products_unless_closed_forms_are_off() -> None:
-    from asrl.trust_region import gauss_newton_fvp
+    from asrl.fisher import gauss_newton_fvp
 
     spec = NetSpec(36 * 36, 3, 1, trunk="cnn", obs_shape=(1, 36, 36))
     actor = Actor(spec, torch.Generator().manual_seed(0)).to(F64)

@@ -1,13 +1,16 @@
 """Trust-region machinery shared by TRPO, LSRH, ASR and the ensembles: batched conjugate
-gradient, Fisher-vector products, the backtracking line search, the surrogate with its
-gradients and the whole fixed-KL policy step.
+gradient, the backtracking line search, the surrogate with its gradients and the whole fixed-KL
+policy step (``trust_region_step``).
 
-The Fisher products and surrogate gradients here are the torch references; a model calls them
-through its kernels (``asrl.kernels.Kernels``), which use the closed forms where they apply.
+A step works on a ``PolicyBatch``: the policy at theta_old on one update's batch, which gives the
+surrogate gradients, the Fisher-vector products and the line search. ``TorchPolicyBatch`` is the
+torch reference (its Fisher products from the kernels' closed forms where they apply, else
+``asrl.fisher``); the numpy kernels' ``NumpyPolicyBatch`` computes the same on the CPU.
+``asrl.kernels.Kernels.policy_batch`` chooses one, once per update.
 
 Free functions, so that they can be tested against closed forms (``tests/test_trust_region.py``):
-CG against a direct solve, the FVP against the explicit Fisher matrix of a tiny network, the line
-search on hand-made objectives.
+CG against a direct solve, the line search on hand-made objectives, the whole step's two batches
+against each other.
 """
 
 from __future__ import annotations
@@ -15,35 +18,38 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn.utils import parameters_to_vector
 
-from asrl.distributions import Categorical, Distribution
+from asrl.distributions import Distribution
+from asrl.fisher import flat_grad
 from asrl.nets import Policy
 
+Array = Any
+"""A torch tensor (the reference) or a numpy array (``asrl.kernels.numpy_policy``)."""
 
-def conjugate_gradient(
-    avp: Callable[[torch.Tensor], torch.Tensor],
-    b: torch.Tensor,
-    iters: int = 10,
-    residual_tol: float = 1e-10,
-) -> torch.Tensor:
+
+def conjugate_gradient(avp: Callable[[Array], Array], b: Array, iters: int = 10,
+                       residual_tol: float = 1e-10) -> Array:  # fmt: skip
     """Solve ``A x_k = b_k`` for K right-hand sides at once (rows of ``b``, shape (K, P)).
 
     ``avp(V)`` returns ``A v_k`` for each row of V. Each column runs its own CG recursion
     (its own alpha, beta) from x = 0, as in OpenAI Baselines' ``cg`` (``common/cg.py``); a column
     stops when its squared residual drops below ``residual_tol`` or its curvature p'Ap is not
-    positive. One call of ``avp`` per iteration serves all K columns.
+    positive. One call of ``avp`` per iteration serves all K columns. ``b`` is a torch tensor or a
+    numpy array (the numpy kernels' policy step), and so is the solution, in its dtype.
     """
     if b.ndim != 2:
         raise ValueError(f"b must be (K, P), got shape {tuple(b.shape)}")
-    x = torch.zeros_like(b)
-    r = b.clone()
-    p = b.clone()
+    xp: Any = torch if isinstance(b, torch.Tensor) else np
+    where = xp.where
+    x = xp.zeros_like(b)
+    r = b + 0.0  # a copy, in b's dtype
+    p = b + 0.0
     rr = (r * r).sum(1)
     active = rr >= residual_tol
     for _ in range(iters):
@@ -52,11 +58,11 @@ def conjugate_gradient(
         z = avp(p)
         pz = (p * z).sum(1)
         active = active & (pz > 0)
-        alpha = torch.where(active, rr / torch.where(active, pz, 1.0), 0.0)
+        alpha = where(active, rr / where(active, pz, 1.0), 0.0)
         x = x + alpha[:, None] * p
         r = r - alpha[:, None] * z
         new_rr = (r * r).sum(1)
-        beta = torch.where(active, new_rr / torch.where(active, rr, 1.0), 0.0)
+        beta = where(active, new_rr / where(active, rr, 1.0), 0.0)
         p = r + beta[:, None] * p
         rr = new_rr
         active = active & (rr >= residual_tol)
@@ -77,95 +83,6 @@ def set_flat(params: Sequence[torch.Tensor], vec: torch.Tensor) -> None:
             n = p.numel()
             p.copy_(vec[offset : offset + n].view_as(p))
             offset += n
-
-
-def flat_grad(
-    out: torch.Tensor, params: Sequence[torch.Tensor], create_graph: bool = False
-) -> torch.Tensor:
-    """Gradient of a scalar ``out`` w.r.t. ``params`` as one flat vector."""
-    grads = torch.autograd.grad(out, list(params), allow_unused=True, create_graph=create_graph)
-    pairs = zip(grads, params, strict=True)
-    return torch.cat([(torch.zeros_like(p) if g is None else g).reshape(-1) for g, p in pairs])
-
-
-def kl_fvp(
-    policy: Policy | nn.Module, obs: torch.Tensor, damping: float
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """Fisher-vector products ``(F + damping I) v`` of a policy at its current weights.
-
-    F is the Hessian of mean KL(pi_old || pi_theta) at theta = theta_old, which equals the Fisher
-    information matrix (categorical: E[J^T (diag p - p p^T) J], J the Jacobian of the logits;
-    Gaussian: J_mu^T Sigma^-1 J_mu for the mean's parameters, 2 I for the log std). Computed by
-    Pearlmutter's double-backward trick on the policy's ``dist``; the returned function takes V
-    of shape (K, P) and does all K products in one batched backward pass.
-    """
-    params = [p for p in policy.parameters() if p.requires_grad]
-    dist = policy_dist(policy, obs)
-    kl = dist.detach().kl(dist).mean()
-    g = flat_grad(kl, params, create_graph=True)
-
-    def fvp(v: torch.Tensor) -> torch.Tensor:
-        k = v.shape[0]
-        gv = v @ g  # (K,)
-        if k == 1:
-            hv = torch.autograd.grad(gv[0], params, retain_graph=True)
-            flat = torch.cat([h.reshape(-1) for h in hv])[None]
-        else:
-            eye = torch.eye(k, dtype=v.dtype, device=v.device)
-            hv = torch.autograd.grad(
-                gv, params, grad_outputs=eye, retain_graph=True, is_grads_batched=True
-            )
-            flat = torch.cat([h.reshape(k, -1) for h in hv], dim=1)
-        return flat + damping * v
-
-    return fvp
-
-
-def policy_dist(policy: nn.Module, obs: torch.Tensor) -> Distribution:
-    """``policy.dist(obs)`` for an ``asrl.nets`` actor; a bare network is taken to output the
-    logits of a categorical policy."""
-    dist = getattr(policy, "dist", None)
-    if callable(dist):
-        out: Distribution = dist(obs)
-        return out
-    return Categorical(torch.log_softmax(policy(obs), dim=-1))
-
-
-def gauss_newton_fvp(
-    policy: nn.Module, obs: torch.Tensor, damping: float
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """``kl_fvp``'s products for a categorical policy of any architecture, in the Gauss-Newton
-    form ``(1/B) J' (diag p - p p') J v + damping v`` (J the Jacobian of the logits, p pi_old).
-
-    J v comes from forward-mode AD (``torch.func.jvp``), J' u from one backward pass through the
-    logits' graph, which is built once. For the NatureCNN this costs about 0.6 of the double
-    backward per product and a third of its set-up (``benchmarks/pixel_bound.py``); the values
-    are the same up to rounding (``tests/test_trust_region.py``: both against the explicit
-    Fisher).
-    """
-    named = [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
-    params = [p for _, p in named]
-    sizes = [p.numel() for p in params]
-    logits = policy(obs)
-    probs = torch.softmax(logits.detach(), dim=-1)
-    primals = {n: p.detach() for n, p in named}
-
-    def logits_at(weights: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.func.functional_call(policy, weights, (obs,))
-
-    def fvp(v: torch.Tensor) -> torch.Tensor:
-        rows = []
-        for row in v:
-            tangents = {n: t.view_as(p) for (n, p), t in zip(named, torch.split(row, sizes),
-                                                             strict=True)}  # fmt: skip
-            jv = torch.func.jvp(logits_at, (primals,), (tangents,))[1]
-            u = probs * jv
-            u = (u - probs * u.sum(-1, keepdim=True)) / obs.shape[0]
-            g = torch.autograd.grad(logits, params, grad_outputs=u, retain_graph=True)
-            rows.append(torch.cat([x.reshape(-1) for x in g]))
-        return torch.stack(rows) + damping * v
-
-    return fvp
 
 
 @dataclass(frozen=True)
@@ -204,12 +121,17 @@ def backtracking_line_search(
     return LineSearchResult(False, 0.0, gain, kl, max_backtracks)
 
 
-class FisherProducts(Protocol):
-    """Where a step gets its Fisher-vector products (``asrl.kernels.Kernels``)."""
+class PolicyKernels(Protocol):
+    """Where the torch step gets its Fisher-vector products and surrogate gradients
+    (``asrl.kernels.Kernels``: closed forms where they apply, else this module's references)."""
 
     def fisher_product(
         self, actor: nn.Module, obs: torch.Tensor, damping: float
     ) -> Callable[[torch.Tensor], torch.Tensor]: ...
+
+    def surrogate_gradients(
+        self, actor: Any, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
+    ) -> tuple[torch.Tensor, Distribution]: ...
 
 
 class TrustRegionSettings(Protocol):
@@ -287,34 +209,128 @@ def surrogate_gradients(
     return g, dist.detach()
 
 
+class PolicyBatch(Protocol):
+    """A policy at theta_old on one update's batch (observations and actions): everything a
+    trust-region step (``trust_region_step``, ASR's ``asr_step``) asks of it, on arrays of its
+    own kind, a torch tensor (``TorchPolicyBatch``, the reference) or a numpy array
+    (``asrl.kernels.numpy_policy.NumpyPolicyBatch``). ``Kernels.policy_batch`` makes one."""
+
+    def array(self, x: np.ndarray) -> Array:
+        """``x`` (advantages, weights) as this batch's arrays, in the policy's dtype."""
+        ...
+
+    def to_numpy(self, x: Array) -> np.ndarray:
+        """An array of this batch's kind as float64 numpy."""
+        ...
+
+    def concat(self, xs: list[Array]) -> Array:
+        """Rows of several (K_i, P) arrays stacked."""
+        ...
+
+    def log_prob(self) -> np.ndarray:
+        """log pi_old(a|s) of the batch's actions, (B,) float64."""
+        ...
+
+    def entropy(self) -> float:
+        """The mean entropy of pi_old over the batch."""
+        ...
+
+    def gradients(self, adv: Array, rows: np.ndarray | None = None) -> Array:
+        """G (K, P): the gradients of the K surrogates mean(pi/pi_old * A_k) at theta_old, the
+        columns of ``adv`` (B, K); with ``rows`` (a boolean mask), the means over those rows."""
+        ...
+
+    def entropy_gradient(self) -> Array:
+        """The gradient of the mean entropy at theta_old, (1, P)."""
+        ...
+
+    def fisher(self, damping: float, subsample: int) -> Callable[[Array], Array]:
+        """``V -> (F + damping I) V`` for the rows of V, F the Fisher on every
+        ``subsample``-th state."""
+        ...
+
+    def search(self, fullstep: Array, adv: Array, cfg: TrustRegionSettings) -> dict[str, float]:
+        """The backtracking line search along ``fullstep`` on the surrogate of ``adv`` (B,)
+        under the KL bound (``search_step``), the accepted weights written to the policy."""
+        ...
+
+
+class TorchPolicyBatch:
+    """``PolicyBatch`` in torch: autograd, or the kernels' closed forms where they apply."""
+
+    def __init__(self, actor: Policy, obs: torch.Tensor, actions: torch.Tensor,
+                 kernels: PolicyKernels) -> None:  # fmt: skip
+        self.actor, self.obs, self.actions, self.kernels = actor, obs, actions, kernels
+        self.params = [p for p in actor.parameters() if p.requires_grad]
+        with torch.no_grad():
+            self.dist_old = actor.dist(obs).detach()
+
+    def array(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, dtype=self.params[0].dtype, device=self.obs.device)
+
+    def to_numpy(self, x: torch.Tensor) -> np.ndarray:
+        return x.detach().cpu().double().numpy()  # type: ignore[no-any-return]
+
+    def concat(self, xs: list[torch.Tensor]) -> torch.Tensor:
+        return torch.cat(xs)
+
+    def log_prob(self) -> np.ndarray:
+        return self.to_numpy(self.dist_old.log_prob(self.actions))
+
+    def entropy(self) -> float:
+        return float(self.dist_old.entropy().mean())
+
+    def gradients(self, adv: torch.Tensor, rows: np.ndarray | None = None) -> torch.Tensor:
+        if rows is None:
+            return self.kernels.surrogate_gradients(self.actor, self.obs, self.actions, adv)[0]
+        m = torch.as_tensor(rows, device=self.obs.device)
+        return self.kernels.surrogate_gradients(self.actor, self.obs[m], self.actions[m],
+                                                adv[m])[0]  # fmt: skip
+
+    def entropy_gradient(self) -> torch.Tensor:
+        return flat_grad(self.actor.dist(self.obs).entropy().mean(), self.params)[None]
+
+    def fisher(self, damping: float, subsample: int) -> Callable[[torch.Tensor], torch.Tensor]:
+        return self.kernels.fisher_product(self.actor, self.obs[::subsample], damping)
+
+    def search(self, fullstep: torch.Tensor, adv: torch.Tensor,
+               cfg: TrustRegionSettings) -> dict[str, float]:  # fmt: skip
+        return search_step(self.actor, self.params, fullstep.detach(), self.obs, self.actions,
+                           self.dist_old, adv, cfg)  # fmt: skip
+
+
 def trust_region_step(
-    actor: Policy,
-    obs: torch.Tensor,
-    actions: torch.Tensor,
-    adv: torch.Tensor,
-    cfg: TrustRegionSettings,
-    kernels: FisherProducts,
+    batch: PolicyBatch, adv: np.ndarray, cfg: TrustRegionSettings
 ) -> dict[str, float]:
-    """One TRPO policy step in place, its Fisher products from ``kernels``; returns its
-    statistics (the policy is left unchanged if the gradient is zero, non-finite, or no step
-    passes the line search)."""
-    params = [p for p in actor.parameters() if p.requires_grad]
-    dist = actor.dist(obs)  # one pass at theta_old gives pi_old and the surrogate's graph
-    dist_old = dist.detach()
-    logp_old = dist_old.log_prob(actions)
-    gain0 = surrogate_of(dist, actions, logp_old, adv, cfg.ent_coef)
-    g = torch.cat([x.reshape(-1) for x in torch.autograd.grad(gain0, params)])
-    stats = {"train/grad_norm": float(g.norm()),
-             "train/entropy": float(dist.detach().entropy().mean())}  # fmt: skip
-    if not torch.isfinite(g).all() or float(g.abs().max()) == 0.0:
+    """One TRPO policy step in place on the advantages ``adv`` (B,) of ``batch``'s policy;
+    returns its statistics (the policy is left unchanged if the gradient is zero, non-finite, or
+    no step passes the line search)."""
+    a = batch.array(adv)
+    g = batch.gradients(a[:, None])
+    if cfg.ent_coef:
+        g = g + cfg.ent_coef * batch.entropy_gradient()
+    g64 = batch.to_numpy(g)
+    stats = {"train/grad_norm": float(np.linalg.norm(g64)), "train/entropy": batch.entropy()}
+    if not np.isfinite(g64).all() or float(np.abs(g64).max()) == 0.0:
         return {**stats, **SKIPPED}
-    fvp = kernels.fisher_product(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
-    s = conjugate_gradient(fvp, g[None], cfg.cg_iters)
+    fvp = batch.fisher(cfg.cg_damping, cfg.fvp_subsample)
+    s = conjugate_gradient(fvp, g, cfg.cg_iters)
     shs = float((s * fvp(s)).sum())
     if not np.isfinite(shs) or shs <= 0:
         return {**stats, **SKIPPED}
-    fullstep = (s[0] * np.sqrt(2 * cfg.max_kl / shs)).detach()
-    return {**stats, **search_step(actor, params, fullstep, obs, actions, dist_old, adv, cfg)}
+    fullstep = s[0] * float(np.sqrt(2 * cfg.max_kl / shs))
+    return {**stats, **batch.search(fullstep, a, cfg)}
+
+
+def line_search_stats(ls: LineSearchResult) -> dict[str, float]:
+    """``STEP_STATS`` of a line search (an unaccepted one's KL and gain are 0)."""
+    return {
+        "train/kl": ls.kl if ls.accepted else 0.0,
+        "train/gain": ls.gain if ls.accepted else 0.0,
+        "train/step_frac": ls.step_frac,
+        "train/backtracks": float(ls.backtracks),
+        "train/skipped": 0.0 if ls.accepted else 1.0,
+    }
 
 
 def search_step(
@@ -328,7 +344,7 @@ def search_step(
     cfg: TrustRegionSettings,
 ) -> dict[str, float]:
     """Backtrack along ``fullstep`` on the surrogate of ``adv`` under the KL bound, in place;
-    the policy is restored when no step is accepted. Shared by TRPO and ASR."""
+    the policy is restored when no step is accepted (``TorchPolicyBatch.search``)."""
     logp_old = dist_old.log_prob(actions)
     theta_old = parameters_to_vector(params).detach()
     with torch.no_grad():  # the surrogate at theta_old is pi_old's own: no network pass
@@ -351,10 +367,4 @@ def search_step(
     if not ls.accepted:
         with torch.no_grad():
             set_flat(params, theta_old)
-    return {
-        "train/kl": ls.kl if ls.accepted else 0.0,
-        "train/gain": ls.gain if ls.accepted else 0.0,
-        "train/step_frac": ls.step_frac,
-        "train/backtracks": float(ls.backtracks),
-        "train/skipped": 0.0 if ls.accepted else 1.0,
-    }
+    return line_search_stats(ls)

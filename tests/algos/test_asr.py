@@ -113,8 +113,10 @@ def test_non_finite_matrix_leaves_the_policy_unchanged(monkeypatch) -> None:
     assert _unchanged(before, model)
 
 
-def test_failed_line_search_leaves_the_policy_unchanged(monkeypatch) -> None:
-    model = ASR("MountainCar", ASRConfig(batch_size=64), seed=0)
+@pytest.mark.parametrize("fast", [True, False])  # the numpy batch, and the torch reference
+def test_failed_line_search_leaves_the_policy_unchanged(monkeypatch, fast: bool) -> None:
+    model = ASR("MountainCar", ASRConfig(batch_size=64, fast=fast), seed=0)
+    assert model.kernels.name == ("numpy" if fast else "torch")
 
     def never(evaluate, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
         evaluate(1.0)  # moves the policy, as a real search does

@@ -91,9 +91,9 @@ class Acting:
 
     def _sampler(self, num_steps: int | None = None) -> Sampler:
         """A function obs -> actions, sampling from the current policy (frozen for the rollout:
-        ``kernels.policy_outputs``); ``num_steps``: the rollout's length (``PolicySampler``)."""
+        ``kernels.frozen_outputs``); ``num_steps``: the rollout's length (``PolicySampler``)."""
         std = self._action_std() if self.net_spec.actions == "gaussian" else None
-        outputs = self.kernels.policy_outputs(self.actor)
+        outputs = self.kernels.frozen_outputs(self.actor)
         spec, n = self.net_spec, self.env.num_envs
         return PolicySampler(outputs, self.action_rng, spec.num_actions, std, n, num_steps)
 

@@ -24,18 +24,15 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import torch
 
 from asrl import weight_strategies
 from asrl.advantage_scaling import ADVANTAGE_NORMS, batch_halves, scale_columns, snr_weights
 from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.heldout_weights import crossfit_benefit, heldout_weights
-from asrl.kernels import Kernels
 from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
-from asrl.nets import Policy
 from asrl.rollout import Rollout
-from asrl.trust_region import SKIPPED, STEP_STATS, conjugate_gradient, flat_grad, search_step
+from asrl.trust_region import SKIPPED, STEP_STATS, PolicyBatch, conjugate_gradient
 
 STRATEGIES = ("selection", "shrinking", "maxgrad", "heldout")
 
@@ -91,42 +88,39 @@ def min_fisher_cosine(b: np.ndarray) -> float:
 
 
 def asr_step(
-    actor: Policy,
-    obs: torch.Tensor,
-    actions: torch.Tensor,
-    adv: torch.Tensor,
+    batch: PolicyBatch,
+    adv: np.ndarray,
     cfg: ASRConfig,
-    kernels: Kernels,
     names: tuple[str, ...],
-    halves: torch.Tensor | None = None,
+    halves: np.ndarray | None = None,
 ) -> tuple[dict[str, float], np.ndarray | None]:
     """One ASR policy step in place on the K advantage columns ``adv`` (N, K) of the rewards
-    ``names``. Returns the statistics and the weights (None if degenerate). ``halves``: the
-    boolean mask that splits the batch in two, which the ``heldout`` strategy needs."""
-    params = [p for p in actor.parameters() if p.requires_grad]
-    g, dist_old = kernels.surrogate_gradients(actor, obs, actions, adv)
-    entropy = dist_old.entropy()
+    ``names``, for ``batch``'s policy. Returns the statistics and the weights (None if
+    degenerate). ``halves``: the boolean mask that splits the batch in two, which the
+    ``heldout`` strategy needs."""
+    adv_b = batch.array(adv)
+    g = batch.gradients(adv_b)
     ent_grad = None
     if cfg.ent_coef:  # every L_k carries the same entropy bonus as the line search's objective
-        ent = actor.dist(obs).entropy().mean()
-        ent_grad = cfg.ent_coef * flat_grad(ent, params)[None]
+        ent_grad = cfg.ent_coef * batch.entropy_gradient()
         g = g + ent_grad
-    stats: dict[str, float] = {"train/entropy": float(entropy.mean())}
-    grad_norms = g.norm(dim=1)
+    stats: dict[str, float] = {"train/entropy": batch.entropy()}
+    g64 = batch.to_numpy(g)
+    grad_norms = np.linalg.norm(g64, axis=1)
     stats.update({f"grad_norm/{n}": float(x) for n, x in zip(names, grad_norms, strict=True)})
-    if not torch.isfinite(g).all() or float(grad_norms.max()) == 0.0:
+    if not np.isfinite(g64).all() or float(grad_norms.max()) == 0.0:
         return {**stats, **SKIPPED}, None
-    fvp = kernels.fisher_product(actor, obs[:: cfg.fvp_subsample], cfg.cg_damping)
+    fvp = batch.fisher(cfg.cg_damping, cfg.fvp_subsample)
     z = conjugate_gradient(fvp, g, cfg.cg_iters)
     fz = fvp(z)
-    m, a, b = (x.detach().cpu().double().numpy() for x in (z @ g.T, z @ z.T, z @ fz.T))
+    m, a, b = (batch.to_numpy(x) for x in (z @ g.T, z @ z.T, z @ fz.T))
     if not (np.isfinite(m).all() and np.isfinite(a).all() and np.isfinite(b).all()):
         return {**stats, **SKIPPED}, None
     stats["asr/min_fisher_cosine"] = min_fisher_cosine(b)
     if cfg.strategy == "heldout":
         if halves is None:
             raise ValueError("the heldout strategy needs the batch's halves")
-        benefit = _heldout_benefit(kernels, actor, obs, actions, adv, halves, fvp, cfg, ent_grad)
+        benefit = _heldout_benefit(batch, adv_b, halves, fvp, cfg, ent_grad)
         if not np.isfinite(benefit).all():
             return {**stats, **SKIPPED}, None
         stats.update({f"benefit/{n}": float(x) for n, x in zip(names, benefit, strict=True)})
@@ -136,37 +130,33 @@ def asr_step(
     wbw = float(w @ b @ w)  # d'Fd for d = Zw
     if not np.isfinite(wbw) or wbw <= 0:
         return {**stats, **SKIPPED}, None
-    wt = torch.as_tensor(w, dtype=z.dtype, device=z.device)
-    fullstep = (wt @ z * np.sqrt(2 * cfg.max_kl / wbw)).detach()
-    adv_w = adv @ wt  # the weighted surrogate mean(ratio * Â w)
-    step = search_step(actor, params, fullstep, obs, actions, dist_old, adv_w, cfg)
+    wt = batch.array(w)
+    fullstep = wt @ z * float(np.sqrt(2 * cfg.max_kl / wbw))
+    step = batch.search(fullstep, adv_b @ wt, cfg)  # the weighted surrogate mean(ratio * Â w)
     return {**stats, **step}, w
 
 
 def _heldout_benefit(
-    kernels: Kernels, actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
-    halves: torch.Tensor, fvp: Any, cfg: ASRConfig, ent_grad: torch.Tensor | None,
+    batch: PolicyBatch, adv: Any, halves: np.ndarray, fvp: Any, cfg: ASRConfig,
+    ent_grad: Any | None,
 ) -> np.ndarray:  # fmt: skip
     """The cross-fitted benefits m_k of ``asrl.heldout_weights``: each half's K gradients (with
     the entropy bonus's gradient, as the whole batch's) and their directions from one CG."""
-    g1, g2 = (kernels.surrogate_gradients(actor, obs[h], actions[h], adv[h])[0]
-              for h in (halves, ~halves))  # fmt: skip
+    g1, g2 = (batch.gradients(adv, rows) for rows in (halves, ~halves))
     if ent_grad is not None:
         g1, g2 = g1 + ent_grad, g2 + ent_grad
     k = g1.shape[0]
-    z = conjugate_gradient(fvp, torch.cat([g1, g2]), cfg.cg_iters)
-    as_np = [x.detach().cpu().double().numpy() for x in (g1, g2, z[:k], z[k:])]
-    return crossfit_benefit(*as_np)
+    z = conjugate_gradient(fvp, batch.concat([g1, g2]), cfg.cg_iters)
+    return crossfit_benefit(*(batch.to_numpy(x) for x in (g1, g2, z[:k], z[k:])))
 
 
 def half_gradients(
-    kernels: Kernels, actor: Policy, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor,
-    mask: torch.Tensor,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    batch: PolicyBatch, adv: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The K surrogate gradients on the two halves of the batch that ``mask`` splits."""
-    g1, g2 = (kernels.surrogate_gradients(actor, obs[m], actions[m], adv[m])[0]
-              for m in (mask, ~mask))  # fmt: skip
-    return g1.detach().cpu().double().numpy(), g2.detach().cpu().double().numpy()
+    a = batch.array(adv)
+    g1, g2 = (batch.to_numpy(batch.gradients(a, rows)) for rows in (mask, ~mask))
+    return g1, g2
 
 
 class ASR(TrustRegionAlgorithm):
@@ -208,12 +198,11 @@ class ASR(TrustRegionAlgorithm):
                       "asr/degenerate_total", ("train/value_loss", FINITE),
                       "train/explained_variance")  # fmt: skip
 
-    def _gradient_snr(self, obs: torch.Tensor, actions: torch.Tensor, adv: np.ndarray,
-                      halves: torch.Tensor) -> np.ndarray:  # fmt: skip
+    def _gradient_snr(self, batch: PolicyBatch, adv: np.ndarray,
+                      halves: np.ndarray) -> np.ndarray:  # fmt: skip
         """rho_k of ``advantage_norm="snr"``: the cosine of column k's surrogate gradients on
         two halves of the batch (``advantage_scaling.snr_weights``)."""
-        g1, g2 = half_gradients(self.kernels, self.actor, obs, actions, self._tensor(adv), halves)
-        return snr_weights(g1, g2)
+        return snr_weights(*half_gradients(batch, adv, halves))
 
     def _update(self, roll: Rollout) -> dict[str, Any]:
         cfg = self.config
@@ -221,17 +210,16 @@ class ASR(TrustRegionAlgorithm):
         names = self.env.reward_names
         stats: dict[str, Any] = {f"adv_std/{n}": float(s) for n, s in zip(names, adv.std(0),
                                                                          strict=True)}  # fmt: skip
-        obs = self._tensor(self._flat_obs(roll))
-        actions = self._actions(roll)
-        halves = torch.as_tensor(batch_halves(*roll.actions.shape[:2]), device=self.device)
+        batch = self.kernels.policy_batch(self.actor, self._tensor(self._flat_obs(roll)),
+                                          self._actions(roll))  # fmt: skip
+        halves = batch_halves(*roll.actions.shape[:2])
         if cfg.normalize_advantages:
             adv = scale_columns(adv, cfg.advantage_norm, cfg.advantage_floor)
             if cfg.advantage_norm == "snr":
-                rho = self._gradient_snr(obs, actions, adv, halves)
+                rho = self._gradient_snr(batch, adv, halves)
                 adv = adv * rho
                 stats.update({f"snr/{n}": float(r) for n, r in zip(names, rho, strict=True)})
-        step_stats, w = asr_step(self.actor, obs, actions, self._tensor(adv), cfg, self.kernels,
-                                 names, halves)  # fmt: skip
+        step_stats, w = asr_step(batch, adv, cfg, names, halves)
         if w is None or step_stats["train/skipped"]:
             self.num_degenerate += 1
         weights = np.full(len(names), np.nan) if w is None else w

@@ -111,9 +111,9 @@ class Ensemble(TrustRegionAlgorithm):
 
     def _outputs(self) -> list[Callable[[np.ndarray], np.ndarray]]:
         """Each member's outputs (logits, or the Gaussian's mean) for flat float32
-        observations, frozen at its current weights (``Kernels.policy_outputs``: numpy for an
+        observations, frozen at its current weights (``Kernels.frozen_outputs``: numpy for an
         MLP on the CPU)."""
-        return [self.kernels.policy_outputs(a) for a in self.members]
+        return [self.kernels.frozen_outputs(a) for a in self.members]
 
     def _vote(self) -> VoteSnapshot:
         """The members frozen at their current weights, with the vote."""
@@ -190,20 +190,19 @@ class Ensemble(TrustRegionAlgorithm):
         obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
         if self.gaussian:
-            log_mu_a = self._mixture_log_prob(obs, actions)
+            log_mu_a = self._mixture_log_prob(obs, actions).cpu().double().numpy()
         else:
             mu = self._mu(self._flat_obs(roll))
-            mu_a = self._tensor(mu[np.arange(mu.shape[0]), self._flat_actions(roll)])
+            mu_a = mu[np.arange(mu.shape[0]), self._flat_actions(roll)].astype(np.float64)
         stats: dict[str, Any] = {}
         for k, (name, actor) in enumerate(zip(self.env.reward_names, self.members, strict=True)):
-            with torch.no_grad():
-                logp_a = actor.dist(obs).log_prob(actions)
+            batch = self.kernels.policy_batch(actor, obs, actions)
+            logp_a = batch.log_prob()
             if self.gaussian:  # pi_k / mu as exp of a difference: no underflow of either density
-                rho = torch.clamp(torch.exp(logp_a - log_mu_a), max=cfg.ratio_cap)
+                rho = np.minimum(np.exp(logp_a - log_mu_a), cfg.ratio_cap)
             else:
-                rho = torch.clamp(logp_a.exp() / mu_a, max=cfg.ratio_cap)
-            step = trust_region_step(actor, obs, actions, rho * self._tensor(adv[:, k]), cfg,
-                                     self.kernels)  # fmt: skip
+                rho = np.minimum(np.exp(logp_a) / mu_a, cfg.ratio_cap)
+            step = trust_region_step(batch, rho * adv[:, k], cfg)
             stats[f"train/kl/{name}"] = step["train/kl"]
             stats[f"train/skipped/{name}"] = step["train/skipped"]
             stats[f"train/mean_ratio/{name}"] = float(rho.mean())

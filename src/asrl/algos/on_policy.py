@@ -44,8 +44,8 @@ class OnPolicyAlgorithm(Algorithm):
         batch = [roll.obs.reshape(t * n, -1), roll.next_obs.reshape(n, -1)]
         if keys:
             batch.append(np.stack([roll.final_obs[k] for k in keys]).reshape(len(keys), -1))
-        with torch.no_grad():
-            v = self.critic(self._tensor(np.concatenate(batch))).cpu().numpy().astype(np.float64)
+        x = np.concatenate(batch).astype(np.float32, copy=False)
+        v = self.kernels.frozen_outputs(self.critic)(x).astype(np.float64)
         values = v[: t * n].reshape(t, n, -1)
         last = v[t * n : t * n + n]
         final = np.zeros_like(values)

@@ -75,9 +75,9 @@ class TRPO(TrustRegionAlgorithm):
         a = adv[:, 0]
         if cfg.normalize_advantages:
             a = (a - a.mean()) / (a.std() + 1e-8)
-        obs = self._tensor(self._flat_obs(roll))
-        actions = self._actions(roll)
-        stats = trust_region_step(self.actor, obs, actions, self._tensor(a), cfg, self.kernels)
+        batch = self.kernels.policy_batch(self.actor, self._tensor(self._flat_obs(roll)),
+                                          self._actions(roll))  # fmt: skip
+        stats = trust_region_step(batch, a, cfg)
         stats["train/value_loss"] = self._fit_critic(self._flat_obs(roll), ret)
         stats["train/explained_variance"] = explained_variance(values[:, 0], ret[:, 0])
         for name, w in zip(self.env.reward_names, self.reward_weights, strict=True):

@@ -1,11 +1,11 @@
 """The kernels a model runs, chosen once: numpy and closed-form versions of its hot steps.
 
 Every method is written once, in torch, each step's reference beside the loss it computes:
-the surrogate's gradients and the KL's Fisher-vector products in ``asrl.trust_region``, the
-critic's fit in ``asrl.algos.on_policy``, PPO's and A2C's minibatch steps in ``asrl.algos.ppo``
-and ``asrl.algos.a2c``, ACER's step in ``asrl.algos.acer``. For the small networks of classic
-control torch's per-call cost dominates, so where the networks allow it the same arithmetic runs
-here instead:
+the surrogate's gradients and the policy step in ``asrl.trust_region``, the KL's Fisher-vector
+products in ``asrl.fisher``, the critic's fit in ``asrl.algos.on_policy``, PPO's and A2C's
+minibatch steps in ``asrl.algos.ppo`` and ``asrl.algos.a2c``, ACER's step in ``asrl.algos.acer``.
+For the small networks of classic control torch's per-call cost dominates, so where the networks
+allow it the same arithmetic runs here instead:
 
 - ``numpy_mlp``: tanh and ReLU MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's
   sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``); their tanh is
@@ -16,6 +16,8 @@ here instead:
 - ``numpy_acer``: ACER's training step (``NumpyACERStep``);
 - ``numpy_fisher``: the Fisher-vector products of TRPO's and ASR's conjugate gradient, the
   closed forms below with all K vectors in each layer's one matrix product;
+- ``numpy_policy``: the trust-region family's whole policy step (``NumpyPolicyBatch``: the
+  surrogate gradients, the products above, the conjugate gradient and the line search);
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
   policy, layer by layer in torch, without double backward.
@@ -38,13 +40,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from asrl import trust_region
+from asrl import fisher, trust_region
 from asrl.distributions import Distribution
 from asrl.envs.core import MultiRewardVecEnv
 from asrl.kernels import fused
 from asrl.kernels.closed_form import mlp_policy_fvp, mlp_surrogate_gradients
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_mlp import MLPSnapshot
+from asrl.kernels.numpy_policy import NumpyPolicyBatch
 from asrl.nets import NetSpec, mlp_parts
 
 T = TypeVar("T")
@@ -106,20 +109,20 @@ class Kernels:
         compiled potentials only."""
         return self.numpy and fused.fuses(env)
 
-    # -- the rollout's sampling network -------------------------------------------------------
-    def policy_outputs(self, actor: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
-        """``actor``'s outputs (logits, or the Gaussian's mean) for flat float32 observations
-        (B, obs_dim), frozen at its current weights: numpy for a tanh or ReLU MLP on the CPU,
-        else a torch forward pass."""
+    # -- the rollout's sampling network, the critic's values ------------------------------------
+    def frozen_outputs(self, net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
+        """``net``'s outputs (an actor's logits or Gaussian mean, a critic's values) for flat
+        float32 observations (B, obs_dim), frozen at its current weights: numpy for a tanh or
+        ReLU MLP on the CPU, else a torch forward pass."""
         if self.numpy:
-            layers, activation = mlp_parts(actor)
+            layers, activation = mlp_parts(net)
             return MLPSnapshot.of(layers, activation == "relu")
         device = self.device
 
         def outputs(obs: np.ndarray) -> np.ndarray:
             with torch.inference_mode():
                 x = torch.as_tensor(obs, dtype=torch.float32, device=device)
-                return actor(x).float().cpu().numpy()  # type: ignore[no-any-return]
+                return net(x).float().cpu().numpy()  # type: ignore[no-any-return]
 
         return outputs
 
@@ -127,7 +130,7 @@ class Kernels:
     def fisher_product(self, actor: nn.Module, obs: torch.Tensor, damping: float) -> FisherProduct:
         """``V -> (F + damping I) V`` for the K rows of V, F the policy's Fisher at its current
         weights on ``obs``: closed form for an MLP, Gauss-Newton for another categorical
-        network, else the double-backward reference (``trust_region.kl_fvp``); the closed form
+        network, else the double-backward reference (``fisher.kl_fvp``); the closed form
         in numpy (``numpy_fisher``) where the numpy kernels apply."""
         if self.numpy:
             products = NumpyMLPFisher.of(actor, obs, damping)
@@ -138,8 +141,8 @@ class Kernels:
             if fvp is not None:  # None only for a network with frozen parameters
                 return fvp
         if self.gauss_newton:
-            return trust_region.gauss_newton_fvp(actor, obs, damping)
-        return trust_region.kl_fvp(actor, obs, damping)
+            return fisher.gauss_newton_fvp(actor, obs, damping)
+        return fisher.kl_fvp(actor, obs, damping)
 
     def surrogate_gradients(
         self, actor: Any, obs: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor
@@ -153,3 +156,16 @@ class Kernels:
                 with torch.no_grad():
                     return g, actor.dist(obs).detach()
         return trust_region.surrogate_gradients(actor, obs, actions, adv)
+
+    def policy_batch(
+        self, actor: Any, obs: torch.Tensor, actions: torch.Tensor
+    ) -> trust_region.PolicyBatch:
+        """The policy at theta_old on an update's batch, which a trust-region step works on:
+        in numpy (``numpy_policy``) for a tanh or ReLU MLP where the numpy kernels apply, else
+        in torch with this object's Fisher products and gradients
+        (``trust_region.TorchPolicyBatch``)."""
+        if self.numpy:
+            batch = NumpyPolicyBatch.of(actor, obs, actions)
+            if batch is not None:
+                return batch
+        return trust_region.TorchPolicyBatch(actor, obs, actions, self)

@@ -70,12 +70,11 @@ class NumpyMLPFisher:
             else:
                 self.derivs.append((z > 0).astype(dt))
                 x = np.maximum(z, 0.0, out=z)
+        self.out = x @ self.weights[-1].T  # the logits, or the Gaussian's mean
+        self.out += biases[-1]
         self.probs: FloatArray | None = None
         if log_std is None:
-            logits = x @ self.weights[-1].T
-            logits += biases[-1]
-            logits -= logits.max(axis=1, keepdims=True)
-            e = np.exp(logits)
+            e = np.exp(self.out - self.out.max(axis=1, keepdims=True))
             self.probs = e / e.sum(axis=1, keepdims=True)
         self.damping = dt.type(damping)
         self.num_log_std = 0 if log_std is None else log_std.numel()
@@ -132,8 +131,9 @@ class NumpyMLPFisher:
                 u *= self.derivs[i - 1][:, None, :]
         return np.concatenate(parts[::-1], axis=1)
 
-    def product(self, v: FloatArray) -> FloatArray:
-        """(F + damping I) v_k for the rows of ``v`` (K, P), in the policy's dtype."""
+    def product(self, v: FloatArray, damping: float | None = None) -> FloatArray:
+        """(F + damping I) v_k for the rows of ``v`` (K, P), in the policy's dtype (``damping``:
+        the one given at construction unless another is named)."""
         a = self.num_log_std
         jv = self.jvp(v[:, a:])
         if self.probs is None:  # Gaussian: Sigma^-1 J v / B
@@ -143,7 +143,7 @@ class NumpyMLPFisher:
         else:  # categorical: (diag p - p p') J v / B
             categorical_fisher_in_place(jv, self.probs, 1.0 / self.batch)
             out = self.vjp(jv)
-        out += self.damping * v
+        out += (self.damping if damping is None else self.dtype.type(damping)) * v
         return out
 
     def __call__(self, v: torch.Tensor) -> torch.Tensor:

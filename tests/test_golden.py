@@ -131,7 +131,7 @@ def test_a_one_ulp_change_fails_the_exact_check_only(
     assert re.search(f"first exactly: {re.escape(key)} updates.csv {DIVERGENCE}", first), first
     if EXACT and ROWS_HERE:  # the record: the same message, and the same cell as made here
         assert cases.check(key, got, got_tables, GOLDEN[key], ROWS["cases"][key], True) == problems
-        assert "data row 2 (step 2048), column 'train/kl'" in first, first
+        assert "data row 1 (step 1024), column 'train/value_loss'" in first, first
 
     assert cases.check(key, got, got_tables, None, ROWS["cases"][key], False) == []
 

@@ -34,15 +34,17 @@ tolerance, and an episode only if it also ended by the step of the last portable
 actions come from every policy before it). Measured (AMD EPYC, AVX2), largest relative
 difference on the first update row: paths 1.9e-3, ``generic`` 4.1e-3 (both in Acrobot; 1.7e-4
 and 3.9e-4 elsewhere), ``old-blas`` 1.1e-4. In Acrobot's TRPO family an action flips or ASR's
-selection picks another reward and the logs part by O(1) within 3 updates, so 8 runs there have
-no portable update row; in all 582 of the 856 stored update rows and 1162 of the 1882 episodes
-are portable. On them the stand-ins differ by at most 1e-4 relative in every column but those
-near zero, where ``ATOL`` decides (KL and explained variance 4e-4; A2C's policy loss, ~5e-6,
-1.4e-2). Three settings left out of the calibration (OpenBLAS Sandybridge with torch generic,
-numpy without SIMD alone, torch generic alone; 126, 58 and 126 update logs moved) pass on all
-126 runs, using at most 35% of the tolerance; with the first two stand-ins and no tie of the
-episodes to the updates, 4 runs failed one of the four other settings (an episode or a vote
-flipped). ``OMP_NUM_THREADS=2`` changes no digest (``train_run`` holds the pools at one thread).
+selection picks another reward and the logs part by O(1) within 3 updates, so runs there have no
+portable update row (in the record of 2026-12-23, the numpy policy step: 17 of the 138 runs, 15
+in Acrobot and ASR-heldout's two on MountainCarContinuous; in all 584 of the 940 stored update
+rows and 1242 of the 2071 episodes are portable). On them the stand-ins differ by at most 1e-4
+relative in every column but those near zero, where ``ATOL`` decides (KL and explained variance
+4e-4; A2C's policy loss, ~5e-6, 1.4e-2). Three settings left out of the calibration (OpenBLAS
+Sandybridge with torch generic, numpy without SIMD alone, torch generic alone; 126, 58 and 126
+update logs moved) pass on all 126 runs, using at most 35% of the tolerance; with the first two
+stand-ins and no tie of the episodes to the updates, 4 runs failed one of the four other
+settings (an episode or a vote flipped). ``OMP_NUM_THREADS=2`` changes no digest (``train_run``
+holds the pools at one thread).
 
 **What it can tell apart.** A one-ulp change in one kernel (every numpy Adam step's output, or
 the numpy critic's forward output, moved by ``np.nextafter``; 8 runs) moves the first update

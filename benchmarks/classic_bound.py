@@ -176,6 +176,7 @@ def phases(env: str, steps: int) -> dict[str, float]:
     rollout (and the env's ``step`` or fused ``rollout`` inside it), the policy step, the
     critic fit, the whole."""
     from asrl.algos import METHODS, on_policy, trpo
+    from asrl.kernels import Kernels
 
     acc: dict[str, float] = {}
 
@@ -199,7 +200,8 @@ def phases(env: str, steps: int) -> dict[str, float]:
     # env, its fused ``rollout`` kernel (env, policy, potentials and buffers in one call)
     undo = [timed(type(model), "_collect", "rollout"),
             timed(type(model.env), "step", "env.step"),
-            timed(trpo, "trust_region_step", "policy step"),
+            timed(Kernels, "policy_batch", "policy step"),  # pi_old's forward pass, with
+            timed(trpo, "trust_region_step", "policy step"),  # the step itself
             timed(on_policy.TrustRegionAlgorithm, "_fit_critic", "critic fit")]  # fmt: skip
     if hasattr(type(model.env), "rollout"):
         undo.append(timed(type(model.env), "rollout", "fused rollout kernel"))

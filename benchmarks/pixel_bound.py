@@ -40,6 +40,11 @@ from torch import nn
 
 import asrl.algos.base as base_mod
 import asrl.trust_region as tr
+
+try:  # the torch Fisher products' module since 2026-12-23; trust_region's before
+    import asrl.fisher as fisher_mod
+except ImportError:  # the "before" code this script also measures
+    fisher_mod = tr
 from asrl.algos import METHODS
 from asrl.envs import make
 from asrl.experiments.spec import PRESETS
@@ -144,8 +149,8 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
     for net in (model.actor.net, model.critic.net):
         next(m for m in net if isinstance(m, nn.Conv2d)).register_forward_hook(c.hook)
     # (the Gauss-Newton products are newer than the "before" code this script also measures)
-    found = [x for x in ("kl_fvp", "gauss_newton_fvp") if hasattr(tr, x)]
-    orig_collect, orig_fvps = base_mod.collect, {x: getattr(tr, x) for x in found}
+    found = [x for x in ("kl_fvp", "gauss_newton_fvp") if hasattr(fisher_mod, x)]
+    orig_collect, orig_fvps = base_mod.collect, {x: getattr(fisher_mod, x) for x in found}
 
     def counting(make_fvp: Any) -> Any:
         def made(policy: Any, obs: torch.Tensor, damping: float) -> Any:
@@ -165,7 +170,7 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
 
     base_mod.collect = c.timed("rollout", orig_collect)
     for name, make_fvp in orig_fvps.items():
-        setattr(tr, name, counting(make_fvp))
+        setattr(fisher_mod, name, counting(make_fvp))
     model._values = c.timed("values", model._values)
     model._fit_critic = c.timed("critic fit", model._fit_critic)
     update = c.timed("update", model._update)
@@ -177,7 +182,7 @@ def measure(method: str, updates: int, f: float, b: float, best: float) -> dict[
     finally:
         base_mod.collect = orig_collect
         for name, make_fvp in orig_fvps.items():
-            setattr(tr, name, make_fvp)
+            setattr(fisher_mod, name, make_fvp)
     seconds = dict(c.seconds)
     seconds["policy step"] = seconds.pop("update") - seconds.get("values", 0) - seconds.get(
         "critic fit", 0)  # fmt: skip

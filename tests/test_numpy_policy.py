@@ -141,20 +141,29 @@ def test_asr_steps_choose_the_same_weights(strategy: str, kind: str) -> None:
         _close(p.detach().numpy(), q.detach().numpy())
 
 
-def test_a_rejected_step_leaves_the_policy_as_it_was(monkeypatch) -> None:
+@pytest.mark.parametrize("which", [0, 1])  # the numpy batch, the torch reference
+def test_a_rejected_step_leaves_the_policy_as_it_was(monkeypatch, which: int) -> None:
     spec, actor, obs, actions, adv = _case("gaussian", "tanh")
-    fast, _ = _batches(spec, actor, obs, actions)
+    batch = _batches(spec, actor, obs, actions)[which]
     monkeypatch.setattr(trust_region, "backtracking_line_search",
                         lambda evaluate, *a, **k: (evaluate(1.0), evaluate(0.5),
                                                    trust_region.LineSearchResult(
                                                        False, 0.0, -1.0, 1.0, 10))[-1])  # fmt: skip
-    stats = trust_region_step(fast, adv[:, 0], TRPOConfig())
+    stats = trust_region_step(batch, adv[:, 0], TRPOConfig())
     assert stats["train/skipped"] == 1.0 and stats["train/kl"] == 0.0
-    for p, q in zip(fast.actor.parameters(), actor.parameters(), strict=True):
+    for p, q in zip(batch.actor.parameters(), actor.parameters(), strict=True):
         assert torch.equal(p, q)
 
 
-def test_the_kernels_choose_the_batch_once_by_network_and_device() -> None:
+def test_the_fisher_products_are_asked_for_before_the_search() -> None:
+    spec, actor, obs, actions, adv = _case("categorical", "tanh")
+    fast, _ = _batches(spec, actor, obs, actions)
+    trust_region_step(fast, adv[:, 1], TRPOConfig())
+    with pytest.raises(RuntimeError, match="before the search"):
+        fast.fisher(0.1, 2)
+
+
+def test_the_kernels_choose_the_batch_by_their_selection_and_the_network() -> None:
     spec, actor, obs, actions, _ = _case("categorical", "tanh")
     assert isinstance(Kernels.select(True, CPU, spec).policy_batch(actor, obs, actions),
                       NumpyPolicyBatch)  # fmt: skip
@@ -176,6 +185,12 @@ def test_in_float32_a_step_errs_from_the_exact_step_as_the_reference_does(
     spec, actor, obs, actions, adv = _case(kind, activation, dtype=torch.float32)
     cfg = TRPOConfig(max_kl=0.02, cg_damping=0.1, fvp_subsample=2)
     fast, ref = _batches(spec, actor, obs, actions)
+    a = fast.array(adv)  # float32 throughout, as the torch path: no float64 creeps in
+    g = fast.gradients(a)
+    for x in (a, g, fast.gradients(a, np.arange(len(a)) < 9), fast.entropy_gradient(),
+              fast.fisher(0.1, 2)(g), trust_region.conjugate_gradient(fast.fisher(0.1, 1), g),
+              fast.theta_old, fast.logp_old):  # fmt: skip
+        assert x.dtype == np.float32, x.dtype
     got, want = trust_region_step(fast, adv[:, 1], cfg), trust_region_step(ref, adv[:, 1], cfg)
     assert got["train/backtracks"] == want["train/backtracks"] == 0
     f64 = actions if kind == "categorical" else actions.double()

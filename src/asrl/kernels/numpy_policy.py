@@ -69,6 +69,7 @@ class NumpyPolicyBatch:
         self.shapes = [(lin.weight.shape, lin.bias.shape) for lin in layers]
         self.x = np.ascontiguousarray(self.lin.hs[0][:, :-1])  # the flat observations
         self.gaussian = log_std is not None
+        self.searched = False
         if self.gaussian:
             assert log_std is not None
             self.a = actions.detach().numpy().reshape(b, -1).astype(dt, copy=False)
@@ -154,6 +155,10 @@ class NumpyPolicyBatch:
         return self.lin.vjp(u[:, None, :])
 
     def fisher(self, damping: float, subsample: int) -> Callable[[FloatArray], FloatArray]:
+        """The products at theta_old: asked for before ``search`` (which may move the policy;
+        a subsample's linearisation is taken from the policy's weights when asked)."""
+        if self.searched:
+            raise RuntimeError("the Fisher products are pi_old's: ask for them before the search")
         lin = self.lin
         if subsample != 1:
             lin = NumpyMLPFisher(self.layers, self.tanh, self.obs_t[::subsample], damping,
@@ -204,6 +209,7 @@ class NumpyPolicyBatch:
 
     def search(self, fullstep: FloatArray, adv: FloatArray,
                cfg: TrustRegionSettings) -> dict[str, float]:  # fmt: skip
+        self.searched = True
         adv = np.asarray(adv, dtype=self.dtype)
         base = adv.mean()  # the surrogate at theta_old: every ratio is 1
         if cfg.ent_coef:

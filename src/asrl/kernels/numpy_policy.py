@@ -36,17 +36,11 @@ from asrl import trust_region
 from asrl.distributions import LOG_2PI_E
 from asrl.kernels.closed_form import policy_mlp
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
+from asrl.kernels.numpy_losses import log_softmax
 from asrl.nets import Policy
 from asrl.trust_region import TrustRegionSettings, line_search_stats, set_flat
 
 FloatArray = np.ndarray
-
-
-def log_softmax(x: FloatArray) -> FloatArray:
-    """log softmax over the last axis, in x's dtype."""
-    z = x - x.max(axis=-1, keepdims=True)
-    z -= np.log(np.exp(z).sum(axis=-1, keepdims=True))
-    return z
 
 
 class NumpyPolicyBatch:

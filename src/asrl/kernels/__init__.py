@@ -10,6 +10,8 @@ allow it the same arithmetic runs here instead:
 - ``numpy_mlp``: tanh and ReLU MLPs in numpy: forward, backward, Adam, RMSprop; the rollout's
   sampling network (``MLPSnapshot``), the critic's fit (``NumpyCriticTrainer``); their tanh is
   ``fast_tanh.tanh32``, a rational approximation within 3.3e-7, 3x faster than ``np.tanh``;
+- ``compiled_critic``: that fit's every minibatch step in one compiled call, the numpy loop's
+  arithmetic to the bit, calling numpy's own BLAS (``blas``) where it can be found;
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
   (categorical logits, or a Gaussian's mean and log std);
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);

@@ -20,6 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from asrl.kernels.blas import find as find_blas
+from asrl.kernels.compiled_critic import compiled_fit, layout_of
 from asrl.kernels.elementwise import act_grad_in_place
 from asrl.kernels.fast_tanh import bias_tanh32
 from asrl.kernels.numpy_optim import NumpyAdam, views_of
@@ -215,7 +217,9 @@ class ParamMirror:
 
 class NumpyCriticTrainer:
     """``asrl.algos.on_policy.TorchCriticTrainer`` in numpy: keeps a copy of a tanh-MLP critic
-    and its Adam state; syncs weights with torch."""
+    and its Adam state; syncs weights with torch. A float32 fit runs as one compiled call
+    (``compiled_critic``, the same arithmetic to the bit) where numpy's BLAS can be called from
+    numba (``blas.find``); ``compiled=False``, or another dtype, runs the loop below."""
 
     state_format: ClassVar[str] = "numpy"
 
@@ -223,7 +227,8 @@ class NumpyCriticTrainer:
     def applies(cls, spec: NetSpec) -> bool:
         return True
 
-    def __init__(self, critic: nn.Module, lr: float, eps: float = 1e-8) -> None:
+    def __init__(self, critic: nn.Module, lr: float, eps: float = 1e-8,
+                 compiled: bool = True) -> None:  # fmt: skip
         layers, activation = mlp_parts(critic)
         self.twin = MLPMirror(layers, activation == "relu")
         self.layers = layers
@@ -237,6 +242,9 @@ class NumpyCriticTrainer:
         self.weights = self.twin.weights
         self.biases = self.twin.biases
         self.optim = NumpyAdam([flat], lr, eps=eps)
+        # the whole fit in one compiled call where numpy's BLAS can be called from it (float32)
+        self.blas = find_blas() if compiled and flat.dtype == np.float32 else None
+        self.layout = layout_of(self.twin.params)
 
     def state_dict(self) -> dict[str, object]:
         return self.optim.state_dict()
@@ -259,6 +267,13 @@ class NumpyCriticTrainer:
         """Minimise mean squared error over ``epochs`` shuffled passes of whole minibatches."""
         n = obs.shape[0]
         mb = min(batch, n)
+        if self.blas is not None and _compiled_takes(obs, returns, self.twin.params[0].dtype):
+            perms = np.stack([permutation(n) for _ in range(epochs)]).astype(np.int64, copy=False)
+            total, count = compiled_fit(self.blas, self.optim.params[0], self.grad,
+                                               self.optim, self.layout, self.twin.relu, obs,
+                                               returns, perms, mb)  # fmt: skip
+            self.push()
+            return total / max(count, 1)
         total, count = 0.0, 0
         for _ in range(epochs):
             perm = permutation(n)
@@ -275,6 +290,13 @@ class NumpyCriticTrainer:
                 self.optim.step([self.grad])
         self.push()
         return total / max(count, 1)
+
+
+def _compiled_takes(obs: np.ndarray, returns: np.ndarray, dtype: np.dtype) -> bool:
+    """Whether ``compiled_critic`` takes these arrays: float32, 2-D, C-contiguous, as the
+    critic's weights."""
+    return all(a.dtype == dtype == np.float32 and a.ndim == 2 and a.flags.c_contiguous
+               for a in (obs, returns))  # fmt: skip
 
 
 def _interleave(ws: list[np.ndarray], bs: list[np.ndarray]) -> list[np.ndarray]:

@@ -1,0 +1,167 @@
+"""The critic's whole fit (every epoch's minibatch Adam steps) in one compiled call.
+
+``numpy_mlp.NumpyCriticTrainer.fit`` runs ~20 numpy calls per minibatch step; on classic
+control's shapes (128 to 512 rows through a 64 x 64 tanh MLP, up to 320 steps an update) their
+per-call cost is a third of the fit's time. This kernel runs the same steps in one call: it
+gathers each minibatch, calls numpy's own BLAS for every product (``blas``: the routine
+numpy's ``matmul``, ``vdot`` and vector-matrix products call, with the same arguments) and runs
+the elementwise work with the same compiled passes (``fast_tanh``'s tanh32, ``elementwise``'s
+activation derivative and Adam). The arithmetic is the numpy path's, operation for operation,
+so the two fits agree to the bit (``tests/test_compiled_critic.py``), and the torch reference
+within float32 rounding as before.
+
+Adam's bias corrections (float64 scalars, one per step) are computed in Python beforehand,
+as ``NumpyAdam.step`` computes them, and the shuffles are the same permutations drawn in the
+same order, one per epoch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asrl.jit import load_numba, numba
+from asrl.kernels.blas import NO_TRANS, TRANS, Blas, copy_float, sdot, sgemm, sgemv
+from asrl.kernels.elementwise import _adam, _relu_grad_in_place, _tanh_grad_in_place
+from asrl.kernels.fast_tanh import _tanh
+from asrl.kernels.numpy_optim import NumpyAdam
+
+load_numba()
+
+
+@numba.njit(cache=True, nogil=True)
+def _matmul(gemm: int, gemv: int, dot: int, ta: int, tb: int, m: int, n: int, k: int, a: int,
+            lda: int, b: int, ldb: int, c: int) -> None:  # fmt: skip
+    """``C (m, n) <- op(A) op(B)`` as numpy's ``matmul`` computes it for C-contiguous arrays
+    (``a``, ``b``, ``c`` their data addresses): a dot product for a 1 x 1 result, a
+    matrix-vector product where m or n is 1, else the matrix product."""
+    if m == 1 and n == 1:
+        r = np.empty(1, np.float32)
+        r[0] = sdot(dot, k, a, b)
+        copy_float(r.ctypes.data, c)
+    elif n == 1:  # op(A) x, x the column op(B)
+        if ta == NO_TRANS:
+            sgemv(gemv, NO_TRANS, m, k, a, lda, b, c)
+        else:
+            sgemv(gemv, TRANS, k, m, a, lda, b, c)
+    elif m == 1:  # op(B)' x, x the row op(A)
+        if tb == NO_TRANS:
+            sgemv(gemv, TRANS, k, n, b, ldb, a, c)
+        else:
+            sgemv(gemv, NO_TRANS, n, k, b, ldb, a, c)
+    else:
+        sgemm(gemm, ta, tb, m, n, k, a, lda, b, ldb, c, n)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fit(
+    gemm: int, gemv: int, dot: int, obs: np.ndarray, ret: np.ndarray, perms: np.ndarray,
+    mb: int, flat: np.ndarray, grad: np.ndarray, m: np.ndarray, v: np.ndarray,
+    layout: np.ndarray, relu: bool, b1: float, b2: float, steps: np.ndarray, c2s: np.ndarray,
+    eps: float,
+) -> float:  # fmt: skip
+    """The sum of the minibatches' mean squared errors; ``flat`` (the weights: per layer W
+    (in, out) then b, raveled), and Adam's ``m`` and ``v`` updated in place. ``layout`` (L, 4):
+    each layer's weight offset, in, out, bias offset."""
+    n, d = obs.shape
+    heads = ret.shape[1]
+    nl = layout.shape[0]
+    x = np.empty((mb, d), np.float32)
+    y = np.empty((mb, heads), np.float32)
+    hs = [np.empty((mb, layout[i, 2]), np.float32) for i in range(nl)]  # layer outputs
+    ds = [np.empty((mb, layout[i, 2]), np.float32) for i in range(nl)]  # their error
+    ones = np.ones(mb, np.float32)
+    size = mb * heads
+    scale = np.float32(2.0 / size)
+    total = 0.0
+    s = 0
+    for e in range(perms.shape[0]):
+        for start in range(0, n - mb + 1, mb):
+            for r in range(mb):
+                j = perms[e, start + r]
+                x[r] = obs[j]
+                y[r] = ret[j]
+            # forward: h_i = act(h_{i-1} W_i + b_i); the last layer without activation
+            for i in range(nl):
+                wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
+                h_in = x if i == 0 else hs[i - 1]
+                z = hs[i]
+                _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, mb, fan_out, fan_in,
+                        h_in.ctypes.data, fan_in, flat[wo:].ctypes.data, fan_out,
+                        z.ctypes.data)  # fmt: skip
+                for r in range(mb):
+                    for c in range(fan_out):
+                        a = z[r, c] + flat[bo + c]
+                        if i == nl - 1:
+                            z[r, c] = a
+                        elif relu:
+                            z[r, c] = a if (a > 0 or a != a) else np.float32(0.0)
+                        else:
+                            z[r, c] = _tanh(a)
+            # the loss, and its gradient at the output (2 / size) (out - y)
+            out, err = hs[nl - 1], ds[nl - 1]
+            for r in range(mb):
+                for c in range(heads):
+                    err[r, c] = out[r, c] - y[r, c]
+            total += np.float64(sdot(dot, size, err.ctypes.data, err.ctypes.data)) / size
+            for r in range(mb):
+                for c in range(heads):
+                    err[r, c] *= scale
+            # backward: dW_i = h_{i-1}' d_i, db_i = 1' d_i, d_{i-1} = act'(h_{i-1}) * (d_i W_i')
+            for i in range(nl - 1, -1, -1):
+                wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
+                dd = ds[i]
+                h_in = x if i == 0 else hs[i - 1]
+                _matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in, fan_out, mb,
+                        h_in.ctypes.data, fan_in, dd.ctypes.data, fan_out,
+                        grad[wo:].ctypes.data)  # fmt: skip
+                _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, 1, fan_out, mb,
+                        ones.ctypes.data, mb, dd.ctypes.data, fan_out,
+                        grad[bo:].ctypes.data)  # fmt: skip
+                if i == 0:
+                    break
+                nxt = ds[i - 1]
+                if fan_out == 1:  # the outer product, as numpy_mlp._back
+                    for r in range(mb):
+                        for c in range(fan_in):
+                            nxt[r, c] = dd[r, 0] * flat[wo + c]
+                else:
+                    _matmul(gemm, gemv, dot, NO_TRANS, TRANS, mb, fan_in, fan_out,
+                            dd.ctypes.data, fan_out, flat[wo:].ctypes.data, fan_out,
+                            nxt.ctypes.data)  # fmt: skip
+                if relu:
+                    _relu_grad_in_place(nxt.ravel(), hs[i - 1].ravel())
+                else:
+                    _tanh_grad_in_place(nxt.ravel(), hs[i - 1].ravel())
+            _adam(flat, grad, m, v, b1, b2, steps[s], c2s[s], eps)
+            s += 1
+    return total
+
+
+def layout_of(params: list[np.ndarray]) -> np.ndarray:
+    """(L, 4): each layer's weight offset, fan-in, fan-out and bias offset in the flat vector
+    of ``params`` (weights (in, out) and biases interleaved: an ``MLPMirror``'s ``params``,
+    ``numpy_mlp``)."""
+    rows, at = [], 0
+    for w, b in zip(params[0::2], params[1::2], strict=True):
+        rows.append((at, w.shape[0], w.shape[1], at + w.size))
+        at += w.size + b.size
+    return np.array(rows, dtype=np.int64)
+
+
+def compiled_fit(
+    lib: Blas, flat: np.ndarray, grad: np.ndarray, adam: NumpyAdam, layout: np.ndarray,
+    relu: bool, obs: np.ndarray, returns: np.ndarray, perms: np.ndarray, mb: int,
+) -> tuple[float, int]:  # fmt: skip
+    """Every minibatch step of one fit (``perms``: one permutation of the rows per epoch);
+    the sum of the minibatch losses and their number. ``adam`` is the trainer's ``NumpyAdam``
+    over ``[flat]``, whose moments and step count advance as its ``step`` would advance them."""
+    n = obs.shape[0]
+    count = perms.shape[0] * ((n - mb) // mb + 1)
+    b1, b2 = adam.betas
+    ts = adam.t + 1 + np.arange(count)
+    steps = np.array([adam.lr / (1.0 - b1 ** int(t)) for t in ts])
+    c2s = np.array([float(np.sqrt(1.0 - b2 ** int(t))) for t in ts])
+    total = _fit(lib.sgemm, lib.sgemv, lib.sdot, obs, returns, perms, mb, flat, grad,
+                 adam.m[0], adam.v[0], layout, relu, b1, b2, steps, c2s, adam.eps)  # fmt: skip
+    adam.t += count
+    return total, count

@@ -90,9 +90,12 @@ DIVERGENCE = r"data row (\d+) \(step \d+\), column '([^']+)': recorded \S+, got 
 def _plant_adam(monkeypatch: pytest.MonkeyPatch, *, one_ulp: bool = False,
                 longer: float = 0.0) -> None:  # fmt: skip
     """Every numpy Adam step (the critic's, here) moved: its output by one ulp towards +inf, or
-    the step itself ``longer`` times longer (a learning rate ``1 + longer`` times as large)."""
+    the step itself ``longer`` times longer (a learning rate ``1 + longer`` times as large).
+    The critic's fit runs its numpy loop, which ``compiled_critic`` repeats to the bit
+    (``tests/test_compiled_critic.py``), so that the plant reaches its Adam."""
     from asrl.kernels import numpy_mlp as mlp
 
+    monkeypatch.setattr(mlp, "find_blas", lambda: None)
     real = mlp.NumpyAdam.step
 
     def step(self: Any, grads: list[np.ndarray]) -> None:

@@ -17,7 +17,8 @@ allow it the same arithmetic runs here instead:
 - ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
 - ``numpy_acer``: ACER's training step (``NumpyACERStep``);
 - ``numpy_fisher``: the Fisher-vector products of TRPO's and ASR's conjugate gradient, the
-  closed forms below with all K vectors in each layer's one matrix product;
+  closed forms below with all K vectors in each layer's one matrix product (each product one
+  compiled call, ``compiled_fisher``, where ``blas`` finds numpy's BLAS: the same to the bit);
 - ``numpy_policy``: the trust-region family's whole policy step (``NumpyPolicyBatch``: the
   surrogate gradients, the products above, the conjugate gradient and the line search);
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;

@@ -10,6 +10,9 @@ elementwise work (each layer's bias is one more row of its weight, against a col
 On the zoo's classic-control shapes (64 x 64 tanh, 1,024 to 4,096 rows, K = 1 or 4) a product
 takes 1.2-1.6x less time than the torch closed form (``benchmarks/fvp_kernels.py``).
 
+In float32, where numpy's BLAS can be called from numba (``blas``), a product is one compiled
+call (``compiled_fisher``: the same arithmetic to the bit, 4-10% less time on these shapes).
+
 In the policy's dtype (float32 in training), as the torch version; ``tests/test_numpy_fisher.py``
 holds them to the explicit Fisher matrix (float64, 1e-10), to the torch closed form and the
 double-backward reference (float32, 1e-5 relative), and whole conjugate-gradient solves to the
@@ -22,7 +25,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from asrl.kernels.blas import find as find_blas
 from asrl.kernels.closed_form import policy_mlp
+from asrl.kernels.compiled_fisher import CompiledProducts
 from asrl.kernels.elementwise import categorical_fisher_in_place, scale_last_axis_in_place
 
 FloatArray = np.ndarray
@@ -42,7 +47,7 @@ class NumpyMLPFisher:
 
     def __init__(
         self, layers: list[nn.Linear], tanh: bool, obs: torch.Tensor, damping: float,
-        log_std: torch.Tensor | None,
+        log_std: torch.Tensor | None, compiled: bool = True,
     ) -> None:  # fmt: skip
         with torch.no_grad():
             self.weights = [lin.weight.detach().numpy().copy() for lin in layers]
@@ -79,6 +84,10 @@ class NumpyMLPFisher:
         self.damping = dt.type(damping)
         self.num_log_std = 0 if log_std is None else log_std.numel()
         self.num_params = self.num_log_std + sum(w.size + w.shape[0] for w in self.weights)
+        # the products in one compiled call (``compiled_fisher``, the same arithmetic to the
+        # bit) where numpy's BLAS can be called from numba; packed at the first product
+        self.blas = find_blas() if compiled and dt == np.float32 else None
+        self._compiled: CompiledProducts | None = None
 
     @classmethod
     def of(cls, policy: nn.Module, obs: torch.Tensor, damping: float) -> NumpyMLPFisher | None:
@@ -134,6 +143,9 @@ class NumpyMLPFisher:
     def product(self, v: FloatArray, damping: float | None = None) -> FloatArray:
         """(F + damping I) v_k for the rows of ``v`` (K, P), in the policy's dtype (``damping``:
         the one given at construction unless another is named)."""
+        d = self.damping if damping is None else self.dtype.type(damping)
+        if self.blas is not None and v.dtype == self.dtype and v.ndim == 2 and v.flags.c_contiguous:
+            return self._packed()(v, d)
         a = self.num_log_std
         jv = self.jvp(v[:, a:])
         if self.probs is None:  # Gaussian: Sigma^-1 J v / B
@@ -143,8 +155,18 @@ class NumpyMLPFisher:
         else:  # categorical: (diag p - p p') J v / B
             categorical_fisher_in_place(jv, self.probs, 1.0 / self.batch)
             out = self.vjp(jv)
-        out += (self.damping if damping is None else self.dtype.type(damping)) * v
+        out += d * v
         return out
+
+    def _packed(self) -> CompiledProducts:
+        """The compiled products of this linearisation, packed at the first call."""
+        if self._compiled is None:
+            assert self.blas is not None
+            b = self.dtype.type(self.batch)
+            inv_var_b = None if self.inv_var is None else self.inv_var / b
+            self._compiled = CompiledProducts(self.blas, self.hs, self.derivs, self.weights,
+                                              self.probs, inv_var_b, self.num_log_std)  # fmt: skip
+        return self._compiled
 
     def __call__(self, v: torch.Tensor) -> torch.Tensor:
         x = v.detach().numpy()

@@ -1,0 +1,151 @@
+"""A tanh or ReLU MLP policy's Fisher-vector product in one compiled call.
+
+``numpy_fisher.NumpyMLPFisher.product`` is ten matrix products (a tangent forward pass and a
+backward pass over the batch) with ~25 numpy calls around them: the tangents' layout, the
+activation derivatives, the output-space Fisher, the gradients' layout. This kernel runs the
+same steps in one call, every product through numpy's own BLAS (``blas``, with the arguments
+numpy's ``matmul`` passes, as ``compiled_critic`` calls them) and the elementwise work in
+compiled loops, in the same order: the product is ``NumpyMLPFisher``'s to the bit
+(``tests/test_compiled_fisher.py``). Alone, on the zoo's classic-control shapes (1,024 to 2,048
+rows through 64 x 64 tanh, K = 1 or 4), a product takes 4-10% less time than the numpy one
+(CartPole's 621 against 688 us): the elementwise passes, not the calls, are most of what a
+product costs beyond its ten matrix products.
+
+The linearisation (each layer's input with a column of ones, the activations' derivatives, the
+weights) is packed once per update into flat float32 vectors (``CompiledProducts``); a product
+then takes V (K, P) and returns (F + damping I) V.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from asrl.jit import load_numba, numba
+from asrl.kernels.blas import NO_TRANS, TRANS, Blas
+from asrl.kernels.compiled_critic import _matmul
+from asrl.kernels.elementwise import _categorical_fisher, _scale_last
+
+load_numba()
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _product(
+    gemm: int, gemv: int, dot: int, hs: np.ndarray, derivs: np.ndarray, weights: np.ndarray,
+    layout: np.ndarray, b: int, v: np.ndarray, gauss: bool, probs: np.ndarray,
+    inv_var_b: np.ndarray, inv_b: float,
+    num_log_std: int, damping: np.float32,
+) -> np.ndarray:  # fmt: skip
+    """(F + damping I) v for the rows of ``v`` (K, P). ``layout`` (L, 5) per layer: fan-in,
+    fan-out, offset of its input [h 1] (B, in + 1) in ``hs``, of its derivative (B, out) in
+    ``derivs`` (hidden layers), of its weight (out, in) in ``weights``. The output-space
+    Fisher: ``probs`` (B, A) for a categorical policy, ``inv_var_b`` = 1 / (B sigma^2) (A,)
+    for a Gaussian one, whose ``num_log_std`` first parameters are its log std."""
+    k = v.shape[0]
+    nl = layout.shape[0]
+    out = np.empty_like(v)
+    # the tangent forward pass: dz_0 = [x 1] T_0, dz_i = (act'_(i-1) * dz_(i-1)) W_i' + [h 1] T_i
+    at = num_log_std
+    dz = np.empty((1, 1, 1), np.float32)
+    for i in range(nl):
+        fan_in, fan_out, ho, wo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 4]
+        h = hs[ho : ho + b * (fan_in + 1)].reshape((b, fan_in + 1))
+        t = np.empty((fan_in + 1, k, fan_out), np.float32)  # [dW'; db] of the K vectors
+        for j in range(k):
+            for o in range(fan_out):
+                for c in range(fan_in):
+                    t[c, j, o] = v[j, at + o * fan_in + c]
+                t[fan_in, j, o] = v[j, at + fan_out * fan_in + o]
+        at += fan_out * (fan_in + 1)
+        ht = np.empty((b, k, fan_out), np.float32)
+        _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b, k * fan_out, fan_in + 1, h.ctypes.data,
+                fan_in + 1, t.ctypes.data, k * fan_out, ht.ctypes.data)  # fmt: skip
+        if i == 0:
+            dz = ht
+            continue
+        prev = layout[i - 1, 1]
+        d = derivs[layout[i - 1, 3] : layout[i - 1, 3] + b * prev].reshape((b, prev))
+        for r in range(b):
+            for j in range(k):
+                for c in range(prev):
+                    dz[r, j, c] *= d[r, c]
+        w = weights[wo : wo + fan_out * fan_in]
+        nxt = np.empty((b, k, fan_out), np.float32)
+        _matmul(gemm, gemv, dot, NO_TRANS, TRANS, b * k, fan_out, fan_in, dz.ctypes.data, fan_in,
+                w.ctypes.data, fan_in, nxt.ctypes.data)  # fmt: skip
+        for r in range(b):
+            for j in range(k):
+                for c in range(fan_out):
+                    nxt[r, j, c] += ht[r, j, c]
+        dz = nxt
+    # the output-space Fisher: (diag p - p p') J v / B, or Sigma^-1 J v / B
+    if gauss:
+        _scale_last(dz, inv_var_b)
+        for j in range(k):
+            for c in range(num_log_std):
+                out[j, c] = np.float32(2.0) * v[j, c]
+    else:
+        _categorical_fisher(dz, probs, inv_b)
+    # the backward pass: [h 1]' U gives a layer's weight and bias rows, U W the next U
+    u = dz
+    at = v.shape[1]
+    for i in range(nl - 1, -1, -1):
+        fan_in, fan_out, ho, wo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 4]
+        at -= fan_out * (fan_in + 1)
+        h = hs[ho : ho + b * (fan_in + 1)].reshape((b, fan_in + 1))
+        g = np.empty((fan_in + 1, k, fan_out), np.float32)
+        _matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in + 1, k * fan_out, b, h.ctypes.data,
+                fan_in + 1, u.ctypes.data, k * fan_out, g.ctypes.data)  # fmt: skip
+        for j in range(k):
+            for o in range(fan_out):
+                for c in range(fan_in):
+                    out[j, at + o * fan_in + c] = g[c, j, o]
+                out[j, at + fan_out * fan_in + o] = g[fan_in, j, o]
+        if i == 0:
+            break
+        w = weights[wo : wo + fan_out * fan_in]
+        nu = np.empty((b, k, fan_in), np.float32)
+        _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b * k, fan_in, fan_out, u.ctypes.data,
+                fan_out, w.ctypes.data, fan_in, nu.ctypes.data)  # fmt: skip
+        d = derivs[layout[i - 1, 3] : layout[i - 1, 3] + b * fan_in].reshape((b, fan_in))
+        for r in range(b):
+            for j in range(k):
+                for c in range(fan_in):
+                    nu[r, j, c] *= d[r, c]
+        u = nu
+    for j in range(k):
+        for c in range(v.shape[1]):
+            out[j, c] += damping * v[j, c]
+    return out
+
+
+class CompiledProducts:
+    """The products of one ``NumpyMLPFisher`` linearisation, packed for ``_product``."""
+
+    def __init__(self, lib: Blas, hs: list[np.ndarray], derivs: list[np.ndarray],
+                 weights: list[np.ndarray], probs: np.ndarray | None,
+                 inv_var_b: np.ndarray | None, num_log_std: int) -> None:  # fmt: skip
+        self.lib = lib
+        self.batch = hs[0].shape[0]
+        self.hs = np.concatenate([h.ravel() for h in hs])
+        self.derivs = (np.concatenate([d.ravel() for d in derivs]) if derivs
+                       else np.zeros(0, np.float32))  # fmt: skip
+        self.weights = np.concatenate([w.ravel() for w in weights])
+        rows, ho, do, wo = [], 0, 0, 0
+        for i, w in enumerate(weights):
+            fan_out, fan_in = w.shape
+            rows.append((fan_in, fan_out, ho, do, wo))
+            ho += hs[i].size
+            do += derivs[i].size if i < len(derivs) else 0
+            wo += w.size
+        self.layout = np.array(rows, dtype=np.int64)
+        self.gaussian = probs is None
+        self.probs = np.zeros((0, 0), np.float32) if probs is None else probs
+        self.inv_var_b = np.zeros(0, np.float32) if inv_var_b is None else inv_var_b
+        self.num_log_std = num_log_std
+
+    def __call__(self, v: np.ndarray, damping: np.float32) -> np.ndarray:
+        lib = self.lib
+        return _product(lib.sgemm, lib.sgemv, lib.sdot, self.hs, self.derivs, self.weights,  # type: ignore[no-any-return]
+                        self.layout, self.batch, v, self.gaussian, self.probs, self.inv_var_b,
+                        1.0 / self.batch,
+                        self.num_log_std, damping)  # fmt: skip

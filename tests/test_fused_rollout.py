@@ -17,7 +17,9 @@ import torch
 
 import asrl
 from asrl.envs.classic_buffers import FrozenMLP
-from asrl.envs.classic_dynamics import _mlp_row, _vote_row
+from asrl.envs.classic_dynamics import _mlp_row, _tanh32, _vote_row
+from asrl.jit import numba
+from asrl.kernels.fast_tanh import tanh32
 from asrl.kernels.fused import frozen_policy, fuses
 from asrl.kernels.numpy_mlp import MLPSnapshot, VoteSnapshot, mlp_forward
 from asrl.normalize import ObsNormalizer
@@ -166,8 +168,8 @@ def test_continuous_rollout_replayed_through_the_env_is_equal() -> None:
 
 @pytest.mark.parametrize("sizes", [(4, 2), (6, 64, 64, 3), (2, 16, 8, 1)])
 def test_the_compiled_policy_forward_matches_numpy(sizes: tuple[int, ...]) -> None:
-    """Sums in order in float32 and libm's tanh: within 1e-5 (relative to the outputs' scale)
-    of numpy's BLAS products and tanh."""
+    """Sums in order in float32 and the rational tanh32: within 1e-5 (relative to the outputs'
+    scale) of numpy's BLAS products and tanh32."""
     rng = np.random.default_rng(0)
     ws = [rng.normal(0, 1 / np.sqrt(a), (a, b)).astype(np.float32)
           for a, b in zip(sizes[:-1], sizes[1:], strict=True)]  # fmt: skip
@@ -182,6 +184,25 @@ def test_the_compiled_policy_forward_matches_numpy(sizes: tuple[int, ...]) -> No
                  out)  # fmt: skip
         got[i] = out
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max())
+
+
+def test_the_fused_rollouts_tanh_is_the_numpy_kernels_tanh32_to_the_bit() -> None:
+    """``classic_dynamics._tanh32`` repeats ``fast_tanh``'s rational tanh (a kernel of another
+    file would go stale in numba's cache): the same float32 on a grid over [-10, 10], at the
+    clip, at 0, and for NaN and the infinities."""
+    x = np.concatenate([np.linspace(-10, 10, 200_001), [0.0, -0.0, 7.9, -7.9, np.inf, -np.inf]])
+    x = x.astype(np.float32)
+    got = _tanh_all(x)
+    np.testing.assert_array_equal(got, tanh32(x))
+    assert np.isnan(_tanh_all(np.array([np.nan], np.float32))[0])
+
+
+@numba.njit
+def _tanh_all(x: np.ndarray) -> np.ndarray:
+    out = np.empty_like(x)
+    for i in range(x.size):
+        out[i] = _tanh32(x[i])
+    return out
 
 
 def test_the_fused_path_is_chosen_only_where_it_applies() -> None:

@@ -409,12 +409,37 @@ def _reset_kernel(env_id, state, noise, phi, scales, obs):  # fmt: skip
 # numba's disk cache checks only the file a function is defined in.
 
 
+# ``asrl.kernels.fast_tanh``'s rational tanh (its coefficients and clip, for float32), repeated
+# here for the cache's sake as ``_stats_add`` below; ``tests/test_fused_rollout.py`` holds the
+# two equal bit for bit. libm's scalar ``tanhf`` took ~27 ns a call in this loop, this ~6 ns:
+# 128 of them a step for a 64 x 64 policy, the largest part of a rollout step but the env's.
+_T_LIM = np.float32(7.9)
+_T_P = (np.float32(0.999999995526954), np.float32(0.1345996671679241),
+        np.float32(0.0035902779454204405), np.float32(2.221943665469111e-05),
+        np.float32(1.572914987146845e-08))  # fmt: skip
+_T_Q = (np.float32(1.0), np.float32(0.46793295751401087), np.float32(0.026234666038785912),
+        np.float32(0.00034425115619674115), np.float32(8.715208182144552e-07))  # fmt: skip
+
+
+@numba.njit(inline="always")
+def _tanh32(v):  # fmt: skip
+    p0, p1, p2, p3, p4 = _T_P
+    q0, q1, q2, q3, q4 = _T_Q
+    c = _T_LIM if v > _T_LIM else v  # a NaN passes both tests and stays NaN
+    c = -_T_LIM if c < -_T_LIM else c
+    y = c * c
+    num = (((p4 * y + p3) * y + p2) * y + p1) * y + p0
+    den = (((q4 * y + q3) * y + q2) * y + q1) * y + q0
+    return c * num / den
+
+
 @njit
 def _mlp_row(x, weights, biases, relu, scratch, out, member=0):  # fmt: skip
     """``out`` = act(... act(x W0 + b0) ...) W_L + b_L for one row ``x`` (float32), ``act``
-    tanh or (``relu``) max(0, .), each product summed over its inputs in order, in float32;
-    ``scratch`` (layers, width). Each layer's weights are (members, in, out) and its biases
-    (members, out), ``member`` the policy's index (an ensemble's; 0 for one policy)."""
+    tanh (``_tanh32``, the numpy kernels' ``tanh32``) or (``relu``) max(0, .), each product
+    summed over its inputs in order, in float32; ``scratch`` (layers, width). Each layer's
+    weights are (members, in, out) and its biases (members, out), ``member`` the policy's
+    index (an ensemble's; 0 for one policy)."""
     last = len(weights) - 1
     for layer in range(last + 1):
         w = weights[layer][member]
@@ -430,7 +455,7 @@ def _mlp_row(x, weights, biases, relu, scratch, out, member=0):  # fmt: skip
         for j in range(n_out):
             v = dst[j] + b[j]
             if layer < last:
-                v = max(v, np.float32(0.0)) if relu else np.tanh(v)
+                v = max(v, np.float32(0.0)) if relu else _tanh32(v)
             dst[j] = v
 
 

@@ -12,9 +12,9 @@ What is the same and what is not, against ``collect`` with the same model and se
 same numbers; the dynamics, the potentials, the shaping, autoreset, the episode statistics and
 the observation statistics are the same arithmetic, so given the same actions every observation
 and reward is equal bit for bit. The policy's products are summed in another order than BLAS
-and its ``tanh`` is libm's rather than numpy's, so its outputs differ by float32 rounding
-(~1e-7 relative), and where a sample falls that close to a tie between two actions the
-trajectories part. ``tests/test_fused_rollout.py`` checks both: equality given the actions, and
+(its ``tanh`` is the same rational ``tanh32`` as the numpy MLPs', bit for bit), so its outputs
+differ by float32 rounding (~1e-7 relative), and where a sample falls that close to a tie
+between two actions the trajectories part. ``tests/test_fused_rollout.py`` checks both: equality given the actions, and
 outputs within 1e-5 of numpy's.
 """
 

@@ -127,3 +127,19 @@ def test_a_float64_critic_or_strided_inputs_take_the_numpy_loop() -> None:
     plain, plain_losses = fits(False, obs32, np.ascontiguousarray(wide[:, :1]), (8,), "tanh", 2, 16)
     assert strided_losses == plain_losses
     np.testing.assert_array_equal(strided.optim.params[0], plain.optim.params[0])
+
+
+@needs_blas
+def test_shapes_that_do_not_fit_the_critic_are_refused_by_name() -> None:
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 4)).astype(np.float32)
+    trainer = NumpyCriticTrainer(make_critic(4, 3, (8,), "tanh"), 1e-3)
+    perm = np.random.default_rng(0).permutation
+    with pytest.raises(ValueError, match=r"gives 3 values a state; got .* returns \(64, 1\)"):
+        trainer.fit(obs, np.zeros((64, 1), np.float32), 1, 16, perm)
+    with pytest.raises(ValueError, match=r"takes observations of 4 .* observations \(64, 5\)"):
+        trainer.fit(np.zeros((64, 5), np.float32), np.zeros((64, 3), np.float32), 1, 16, perm)
+    before = trainer.optim.params[0].copy()
+    # no epochs: nothing trained, as the numpy loop
+    assert trainer.fit(obs, np.zeros((64, 3), np.float32), 0, 16, perm) == 0.0
+    np.testing.assert_array_equal(trainer.optim.params[0], before)

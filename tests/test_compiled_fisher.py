@@ -68,3 +68,10 @@ def test_a_float64_policy_takes_the_numpy_products() -> None:
     layers, _ = mlp_parts(actor)
     f64 = NumpyMLPFisher(layers, True, torch.zeros(5, 4, dtype=torch.float64), 0.1, None)
     assert f64.blas is None and f64.product(np.ones((1, f64.num_params))).dtype == np.float64
+
+
+@needs_blas
+def test_vectors_of_another_length_are_refused_by_name() -> None:
+    f = fisher(CASES[0], True)
+    with pytest.raises(ValueError, match=rf"products of {f.num_params} parameters"):
+        f.product(np.ones((1, f.num_params + 1), np.float32))

@@ -156,6 +156,12 @@ def compiled_fit(
     the sum of the minibatch losses and their number. ``adam`` is the trainer's ``NumpyAdam``
     over ``[flat]``, whose moments and step count advance as its ``step`` would advance them."""
     n = obs.shape[0]
+    if obs.shape[1] != layout[0, 1] or returns.shape != (n, layout[-1, 2]):
+        raise ValueError(f"the critic takes observations of {layout[0, 1]} and gives "
+                         f"{layout[-1, 2]} values a state; got observations {obs.shape} and "
+                         f"returns {returns.shape}")  # fmt: skip
+    if perms.shape[1:] != (n,) or not 0 < mb <= n:
+        raise ValueError(f"a minibatch of {mb} and permutations {perms.shape} for {n} rows")
     count = perms.shape[0] * ((n - mb) // mb + 1)
     b1, b2 = adam.betas
     ts = adam.t + 1 + np.arange(count)

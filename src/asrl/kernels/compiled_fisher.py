@@ -144,6 +144,9 @@ class CompiledProducts:
         self.num_log_std = num_log_std
 
     def __call__(self, v: np.ndarray, damping: np.float32) -> np.ndarray:
+        size = self.num_log_std + sum(int(i + 1) * int(o) for i, o, *_ in self.layout)
+        if v.ndim != 2 or v.shape[1] != size:
+            raise ValueError(f"Fisher-vector products of {size} parameters; got vectors {v.shape}")
         lib = self.lib
         return _product(lib.sgemm, lib.sgemv, lib.sdot, self.hs, self.derivs, self.weights,  # type: ignore[no-any-return]
                         self.layout, self.batch, v, self.gaussian, self.probs, self.inv_var_b,

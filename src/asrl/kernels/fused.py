@@ -14,8 +14,8 @@ the observation statistics are the same arithmetic, so given the same actions ev
 and reward is equal bit for bit. The policy's products are summed in another order than BLAS
 (its ``tanh`` is the same rational ``tanh32`` as the numpy MLPs', bit for bit), so its outputs
 differ by float32 rounding (~1e-7 relative), and where a sample falls that close to a tie
-between two actions the trajectories part. ``tests/test_fused_rollout.py`` checks both: equality given the actions, and
-outputs within 1e-5 of numpy's.
+between two actions the trajectories part. ``tests/test_fused_rollout.py`` checks both:
+equality given the actions, and outputs within 1e-5 of numpy's.
 """
 
 from __future__ import annotations

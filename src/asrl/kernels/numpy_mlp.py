@@ -267,11 +267,12 @@ class NumpyCriticTrainer:
         """Minimise mean squared error over ``epochs`` shuffled passes of whole minibatches."""
         n = obs.shape[0]
         mb = min(batch, n)
-        if self.blas is not None and _compiled_takes(obs, returns, self.twin.params[0].dtype):
+        if (epochs > 0 and self.blas is not None
+                and _compiled_takes(obs, returns, self.twin.params[0].dtype)):  # fmt: skip
             perms = np.stack([permutation(n) for _ in range(epochs)]).astype(np.int64, copy=False)
-            total, count = compiled_fit(self.blas, self.optim.params[0], self.grad,
-                                               self.optim, self.layout, self.twin.relu, obs,
-                                               returns, perms, mb)  # fmt: skip
+            flat, relu = self.optim.params[0], self.twin.relu
+            total, count = compiled_fit(self.blas, flat, self.grad, self.optim, self.layout, relu,
+                                        obs, returns, perms, mb)  # fmt: skip
             self.push()
             return total / max(count, 1)
         total, count = 0.0, 0

@@ -28,13 +28,17 @@ def test_numpys_bundled_openblas_is_found_where_numpy_links_it() -> None:
         assert min(LIB.sgemm, LIB.sgemv, LIB.sdot) > 0
 
 
+# Where numpy links a BLAS other than its bundled OpenBLAS (MKL, Accelerate, a system library)
+# there is no compiled path to compare: the trainer runs the numpy loop, which
+# tests/test_numpy_mlp.py holds to torch. The skip cannot hide a broken finder: the test above
+# fails wherever numpy reports its bundled OpenBLAS and ``find`` does not find it.
 needs_blas = pytest.mark.skipif(LIB is None, reason="numpy links another BLAS: the numpy path runs")
 
 
 @numba.njit(cache=False)
 def _call_matmul(g: int, v: int, d: int, ta: int, tb: int, a: np.ndarray, b: np.ndarray,
                  c: np.ndarray, m: int, n: int, k: int) -> None:  # fmt: skip
-    compiled_critic._matmul(g, v, d, ta, tb, m, n, k, a.ctypes.data, a.shape[1], b.ctypes.data,
+    compiled_critic.matmul(g, v, d, ta, tb, m, n, k, a.ctypes.data, a.shape[1], b.ctypes.data,
                             b.shape[1], c.ctypes.data)  # fmt: skip
 
 

@@ -13,6 +13,9 @@ from asrl.kernels import blas
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.nets import NetSpec, actor_for, mlp_parts
 
+# As in tests/test_compiled_critic.py: without numpy's bundled OpenBLAS there is no compiled
+# product to compare (the numpy products run, held to the explicit Fisher by
+# tests/test_numpy_fisher.py), and that file's detection test fails if ``find`` misses it.
 needs_blas = pytest.mark.skipif(
     blas.find() is None, reason="numpy links another BLAS: the numpy products run"
 )

@@ -29,7 +29,7 @@ load_numba()
 
 
 @numba.njit(cache=True, nogil=True)
-def _matmul(gemm: int, gemv: int, dot: int, ta: int, tb: int, m: int, n: int, k: int, a: int,
+def matmul(gemm: int, gemv: int, dot: int, ta: int, tb: int, m: int, n: int, k: int, a: int,
             lda: int, b: int, ldb: int, c: int) -> None:  # fmt: skip
     """``C (m, n) <- op(A) op(B)`` as numpy's ``matmul`` computes it for C-contiguous arrays
     (``a``, ``b``, ``c`` their data addresses): a dot product for a 1 x 1 result, a
@@ -85,7 +85,7 @@ def _fit(
                 wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
                 h_in = x if i == 0 else hs[i - 1]
                 z = hs[i]
-                _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, mb, fan_out, fan_in,
+                matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, mb, fan_out, fan_in,
                         h_in.ctypes.data, fan_in, flat[wo:].ctypes.data, fan_out,
                         z.ctypes.data)  # fmt: skip
                 for r in range(mb):
@@ -111,10 +111,10 @@ def _fit(
                 wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
                 dd = ds[i]
                 h_in = x if i == 0 else hs[i - 1]
-                _matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in, fan_out, mb,
+                matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in, fan_out, mb,
                         h_in.ctypes.data, fan_in, dd.ctypes.data, fan_out,
                         grad[wo:].ctypes.data)  # fmt: skip
-                _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, 1, fan_out, mb,
+                matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, 1, fan_out, mb,
                         ones.ctypes.data, mb, dd.ctypes.data, fan_out,
                         grad[bo:].ctypes.data)  # fmt: skip
                 if i == 0:
@@ -125,7 +125,7 @@ def _fit(
                         for c in range(fan_in):
                             nxt[r, c] = dd[r, 0] * flat[wo + c]
                 else:
-                    _matmul(gemm, gemv, dot, NO_TRANS, TRANS, mb, fan_in, fan_out,
+                    matmul(gemm, gemv, dot, NO_TRANS, TRANS, mb, fan_in, fan_out,
                             dd.ctypes.data, fan_out, flat[wo:].ctypes.data, fan_out,
                             nxt.ctypes.data)  # fmt: skip
                 if relu:

@@ -4,7 +4,7 @@
 backward pass over the batch) with ~25 numpy calls around them: the tangents' layout, the
 activation derivatives, the output-space Fisher, the gradients' layout. This kernel runs the
 same steps in one call, every product through numpy's own BLAS (``blas``, with the arguments
-numpy's ``matmul`` passes, as ``compiled_critic`` calls them) and the elementwise work in
+numpy's ``matmul`` passes: ``compiled_critic.matmul``) and the elementwise work in
 compiled loops, in the same order: the product is ``NumpyMLPFisher``'s to the bit
 (``tests/test_compiled_fisher.py``). Alone, on the zoo's classic-control shapes (1,024 to 2,048
 rows through 64 x 64 tanh, K = 1 or 4), a product takes 4-10% less time than the numpy one
@@ -22,7 +22,7 @@ import numpy as np
 
 from asrl.jit import load_numba, numba
 from asrl.kernels.blas import NO_TRANS, TRANS, Blas
-from asrl.kernels.compiled_critic import _matmul
+from asrl.kernels.compiled_critic import matmul
 from asrl.kernels.elementwise import _categorical_fisher, _scale_last
 
 load_numba()
@@ -57,7 +57,7 @@ def _product(
                 t[fan_in, j, o] = v[j, at + fan_out * fan_in + o]
         at += fan_out * (fan_in + 1)
         ht = np.empty((b, k, fan_out), np.float32)
-        _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b, k * fan_out, fan_in + 1, h.ctypes.data,
+        matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b, k * fan_out, fan_in + 1, h.ctypes.data,
                 fan_in + 1, t.ctypes.data, k * fan_out, ht.ctypes.data)  # fmt: skip
         if i == 0:
             dz = ht
@@ -70,7 +70,7 @@ def _product(
                     dz[r, j, c] *= d[r, c]
         w = weights[wo : wo + fan_out * fan_in]
         nxt = np.empty((b, k, fan_out), np.float32)
-        _matmul(gemm, gemv, dot, NO_TRANS, TRANS, b * k, fan_out, fan_in, dz.ctypes.data, fan_in,
+        matmul(gemm, gemv, dot, NO_TRANS, TRANS, b * k, fan_out, fan_in, dz.ctypes.data, fan_in,
                 w.ctypes.data, fan_in, nxt.ctypes.data)  # fmt: skip
         for r in range(b):
             for j in range(k):
@@ -93,7 +93,7 @@ def _product(
         at -= fan_out * (fan_in + 1)
         h = hs[ho : ho + b * (fan_in + 1)].reshape((b, fan_in + 1))
         g = np.empty((fan_in + 1, k, fan_out), np.float32)
-        _matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in + 1, k * fan_out, b, h.ctypes.data,
+        matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in + 1, k * fan_out, b, h.ctypes.data,
                 fan_in + 1, u.ctypes.data, k * fan_out, g.ctypes.data)  # fmt: skip
         for j in range(k):
             for o in range(fan_out):
@@ -104,7 +104,7 @@ def _product(
             break
         w = weights[wo : wo + fan_out * fan_in]
         nu = np.empty((b, k, fan_in), np.float32)
-        _matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b * k, fan_in, fan_out, u.ctypes.data,
+        matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, b * k, fan_in, fan_out, u.ctypes.data,
                 fan_out, w.ctypes.data, fan_in, nu.ctypes.data)  # fmt: skip
         d = derivs[layout[i - 1, 3] : layout[i - 1, 3] + b * fan_in].reshape((b, fan_in))
         for r in range(b):
@@ -142,11 +142,12 @@ class CompiledProducts:
         self.probs = np.zeros((0, 0), np.float32) if probs is None else probs
         self.inv_var_b = np.zeros(0, np.float32) if inv_var_b is None else inv_var_b
         self.num_log_std = num_log_std
+        self.num_params = num_log_std + sum(w.size + w.shape[0] for w in weights)
 
     def __call__(self, v: np.ndarray, damping: np.float32) -> np.ndarray:
-        size = self.num_log_std + sum(int(i + 1) * int(o) for i, o, *_ in self.layout)
-        if v.ndim != 2 or v.shape[1] != size:
-            raise ValueError(f"Fisher-vector products of {size} parameters; got vectors {v.shape}")
+        if v.ndim != 2 or v.shape[1] != self.num_params:
+            raise ValueError(f"Fisher-vector products of {self.num_params} parameters; "
+                             f"got vectors {v.shape}")  # fmt: skip
         lib = self.lib
         return _product(lib.sgemm, lib.sgemv, lib.sdot, self.hs, self.derivs, self.weights,  # type: ignore[no-any-return]
                         self.layout, self.batch, v, self.gaussian, self.probs, self.inv_var_b,

@@ -24,7 +24,7 @@ import torch
 
 from asrl.algos.config import AlgoConfig, check_range, split_batch
 from asrl.algos.on_policy import JointActorCritic, explained_variance
-from asrl.kernels.numpy_steps import NumpyPPOStep
+from asrl.kernels.numpy_steps import NumpyPPOStep, each_minibatch
 from asrl.logger import FINITE, Schema, schema
 from asrl.nets import Critic, Policy
 from asrl.rollout import Rollout
@@ -172,6 +172,11 @@ class TorchPPOStep:
         self.optim.step()
         return [float(x.detach()) for x in (pg, vf, ent, kl, clipfrac)]
 
+    def epochs(self, perms: np.ndarray, mb: int, clip: float,
+               value_clip: float | None) -> np.ndarray:  # fmt: skip
+        """``step`` on every minibatch of the update (``numpy_steps.each_minibatch``)."""
+        return each_minibatch(self, perms, mb, clip, value_clip)
+
     def finish(self) -> None:
         """Nothing to do: the torch networks were trained in place."""
 
@@ -216,13 +221,8 @@ class PPO(JointActorCritic):
         n = roll.num_steps
         self.step.set_lr(lr)
         self.step.prepare(self._flat_obs(roll), self._flat_actions(roll), adv, ret, values)
-        mb = n // cfg.minibatches
-        sums = np.zeros(5)
-        for _ in range(cfg.epochs):
-            perm = self.shuffle_rng.permutation(n)
-            for start in range(0, n, mb):
-                sums += self.step.step(perm[start : start + mb], clip,
-                                       clip if cfg.clip_value else None)  # fmt: skip
+        perms = np.stack([self.shuffle_rng.permutation(n) for _ in range(cfg.epochs)])
+        sums = self.step.epochs(perms, n // cfg.minibatches, clip, clip if cfg.clip_value else None)
         self.step.finish()
         means = sums / (cfg.epochs * cfg.minibatches)
         return {

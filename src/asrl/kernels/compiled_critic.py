@@ -21,7 +21,7 @@ import numpy as np
 
 from asrl.jit import load_numba, numba
 from asrl.kernels.blas import NO_TRANS, TRANS, Blas, copy_float, sdot, sgemm, sgemv
-from asrl.kernels.elementwise import _adam, _relu_grad_in_place, _tanh_grad_in_place
+from asrl.kernels.elementwise import _adam
 from asrl.kernels.fast_tanh import _tanh
 from asrl.kernels.numpy_optim import NumpyAdam
 
@@ -53,6 +53,76 @@ def matmul(gemm: int, gemv: int, dot: int, ta: int, tb: int, m: int, n: int, k: 
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def forward(gemm: int, gemv: int, dot: int, x: np.ndarray, rows: int, flat: np.ndarray,
+            layout: np.ndarray, relu: bool, hs: list[np.ndarray]) -> None:  # fmt: skip
+    """The first ``rows`` rows of ``x`` through the MLP whose weights ``flat`` holds as
+    ``layout`` says: ``hs[i] = act(hs[i - 1] W_i + b_i)``, the last layer without activation
+    (``numpy_mlp.mlp_forward``'s products and passes). Every array has room for at least
+    ``rows`` rows and is C-contiguous."""
+    nl = layout.shape[0]
+    for i in range(nl):
+        wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
+        h_in = x if i == 0 else hs[i - 1]
+        z = hs[i]
+        matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, rows, fan_out, fan_in, h_in.ctypes.data,
+               fan_in, flat[wo:].ctypes.data, fan_out, z.ctypes.data)  # fmt: skip
+        for r in range(rows):
+            for c in range(fan_out):
+                a = z[r, c] + flat[bo + c]
+                if i == nl - 1:
+                    z[r, c] = a
+                elif relu:
+                    z[r, c] = a if (a > 0 or a != a) else np.float32(0.0)
+                else:
+                    z[r, c] = _tanh(a)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def backward(gemm: int, gemv: int, dot: int, x: np.ndarray, rows: int, flat: np.ndarray,
+             grad: np.ndarray, layout: np.ndarray, relu: bool, hs: list[np.ndarray],
+             ds: list[np.ndarray], ones: np.ndarray) -> None:  # fmt: skip
+    """The weights' gradients into ``grad`` (laid out as ``flat``) of a loss whose gradient at
+    the output is ``ds[-1]`` (its first ``rows`` rows), after ``forward`` wrote ``hs``:
+    ``dW_i = h_{i-1}' d_i``, ``db_i = 1' d_i``, ``d_{i-1} = act'(h_{i-1}) * (d_i W_i')``
+    (``numpy_mlp.mlp_backward_into``'s products and passes). ``ds[i]`` is overwritten below the
+    last layer; ``ones`` is at least ``rows`` ones."""
+    for i in range(layout.shape[0] - 1, -1, -1):
+        wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
+        dd = ds[i]
+        h_in = x if i == 0 else hs[i - 1]
+        matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in, fan_out, rows, h_in.ctypes.data,
+               fan_in, dd.ctypes.data, fan_out, grad[wo:].ctypes.data)  # fmt: skip
+        matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, 1, fan_out, rows, ones.ctypes.data, rows,
+               dd.ctypes.data, fan_out, grad[bo:].ctypes.data)  # fmt: skip
+        if i == 0:
+            break
+        nxt, h = ds[i - 1], hs[i - 1]
+        if fan_out == 1:  # the outer product, as numpy_mlp._back
+            for r in range(rows):
+                for c in range(fan_in):
+                    nxt[r, c] = dd[r, 0] * flat[wo + c]
+        else:
+            matmul(gemm, gemv, dot, NO_TRANS, TRANS, rows, fan_in, fan_out, dd.ctypes.data,
+                   fan_out, flat[wo:].ctypes.data, fan_out, nxt.ctypes.data)  # fmt: skip
+        for r in range(rows):  # elementwise.act_grad_in_place
+            for c in range(fan_in):
+                if relu:
+                    if not h[r, c] > 0:
+                        nxt[r, c] = np.float32(0.0)
+                else:
+                    nxt[r, c] *= np.float32(1.0) - h[r, c] * h[r, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def buffers(rows: int, layout: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``hs`` and ``ds`` for ``forward`` and ``backward``: each layer's outputs and their error,
+    ``rows`` rows."""
+    hs = [np.empty((rows, layout[i, 2]), np.float32) for i in range(layout.shape[0])]
+    ds = [np.empty((rows, layout[i, 2]), np.float32) for i in range(layout.shape[0])]
+    return hs, ds
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fit(
     gemm: int, gemv: int, dot: int, obs: np.ndarray, ret: np.ndarray, perms: np.ndarray,
     mb: int, flat: np.ndarray, grad: np.ndarray, m: np.ndarray, v: np.ndarray,
@@ -63,12 +133,10 @@ def _fit(
     (in, out) then b, raveled), and Adam's ``m`` and ``v`` updated in place. ``layout`` (L, 4):
     each layer's weight offset, in, out, bias offset."""
     n, d = obs.shape
+    hs, ds = buffers(mb, layout)
     heads = ret.shape[1]
-    nl = layout.shape[0]
     x = np.empty((mb, d), np.float32)
     y = np.empty((mb, heads), np.float32)
-    hs = [np.empty((mb, layout[i, 2]), np.float32) for i in range(nl)]  # layer outputs
-    ds = [np.empty((mb, layout[i, 2]), np.float32) for i in range(nl)]  # their error
     ones = np.ones(mb, np.float32)
     size = mb * heads
     scale = np.float32(2.0 / size)
@@ -80,25 +148,9 @@ def _fit(
                 j = perms[e, start + r]
                 x[r] = obs[j]
                 y[r] = ret[j]
-            # forward: h_i = act(h_{i-1} W_i + b_i); the last layer without activation
-            for i in range(nl):
-                wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
-                h_in = x if i == 0 else hs[i - 1]
-                z = hs[i]
-                matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, mb, fan_out, fan_in,
-                        h_in.ctypes.data, fan_in, flat[wo:].ctypes.data, fan_out,
-                        z.ctypes.data)  # fmt: skip
-                for r in range(mb):
-                    for c in range(fan_out):
-                        a = z[r, c] + flat[bo + c]
-                        if i == nl - 1:
-                            z[r, c] = a
-                        elif relu:
-                            z[r, c] = a if (a > 0 or a != a) else np.float32(0.0)
-                        else:
-                            z[r, c] = _tanh(a)
+            forward(gemm, gemv, dot, x, mb, flat, layout, relu, hs)
             # the loss, and its gradient at the output (2 / size) (out - y)
-            out, err = hs[nl - 1], ds[nl - 1]
+            out, err = hs[-1], ds[-1]
             for r in range(mb):
                 for c in range(heads):
                     err[r, c] = out[r, c] - y[r, c]
@@ -106,32 +158,7 @@ def _fit(
             for r in range(mb):
                 for c in range(heads):
                     err[r, c] *= scale
-            # backward: dW_i = h_{i-1}' d_i, db_i = 1' d_i, d_{i-1} = act'(h_{i-1}) * (d_i W_i')
-            for i in range(nl - 1, -1, -1):
-                wo, fan_in, fan_out, bo = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
-                dd = ds[i]
-                h_in = x if i == 0 else hs[i - 1]
-                matmul(gemm, gemv, dot, TRANS, NO_TRANS, fan_in, fan_out, mb,
-                        h_in.ctypes.data, fan_in, dd.ctypes.data, fan_out,
-                        grad[wo:].ctypes.data)  # fmt: skip
-                matmul(gemm, gemv, dot, NO_TRANS, NO_TRANS, 1, fan_out, mb,
-                        ones.ctypes.data, mb, dd.ctypes.data, fan_out,
-                        grad[bo:].ctypes.data)  # fmt: skip
-                if i == 0:
-                    break
-                nxt = ds[i - 1]
-                if fan_out == 1:  # the outer product, as numpy_mlp._back
-                    for r in range(mb):
-                        for c in range(fan_in):
-                            nxt[r, c] = dd[r, 0] * flat[wo + c]
-                else:
-                    matmul(gemm, gemv, dot, NO_TRANS, TRANS, mb, fan_in, fan_out,
-                            dd.ctypes.data, fan_out, flat[wo:].ctypes.data, fan_out,
-                            nxt.ctypes.data)  # fmt: skip
-                if relu:
-                    _relu_grad_in_place(nxt.ravel(), hs[i - 1].ravel())
-                else:
-                    _tanh_grad_in_place(nxt.ravel(), hs[i - 1].ravel())
+            backward(gemm, gemv, dot, x, mb, flat, grad, layout, relu, hs, ds, ones)
             _adam(flat, grad, m, v, b1, b2, steps[s], c2s[s], eps)
             s += 1
     return total
@@ -164,10 +191,18 @@ def compiled_fit(
         raise ValueError(f"a minibatch of {mb} and permutations {perms.shape} for {n} rows")
     count = perms.shape[0] * ((n - mb) // mb + 1)
     b1, b2 = adam.betas
-    ts = adam.t + 1 + np.arange(count)
-    steps = np.array([adam.lr / (1.0 - b1 ** int(t)) for t in ts])
-    c2s = np.array([float(np.sqrt(1.0 - b2 ** int(t))) for t in ts])
+    steps, c2s = adam_scalars(adam, count)
     total = _fit(lib.sgemm, lib.sgemv, lib.sdot, obs, returns, perms, mb, flat, grad,
                  adam.m[0], adam.v[0], layout, relu, b1, b2, steps, c2s, adam.eps)  # fmt: skip
     adam.t += count
     return total, count
+
+
+def adam_scalars(adam: NumpyAdam, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The bias-corrected step sizes ``lr / (1 - b1^t)`` and ``sqrt(1 - b2^t)`` of ``adam``'s
+    next ``count`` steps, computed as ``NumpyAdam.step`` computes them (float64)."""
+    b1, b2 = adam.betas
+    ts = adam.t + 1 + np.arange(count)
+    steps = np.array([adam.lr / (1.0 - b1 ** int(t)) for t in ts])
+    c2s = np.array([float(np.sqrt(1.0 - b2 ** int(t))) for t in ts])
+    return steps, c2s

@@ -18,6 +18,9 @@ from typing import Any, ClassVar
 import numpy as np
 from torch import nn
 
+from asrl.kernels.blas import find as find_blas
+from asrl.kernels.compiled_critic import layout_of
+from asrl.kernels.compiled_pg import compiled_a2c_step, compiled_update
 from asrl.kernels.numpy_losses import (
     a2c_policy_grad,
     gaussian_a2c_policy_grad,
@@ -42,13 +45,19 @@ class _NumpyJointStep:
     def applies(cls, spec: NetSpec) -> bool:
         return spec.actions in ("categorical", "gaussian")
 
-    def __init__(self, actor: nn.Module, critic: nn.Module, optim: Any) -> None:
+    def __init__(self, actor: nn.Module, critic: nn.Module, optim: Any, compiled: bool) -> None:
         log_std = getattr(actor, "log_std", None)
         self.log_std = None if log_std is None else ParamMirror(log_std)
         self.actor, self.critic = MLPMirror.of(actor), MLPMirror.of(critic)
         twins: list[Any] = [self.actor, self.critic]
         self.opt = NumpyJointOptimizer(twins if self.log_std is None else [self.log_std, *twins],
                                        optim)  # fmt: skip
+        # a categorical policy's steps compiled (``compiled_pg``) where numpy's BLAS is found;
+        # the networks' layouts in the optimiser's flat vector (the critic after the actor)
+        categorical = self.log_std is None and self.opt.flat.dtype == np.float32
+        self.blas = find_blas() if compiled and categorical else None
+        self.layouts = (layout_of(self.actor.params), layout_of(self.critic.params))
+        self.layouts[1][:, [0, 3]] += sum(p.size for p in self.actor.params)
 
     def _backward(self, d_log_std: np.ndarray | None, x: np.ndarray, ha: list[np.ndarray],
                   dout: np.ndarray, hc: list[np.ndarray], dv: np.ndarray) -> None:  # fmt: skip
@@ -81,12 +90,46 @@ class _NumpyJointStep:
         self.opt.pull()
 
 
-class NumpyPPOStep(_NumpyJointStep):
-    """PPO's minibatch step (``prepare`` a batch, ``step`` each minibatch, ``finish``)."""
+def each_minibatch(step: Any, perms: np.ndarray, mb: int, clip: float,
+                   value_clip: float | None) -> np.ndarray:  # fmt: skip
+    """A PPO step's ``step`` on every minibatch of one update, in order: ``perms`` one
+    permutation of the rows per epoch, cut into minibatches of ``mb`` (the last of each epoch
+    shorter where ``mb`` does not divide the rows); the sums of the steps' statistics."""
+    sums = np.zeros(5)
+    n = perms.shape[1]
+    for perm in perms:
+        for start in range(0, n, mb):
+            sums += step.step(perm[start : start + mb], clip, value_clip)
+    return sums
 
-    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any) -> None:
-        super().__init__(actor, critic, lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps))
+
+class NumpyPPOStep(_NumpyJointStep):
+    """PPO's minibatch step (``prepare`` a batch, ``step`` each minibatch or ``epochs`` for all
+    of an update's, ``finish``). A categorical policy's whole update runs as one compiled call
+    (``compiled_pg``) where numpy's BLAS can be called from numba (``blas.find``);
+    ``compiled=False``, or a Gaussian policy, runs ``step`` on each minibatch."""
+
+    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any,
+                 compiled: bool = True) -> None:  # fmt: skip
+        super().__init__(actor, critic, lambda ps: NumpyAdam(ps, cfg.lr, eps=cfg.adam_eps),
+                         compiled)  # fmt: skip
         self.cfg = cfg
+
+    def epochs(self, perms: np.ndarray, mb: int, clip: float,
+               value_clip: float | None) -> np.ndarray:  # fmt: skip
+        """Every minibatch step of the update (``each_minibatch``): the sums of their
+        statistics."""
+        if self.blas is None:
+            return each_minibatch(self, perms, mb, clip, value_clip)
+        cfg = self.cfg
+        batch = (self.obs, np.ascontiguousarray(self.actions, np.int64), self.adv, self.ret,
+                 self.old_v, self.logp_old)  # fmt: skip
+        stats = compiled_update(
+            self.blas, self.opt.flat, self.opt.grad, self.opt.optim, *self.layouts,
+            (self.actor.relu, self.critic.relu), tuple(np.ascontiguousarray(a) for a in batch),
+            np.ascontiguousarray(perms, np.int64), mb, clip, value_clip, cfg.ent_coef,
+            cfg.vf_coef, cfg.max_grad_norm)  # fmt: skip
+        return stats.sum(0)  # type: ignore[no-any-return]
 
     def prepare(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
                 old_values: np.ndarray) -> None:  # fmt: skip
@@ -125,19 +168,32 @@ class NumpyPPOStep(_NumpyJointStep):
 
 
 class NumpyA2CStep(_NumpyJointStep):
-    """A2C's step: one RMSprop step of actor and critic on the whole batch."""
+    """A2C's step: one RMSprop step of actor and critic on the whole batch; for a categorical
+    policy one compiled call (``compiled_pg``) where numpy's BLAS can be called from numba."""
 
-    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any) -> None:
+    def __init__(self, actor: nn.Module, critic: nn.Module, cfg: Any,
+                 compiled: bool = True) -> None:  # fmt: skip
         def optim(ps: list[np.ndarray]) -> NumpyRMSprop:
             return NumpyRMSprop(ps, cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
 
-        super().__init__(actor, critic, optim)
+        super().__init__(actor, critic, optim, compiled)
         self.cfg = cfg
 
     def __call__(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
                  lr: float) -> dict[str, Any]:  # fmt: skip
         """The step on flat float32 ``obs``, (B,) ``actions``, float64 ``adv`` and ``ret``."""
         cfg = self.cfg
+        if self.blas is not None:
+            self.set_lr(lr)
+            batch = (np.ascontiguousarray(obs), np.ascontiguousarray(actions, np.int64),
+                     *(np.ascontiguousarray(x, np.float32) for x in (adv, ret)))  # fmt: skip
+            pl, vl, ent, norm = compiled_a2c_step(
+                self.blas, self.opt.flat, self.opt.grad, self.opt.optim, *self.layouts,
+                (self.actor.relu, self.critic.relu), batch, cfg.ent_coef, cfg.vf_coef,
+                cfg.max_grad_norm)  # fmt: skip
+            self.opt.push()
+            return {"train/policy_loss": pl, "train/value_loss": vl, "train/entropy": ent,
+                    "train/grad_norm": norm}  # fmt: skip
         n = obs.shape[0]
         out, ha = self.actor.forward(obs)
         d_log_std = None

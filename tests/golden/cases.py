@@ -24,27 +24,26 @@ skipped steps, buffer sizes; ``COUNTS``) exactly, float cells within
 digests, naming on a mismatch the first cell that differs among the stored rows (exactly). Both
 failures name the run, the file, the data row (and its step) and the first column that parted.
 
-**Calibration.** Another machine cannot be had here, so stand-ins for it are: the run's other
-path (``fast`` against ``fast=False``: the same maths in numpy's or torch's order), and the same
-run with this CPU's vector kernels switched off (``other_cpu_envs()``: ``generic``, every
-library's generic kernels, and ``old-blas``, OpenBLAS's SSE3 kernels and numpy without SIMD).
-Each moves the last bits of the update logs (``generic``: all 126). A row is portable when all
-three agree with the record on it and on every row before it within a ``MARGIN`` (10)th of the
-tolerance, and an episode only if it also ended by the step of the last portable update (its
-actions come from every policy before it). Measured (AMD EPYC, AVX2), largest relative
-difference on the first update row: paths 1.9e-3, ``generic`` 4.1e-3 (both in Acrobot; 1.7e-4
-and 3.9e-4 elsewhere), ``old-blas`` 1.1e-4. In Acrobot's TRPO family an action flips or ASR's
-selection picks another reward and the logs part by O(1) within 3 updates, so runs there have no
-portable update row (in the record of 2026-12-24, the fused rollout's tanh32: 17 of the 138 runs, 15
-in Acrobot and ASR-heldout's two on MountainCarContinuous; in all 583 of the 940 stored update
-rows and 1242 of the 2071 episodes are portable). On them the stand-ins differ by at most 1e-4
-relative in every column but those near zero, where ``ATOL`` decides (KL and explained variance
-4e-4; A2C's policy loss, ~5e-6, 1.4e-2). Three settings left out of the calibration (OpenBLAS
-Sandybridge with torch generic, numpy without SIMD alone, torch generic alone; 126, 58 and 126
-update logs moved) pass on all 126 runs, using at most 35% of the tolerance; with the first two
-stand-ins and no tie of the episodes to the updates, 4 runs failed one of the four other
-settings (an episode or a vote flipped). ``OMP_NUM_THREADS=2`` changes no digest (``train_run``
-holds the pools at one thread).
+**Calibration.** Another machine cannot be had here, so stand-ins for it are: the run's other path
+(``fast`` against ``fast=False``: the same maths in numpy's or torch's order), and the same run with
+this CPU's vector kernels switched off (``other_cpu_envs()``: ``generic``, every library's generic
+kernels, and ``old-blas``, OpenBLAS's SSE3 kernels and numpy without SIMD). Each moves the last bits
+of the update logs (``generic``: all 126). A row is portable when all three agree with the record on
+it and on every row before it within a ``MARGIN`` (10)th of the tolerance, and an episode only if it
+also ended by the step of the last portable update (its actions come from every policy before it).
+Measured (AMD EPYC, AVX2), largest relative difference on the first update row: paths 1.9e-3,
+``generic`` 4.1e-3 (both in Acrobot; 1.7e-4 and 3.9e-4 elsewhere), ``old-blas`` 1.1e-4. In Acrobot's
+TRPO family an action flips or ASR's selection picks another reward and the logs part by O(1) within
+3 updates, so runs there have no portable update row (in the record of 2026-12-24, the compiled PPO
+and A2C steps: 17 of the 138 runs, 15 in Acrobot and ASR-heldout's two on MountainCarContinuous; in
+all 583 of the 940 stored update rows and 1242 of the 2071 episodes are portable). On them the
+stand-ins differ by at most 1e-4 relative in every column but those near zero, where ``ATOL``
+decides (KL and explained variance 4e-4; A2C's policy loss, ~5e-6, 1.4e-2). Three settings left out
+of the calibration (OpenBLAS Sandybridge with torch generic, numpy without SIMD alone, torch generic
+alone; 126, 58 and 126 update logs moved) pass on all 126 runs, using at most 35% of the tolerance;
+with the first two stand-ins and no tie of the episodes to the updates, 4 runs failed one of the
+four other settings (an episode or a vote flipped). ``OMP_NUM_THREADS=2`` changes no digest
+(``train_run`` holds the pools at one thread).
 
 **What it can tell apart.** A one-ulp change in one kernel (every numpy Adam step's output, or
 the numpy critic's forward output, moved by ``np.nextafter``; 8 runs) moves the first update

@@ -14,7 +14,9 @@ allow it the same arithmetic runs here instead:
   arithmetic to the bit, calling numpy's own BLAS (``blas``) where it can be found;
 - ``numpy_losses``: PPO's and A2C's losses with their gradients at the network outputs
   (categorical logits, or a Gaussian's mean and log std);
-- ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``);
+- ``numpy_steps``: PPO's and A2C's minibatch steps (``NumpyPPOStep``, ``NumpyA2CStep``); for a
+  categorical policy PPO's whole update and A2C's step each in one compiled call
+  (``compiled_pg``: within float32 rounding, its ``exp`` and ``log`` libm's);
 - ``numpy_acer``: ACER's training step (``NumpyACERStep``);
 - ``numpy_fisher``: the Fisher-vector products of TRPO's and ASR's conjugate gradient, the
   closed forms below with all K vectors in each layer's one matrix product (each product one

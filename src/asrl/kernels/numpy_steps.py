@@ -122,13 +122,15 @@ class NumpyPPOStep(_NumpyJointStep):
         if self.blas is None:
             return each_minibatch(self, perms, mb, clip, value_clip)
         cfg = self.cfg
-        batch = (self.obs, np.ascontiguousarray(self.actions, np.int64), self.adv, self.ret,
-                 self.old_v, self.logp_old)  # fmt: skip
+        floats = (self.adv, self.ret, self.old_v, self.logp_old)
+        batch: tuple[np.ndarray, ...] = (
+            np.ascontiguousarray(self.obs, np.float32),
+            np.ascontiguousarray(self.actions, np.int64),
+            *(np.ascontiguousarray(a, np.float32) for a in floats))  # fmt: skip
         stats = compiled_update(
             self.blas, self.opt.flat, self.opt.grad, self.opt.optim, *self.layouts,
-            (self.actor.relu, self.critic.relu), tuple(np.ascontiguousarray(a) for a in batch),
-            np.ascontiguousarray(perms, np.int64), mb, clip, value_clip, cfg.ent_coef,
-            cfg.vf_coef, cfg.max_grad_norm)  # fmt: skip
+            (self.actor.relu, self.critic.relu), batch, np.ascontiguousarray(perms, np.int64), mb,
+            clip, value_clip, cfg.ent_coef, cfg.vf_coef, cfg.max_grad_norm)  # fmt: skip
         return stats.sum(0)  # type: ignore[no-any-return]
 
     def prepare(self, obs: np.ndarray, actions: np.ndarray, adv: np.ndarray, ret: np.ndarray,
@@ -185,8 +187,9 @@ class NumpyA2CStep(_NumpyJointStep):
         cfg = self.cfg
         if self.blas is not None:
             self.set_lr(lr)
-            batch = (np.ascontiguousarray(obs), np.ascontiguousarray(actions, np.int64),
-                     *(np.ascontiguousarray(x, np.float32) for x in (adv, ret)))  # fmt: skip
+            batch: tuple[np.ndarray, ...] = (
+                np.ascontiguousarray(obs, np.float32), np.ascontiguousarray(actions, np.int64),
+                *(np.ascontiguousarray(x, np.float32) for x in (adv, ret)))  # fmt: skip
             pl, vl, ent, norm = compiled_a2c_step(
                 self.blas, self.opt.flat, self.opt.grad, self.opt.optim, *self.layouts,
                 (self.actor.relu, self.critic.relu), batch, cfg.ent_coef, cfg.vf_coef,

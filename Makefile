@@ -60,3 +60,4 @@ bench: $(VENV)/.bench
 
 clean:
 	rm -rf $(VENV) runs site .pytest_cache
+	find src \( -name '*.nbi' -o -name '*.nbc' \) -delete

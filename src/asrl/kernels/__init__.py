@@ -27,6 +27,11 @@ allow it the same arithmetic runs here instead:
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
   policy, layer by layer in torch, without double backward.
 
+The compiled kernels are cached by numba beside their files. numba keys a cached kernel by its
+own file's contents only, and ``compiled_fisher`` and ``compiled_pg`` call ``compiled_critic``'s
+products: after editing ``compiled_critic``, ``make clean`` drops the caches (a fresh checkout
+has none).
+
 ``Kernels.select`` decides, once per model (``Algorithm.__init__``), from the config's ``fast``
 switch, the device and the networks (``NetSpec``); the methods call ``model.kernels`` and pass
 no flag. ``fast=False`` runs torch autograd throughout, the reference. The versions agree up to

@@ -128,7 +128,6 @@ def _update(
     ha, da = buffers(mb, actor)
     hc, dc = buffers(mb, critic)
     lp = np.empty((mb, na), np.float32)
-    dl = np.empty(mb, np.float64)
     lo, hi = np.float32(1.0 - clip), np.float32(1.0 + clip)
     vcf = np.float32(vf_coef)
     vlo, vhi = np.float32(-value_clip), np.float32(value_clip)
@@ -177,7 +176,6 @@ def _update(
                 inside = 1.0 if (ratio >= lo and ratio <= hi) else 0.0
                 w = (1.0 if s1 < s2 else 0.0) + tie + ((1.0 if s1 > s2 else 0.0) + tie) * inside
                 g = np.float64(a[r]) * w * (-1.0 / b) * np.float64(ratio)
-                dl[r] = g
                 for i in range(na):
                     p = np.float32(np.exp(lp[r, i]))
                     gi = np.float64(-p) * g

@@ -13,8 +13,7 @@ from asrl.jit import numba
 from asrl.kernels import blas, compiled_critic
 from asrl.kernels.numpy_mlp import NumpyCriticTrainer
 from asrl.nets import Critic, NetSpec
-
-LIB = blas.find()
+from blas_marks import LIB, needs_blas
 
 
 def numpy_links_bundled_openblas() -> bool:
@@ -26,13 +25,6 @@ def test_numpys_bundled_openblas_is_found_where_numpy_links_it() -> None:
     assert (LIB is not None) == numpy_links_bundled_openblas()
     if LIB is not None:
         assert min(LIB.sgemm, LIB.sgemv, LIB.sdot) > 0
-
-
-# Where numpy links a BLAS other than its bundled OpenBLAS (MKL, Accelerate, a system library)
-# there is no compiled path to compare: the trainer runs the numpy loop, which
-# tests/test_numpy_mlp.py holds to torch. The skip cannot hide a broken finder: the test above
-# fails wherever numpy reports its bundled OpenBLAS and ``find`` does not find it.
-needs_blas = pytest.mark.skipif(LIB is None, reason="numpy links another BLAS: the numpy path runs")
 
 
 @numba.njit(cache=False)

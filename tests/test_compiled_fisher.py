@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from asrl.kernels import blas
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.nets import NetSpec, actor_for, mlp_parts
-
-# As in tests/test_compiled_critic.py: without numpy's bundled OpenBLAS there is no compiled
-# product to compare (the numpy products run, held to the explicit Fisher by
-# tests/test_numpy_fisher.py), and that file's detection test fails if ``find`` misses it.
-needs_blas = pytest.mark.skipif(
-    blas.find() is None, reason="numpy links another BLAS: the numpy products run"
-)
+from blas_marks import LIB, needs_blas
 
 CASES = [  # obs_dim, hidden, activation, actions, gaussian, rows, K
     (4, (64, 64), "tanh", 2, False, 1024, 1),  # CartPole's zoo shapes, TRPO
@@ -65,7 +58,7 @@ def test_the_compiled_product_is_the_numpy_product_to_the_bit(case: tuple) -> No
 
 def test_a_float64_policy_takes_the_numpy_products() -> None:
     f = fisher(CASES[0], True)
-    assert f.blas is not None or blas.find() is None
+    assert f.blas is not None or LIB is None
     spec = NetSpec(obs_dim=4, num_actions=2, num_heads=1, hidden=(8,))
     actor = actor_for(spec, torch.Generator().manual_seed(0)).double()
     layers, _ = mlp_parts(actor)

@@ -14,14 +14,10 @@ import pytest
 import torch
 
 from asrl import A2CConfig, PPOConfig
-from asrl.kernels import blas, compiled_pg
+from asrl.kernels import compiled_pg
 from asrl.kernels.numpy_steps import NumpyA2CStep, NumpyPPOStep
 from asrl.nets import Actor, Critic, NetSpec
-
-LIB = blas.find()
-# Where numpy links a BLAS other than its bundled OpenBLAS there is no compiled path to compare
-# (the numpy steps run); tests/test_compiled_critic.py fails if the finder misses a bundled one.
-needs_blas = pytest.mark.skipif(LIB is None, reason="numpy links another BLAS: the numpy path runs")
+from blas_marks import LIB, needs_blas
 
 
 def make_step(obs_dim: int, actions: int, activation: str, cfg: PPOConfig,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -162,13 +163,16 @@ def _is_loopback(ip: str) -> bool:
 
 
 def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -> None:
-    tmp = Path(tempfile.gettempdir())
+    # the sweep's own temporary folder (short: Ray's sockets live under it), so that folders
+    # other tests make meanwhile in the system's (the other worker's sweeps) are not counted
+    tmp = Path(tempfile.mkdtemp(prefix="t"))
     before = set(tmp.glob("asrl-*"))
     driver = subprocess.Popen(
         [*CLI, "sweep", "--preset", "quick", "--methods", "trpo", "--seeds", "0", "--steps",
          "5000000", "--workers", "1", "--backend", "ray", "--no-progress",
          "--out", str(tmp_path / "sweep")],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(tmp)},
     )  # fmt: skip
     try:
 
@@ -197,6 +201,7 @@ def test_local_ray_listens_on_loopback_only_and_dies_with_its_driver(tmp_path) -
     wait_for(lambda: not any(alive(p) for p in pids[1:]), 20,
               "every process the Ray sweep started to exit")  # fmt: skip
     wait_for(lambda: not any(p.exists() for p in ours), 10, "Ray's scratch folder to go")
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- resume

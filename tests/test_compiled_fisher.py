@@ -71,3 +71,84 @@ def test_vectors_of_another_length_are_refused_by_name() -> None:
     f = fisher(CASES[0], True)
     with pytest.raises(ValueError, match=rf"products of {f.num_params} parameters"):
         f.product(np.ones((1, f.num_params + 1), np.float32))
+
+
+class NumpyRecursion:
+    """The products without a ``solve``: ``conjugate_gradient`` runs its numpy recursion."""
+
+    def __init__(self, f: NumpyMLPFisher, damping: float) -> None:
+        self.f, self.damping = f, damping
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        return self.f.product(np.ascontiguousarray(v, np.float32), self.damping)
+
+
+@needs_blas
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("iters", [1, 3, 10, 40])
+def test_the_compiled_solve_is_the_numpy_recursion_to_the_bit(case: tuple, iters: int) -> None:  # type: ignore[type-arg]
+    from asrl.trust_region import conjugate_gradient
+
+    f = fisher(case, True)
+    k = case[-1]
+    g = np.random.default_rng(2).normal(size=(k, f.num_params)).astype(np.float32)
+    g[0, :3] = -0.0  # negative zeros: the recursion's copy ``b + 0.0`` makes them +0
+    got = f.solve(g, iters, 1e-10, damping=0.1)
+    expect = conjugate_gradient(NumpyRecursion(f, 0.1), g, iters)
+    assert got is not None and got.dtype == np.float32
+    np.testing.assert_array_equal(got, expect)
+    # the solution solves: 40 iterations bring the residual below 1e-3 of the right-hand side
+    if iters == 40 and f.num_params < 5000:
+        res = f.product(got, 0.1) - g
+        assert np.linalg.norm(res) < 1e-3 * np.linalg.norm(g)
+
+
+@needs_blas
+def test_the_compiled_solve_stops_each_column_as_the_recursion_does() -> None:
+    """A column whose residual starts below the tolerance stays 0. Right-hand sides in F's
+    range meet its large curvatures first; with a negative damping (F + damping I indefinite)
+    a later direction's curvature is <= 0 and the column stops there, in the middle of the
+    recursion (at iteration 4 or 5 here): both recursions stop it at the same one, to the bit."""
+    from asrl.trust_region import conjugate_gradient
+
+    f = fisher(CASES[1], True)  # K = 4
+    u = np.random.default_rng(3).normal(size=(4, f.num_params)).astype(np.float32)
+    g = f.product(u, 0.0)
+    g[1] = 1e-9  # ||g||^2 ~ 4e-14, below the tolerance 1e-10
+    stops = []
+    for damping in (0.1, -0.01):
+        xs = [f.solve(g, n, 1e-10, damping=damping) for n in range(1, 13)]
+        for n, got in enumerate(xs, 1):
+            expect = conjugate_gradient(NumpyRecursion(f, damping), g, n)
+            np.testing.assert_array_equal(got, expect)
+            assert not got[1].any()
+        stops.append([next((n for n in range(1, 12) if np.array_equal(xs[n - 1][j], xs[n][j])),
+                           None) for j in (0, 2, 3)])  # fmt: skip
+    # positive definite, each column stops when it has converged (iteration 8 or 9 here);
+    # indefinite, earlier, at its first curvature <= 0, but not at the first iteration
+    assert all(s is not None for s in stops[0]), stops
+    assert all(s is not None and 1 < s < min(stops[0]) for s in stops[1]), stops
+
+
+@needs_blas
+def test_conjugate_gradient_takes_the_compiled_solve_for_numpy_products_only() -> None:
+    from asrl.kernels.numpy_policy import FisherProducts
+    from asrl.trust_region import conjugate_gradient
+
+    f = fisher(CASES[0], True)
+    g = np.random.default_rng(4).normal(size=(1, f.num_params)).astype(np.float32)
+    products = FisherProducts(f, 0.1)
+    calls: list[int] = []
+
+    class Counting(FisherProducts):
+        def __call__(self, v: np.ndarray) -> np.ndarray:
+            calls.append(1)
+            return super().__call__(v)
+
+    x = conjugate_gradient(Counting(f, 0.1), g, 10)
+    assert calls == []  # the recursion ran inside ``solve``, not through the products
+    np.testing.assert_array_equal(x, conjugate_gradient(NumpyRecursion(f, 0.1), g, 10))
+    np.testing.assert_array_equal(x, products.solve(g, 10, 1e-10))
+    # float64 right-hand sides (no compiled solve for them): the recursion, through the products
+    x64 = conjugate_gradient(Counting(f, 0.1), g.astype(np.float64), 3)
+    assert calls and x64.dtype == np.float64

@@ -83,13 +83,6 @@ def test_compiled_update_equals_the_numpy_steps(case: tuple[Any, ...]) -> None:
         np.testing.assert_allclose(a.weight.detach().numpy(), b.weight.detach().numpy(), atol=2e-6)
 
 
-@needs_blas
-@pytest.mark.parametrize("n", [1, 2, 7, 8, 9, 64, 127, 128, 129, 200, 1000, 4099])
-def test_mean32_is_numpys_to_the_bit(n: int) -> None:
-    a = (np.random.default_rng(n).normal(size=n) * 10 ** np.linspace(-3, 3, n)).astype(np.float32)
-    assert np.float32(compiled_pg._mean32(a, n)) == a.mean()
-
-
 def update(step: NumpyPPOStep, batch: tuple[np.ndarray, ...], perms: np.ndarray, mb: int,
            max_norm: float | None = 0.5) -> np.ndarray:  # fmt: skip
     assert LIB is not None

@@ -191,3 +191,29 @@ def test_output_space_fisher_passes(dtype) -> None:
                                rtol=1e-5, atol=1e-7)  # fmt: skip
     s = RNG.random(3).astype(dtype)
     np.testing.assert_allclose(scale_last_axis_in_place(jv.copy(), s), jv * s, rtol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["categorical", "gaussian"])
+@pytest.mark.parametrize("step", [1, 3, 5])
+def test_every_kth_row_is_the_linearisation_of_those_rows(kind: str, step: int) -> None:
+    """The subsample's products (``fvp_subsample``) from the full batch's linearisation: the
+    kept rows as they were computed there, and products within float32 rounding of a
+    linearisation computed on those rows alone."""
+    spec = NetSpec(3, 4, 1, hidden=(16, 16), actions=kind)
+    actor = actor_for(spec, torch.Generator().manual_seed(0), log_std_init=-0.5)
+    obs = torch.randn(101, 3, generator=torch.Generator().manual_seed(1))
+    full = NumpyMLPFisher.of(actor, obs, 0.1)
+    alone = NumpyMLPFisher.of(actor, obs[::step], 0.1)
+    assert full is not None and alone is not None
+    sub = full.every(step)
+    assert sub.batch == alone.batch == len(range(0, 101, step))
+    for got, rows in zip(sub.hs + sub.derivs, full.hs + full.derivs, strict=True):
+        np.testing.assert_array_equal(got, rows[::step])
+    v = np.random.default_rng(2).normal(size=(3, full.num_params)).astype(np.float32)
+    expect = alone.product(v)
+    np.testing.assert_allclose(sub.product(v), expect, rtol=2e-5,
+                               atol=2e-6 * float(np.abs(expect).max()))  # fmt: skip
+    # the full batch's own products are not changed by taking a subsample of it
+    np.testing.assert_array_equal(full.product(v), NumpyMLPFisher.of(actor, obs, 0.1).product(v))
+    if step > 1:  # and a subsample is not the whole batch
+        assert not np.allclose(sub.product(v), full.product(v), rtol=1e-3)

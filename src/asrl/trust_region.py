@@ -42,9 +42,18 @@ def conjugate_gradient(avp: Callable[[Array], Array], b: Array, iters: int = 10,
     stops when its squared residual drops below ``residual_tol`` or its curvature p'Ap is not
     positive. One call of ``avp`` per iteration serves all K columns. ``b`` is a torch tensor or a
     numpy array (the numpy kernels' policy step), and so is the solution, in its dtype.
+
+    An ``avp`` with a ``solve(b, iters, residual_tol)`` method (the numpy kernels' compiled
+    products, ``asrl.kernels.numpy_policy.FisherProducts``) runs this same recursion in one
+    compiled call, to the bit; where it returns None, the recursion below runs.
     """
     if b.ndim != 2:
         raise ValueError(f"b must be (K, P), got shape {tuple(b.shape)}")
+    solve = getattr(avp, "solve", None)
+    if solve is not None and not isinstance(b, torch.Tensor):
+        x = solve(b, iters, residual_tol)
+        if x is not None:
+            return x
     xp: Any = torch if isinstance(b, torch.Tensor) else np
     where = xp.where
     x = xp.zeros_like(b)

@@ -14,6 +14,13 @@ product costs beyond its ten matrix products.
 The linearisation (each layer's input with a column of ones, the activations' derivatives, the
 weights) is packed once per update into flat float32 vectors (``CompiledProducts``); a product
 then takes V (K, P) and returns (F + damping I) V.
+
+``CompiledProducts.solve`` runs ``trust_region.conjugate_gradient``'s whole recursion (K
+columns, each its own alpha and beta, every product one ``_product``) in one call: the same
+float32 operations in the same order, the row sums numpy's pairwise ones
+(``pairwise.row_sums32``), so its solution is the numpy recursion's to the bit. On classic
+control's paper shapes (205 rows through 64 x 64 tanh, 10 iterations) it removes ~10 numpy
+calls an iteration from the policy step.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from asrl.jit import load_numba, numba
 from asrl.kernels.blas import NO_TRANS, TRANS, Blas
 from asrl.kernels.compiled_critic import matmul
 from asrl.kernels.elementwise import _categorical_fisher, _scale_last
+from asrl.kernels.pairwise import row_sums32
 
 load_numba()
 
@@ -118,6 +126,60 @@ def _product(
     return out
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _solve(
+    gemm: int, gemv: int, dot: int, hs: np.ndarray, derivs: np.ndarray, weights: np.ndarray,
+    layout: np.ndarray, b: int, gauss: bool, probs: np.ndarray, inv_var_b: np.ndarray,
+    inv_b: float, num_log_std: int, damping: np.float32, rhs: np.ndarray, iters: int,
+    tol: np.float32,
+) -> np.ndarray:  # fmt: skip
+    """``conjugate_gradient`` for the rows of ``rhs`` (K, P) against ``_product``: x from 0,
+    a column stopping when its squared residual is below ``tol`` or its curvature is not
+    positive (its alpha and beta 0 from then on, as numpy's ``where`` makes them)."""
+    k, n = rhs.shape
+    x = np.zeros_like(rhs)
+    r = np.empty_like(rhs)
+    p = np.empty_like(rhs)
+    tmp = np.empty_like(rhs)
+    zero = np.float32(0.0)
+    for j in range(k):
+        for i in range(n):
+            r[j, i] = rhs[j, i] + zero  # ``b + 0.0``: -0 becomes +0, as numpy's copy does
+            p[j, i] = rhs[j, i] + zero
+            tmp[j, i] = r[j, i] * r[j, i]
+    rr = row_sums32(tmp)
+    active = rr >= tol
+    alpha = np.empty(k, np.float32)
+    beta = np.empty(k, np.float32)
+    for _ in range(iters):
+        if not active.any():
+            break
+        z = _product(gemm, gemv, dot, hs, derivs, weights, layout, b, p, gauss, probs,
+                     inv_var_b, inv_b, num_log_std, damping)  # fmt: skip
+        for j in range(k):
+            for i in range(n):
+                tmp[j, i] = p[j, i] * z[j, i]
+        pz = row_sums32(tmp)
+        for j in range(k):
+            active[j] = active[j] and pz[j] > 0
+            alpha[j] = rr[j] / pz[j] if active[j] else zero
+        for j in range(k):
+            for i in range(n):
+                x[j, i] = x[j, i] + alpha[j] * p[j, i]
+                r[j, i] = r[j, i] - alpha[j] * z[j, i]
+                tmp[j, i] = r[j, i] * r[j, i]
+        new_rr = row_sums32(tmp)
+        for j in range(k):
+            beta[j] = new_rr[j] / rr[j] if active[j] else zero
+        for j in range(k):
+            for i in range(n):
+                p[j, i] = r[j, i] + beta[j] * p[j, i]
+        rr = new_rr
+        for j in range(k):
+            active[j] = active[j] and rr[j] >= tol
+    return x
+
+
 class CompiledProducts:
     """The products of one ``NumpyMLPFisher`` linearisation, packed for ``_product``."""
 
@@ -144,12 +206,27 @@ class CompiledProducts:
         self.num_log_std = num_log_std
         self.num_params = num_log_std + sum(w.size + w.shape[0] for w in weights)
 
-    def __call__(self, v: np.ndarray, damping: np.float32) -> np.ndarray:
+    def _check(self, v: np.ndarray) -> None:
         if v.ndim != 2 or v.shape[1] != self.num_params:
             raise ValueError(f"Fisher-vector products of {self.num_params} parameters; "
                              f"got vectors {v.shape}")  # fmt: skip
+
+    def __call__(self, v: np.ndarray, damping: np.float32) -> np.ndarray:
+        self._check(v)
         lib = self.lib
         return _product(lib.sgemm, lib.sgemv, lib.sdot, self.hs, self.derivs, self.weights,  # type: ignore[no-any-return]
                         self.layout, self.batch, v, self.gaussian, self.probs, self.inv_var_b,
                         1.0 / self.batch,
                         self.num_log_std, damping)  # fmt: skip
+
+    def solve(self, rhs: np.ndarray, damping: np.float32, iters: int,
+              residual_tol: float) -> np.ndarray:  # fmt: skip
+        """``conjugate_gradient`` of (F + damping I) x_k = rhs_k for the rows of ``rhs``
+        (K, P) float32, in one call (``_solve``)."""
+        self._check(rhs)
+        lib = self.lib
+        return _solve(lib.sgemm, lib.sgemv, lib.sdot, self.hs, self.derivs, self.weights,  # type: ignore[no-any-return]
+                      self.layout, self.batch, self.gaussian, self.probs, self.inv_var_b,
+                      1.0 / self.batch, self.num_log_std, damping,
+                      np.ascontiguousarray(rhs, np.float32), int(iters),
+                      np.float32(residual_tol))  # fmt: skip

@@ -45,66 +45,9 @@ from asrl.kernels.blas import Blas, sdot
 from asrl.kernels.compiled_critic import adam_scalars, backward, buffers, forward
 from asrl.kernels.elementwise import _adam
 from asrl.kernels.numpy_optim import NumpyAdam, NumpyRMSprop
+from asrl.kernels.pairwise import mean32
 
 load_numba()
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _mean32(a: np.ndarray, n: int) -> np.float32:
-    """``a[:n].mean()`` of float32 values as numpy computes it: the sum pairwise (eight
-    accumulators in blocks of up to 128, halves above), then divided in float32."""
-    return np.float32(_pairwise32(a, 0, n) / np.float32(n))
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _block32(a: np.ndarray, lo: int, n: int) -> np.float32:
-    """numpy's sum of at most 128 values: in order below 8, else eight accumulators."""
-    if n < 8:
-        res = np.float32(-0.0)
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r = np.empty(8, np.float32)
-    for j in range(8):
-        r[j] = a[lo + j]
-    i = 8
-    while i < n - (n % 8):
-        for j in range(8):
-            r[j] += a[lo + i + j]
-        i += 8
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _pairwise32(a: np.ndarray, lo: int, n: int) -> np.float32:
-    """numpy's pairwise sum: above 128 values, the sum of the two halves (the first a multiple
-    of 8), each summed so; evaluated with a stack (numba compiles no recursion here)."""
-    nodes = np.empty((128, 3), np.int64)  # (lo, n, children summed?) of the pending nodes
-    vals = np.empty(128, np.float32)
-    top, nv = 0, 0
-    nodes[0, 0], nodes[0, 1], nodes[0, 2] = lo, n, 0
-    top = 1
-    while top > 0:
-        top -= 1
-        at, size, done = nodes[top, 0], nodes[top, 1], nodes[top, 2]
-        if size <= 128:
-            vals[nv] = _block32(a, at, size)
-            nv += 1
-        elif done:
-            nv -= 1
-            vals[nv - 1] = vals[nv - 1] + vals[nv]
-        else:
-            half = size // 2
-            half -= half % 8
-            nodes[top, 2] = 1
-            nodes[top + 1, 0], nodes[top + 1, 1], nodes[top + 1, 2] = at + half, size - half, 0
-            nodes[top + 2, 0], nodes[top + 2, 1], nodes[top + 2, 2] = at, half, 0
-            top += 3
-    return vals[0]
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -140,7 +83,7 @@ def _update(
                 j = perms[e, start + r]
                 x[r] = obs[j]
                 a[r] = adv[j]
-            mean = _mean32(a, b)
+            mean = mean32(a, b)
             for r in range(b):
                 a[r] = a[r] - mean
             var = sdot(dot, b, a.ctypes.data, a.ctypes.data) / np.float32(b - 1)

@@ -29,6 +29,7 @@ from asrl.kernels.blas import find as find_blas
 from asrl.kernels.closed_form import policy_mlp
 from asrl.kernels.compiled_fisher import CompiledProducts
 from asrl.kernels.elementwise import categorical_fisher_in_place, scale_last_axis_in_place
+from asrl.kernels.fast_tanh import bias_tanh32
 
 FloatArray = np.ndarray
 
@@ -68,11 +69,11 @@ class NumpyMLPFisher:
             if i == len(self.weights) - 1:
                 break
             z = x @ w.T
-            z += biases[i]
             if tanh:
-                x = np.tanh(z)
+                x = bias_tanh32(z, biases[i])  # np.tanh for another dtype
                 self.derivs.append(1.0 - x * x)
             else:
+                z += biases[i]
                 self.derivs.append((z > 0).astype(dt))
                 x = np.maximum(z, 0.0, out=z)
         self.out = x @ self.weights[-1].T  # the logits, or the Gaussian's mean
@@ -88,6 +89,19 @@ class NumpyMLPFisher:
         # bit) where numpy's BLAS can be called from numba; packed at the first product
         self.blas = find_blas() if compiled and dt == np.float32 else None
         self._compiled: CompiledProducts | None = None
+
+    def every(self, step: int) -> NumpyMLPFisher:
+        """The linearisation on every ``step``-th state (rows 0, step, 2 step, ...): the same
+        weights, and each kept row's inputs, derivatives and outputs as computed here."""
+        sub = object.__new__(NumpyMLPFisher)
+        sub.__dict__.update(self.__dict__)
+        sub.hs = [np.ascontiguousarray(h[::step]) for h in self.hs]
+        sub.derivs = [np.ascontiguousarray(d[::step]) for d in self.derivs]
+        sub.out = np.ascontiguousarray(self.out[::step])
+        sub.probs = None if self.probs is None else np.ascontiguousarray(self.probs[::step])
+        sub.batch = sub.hs[0].shape[0]
+        sub._compiled = None
+        return sub
 
     @classmethod
     def of(cls, policy: nn.Module, obs: torch.Tensor, damping: float) -> NumpyMLPFisher | None:
@@ -157,6 +171,16 @@ class NumpyMLPFisher:
             out = self.vjp(jv)
         out += d * v
         return out
+
+    def solve(self, rhs: FloatArray, iters: int, residual_tol: float,
+              damping: float | None = None) -> FloatArray | None:  # fmt: skip
+        """``trust_region.conjugate_gradient`` against these products, in one compiled call
+        (``CompiledProducts.solve``, the numpy recursion's result to the bit); None where the
+        products are not compiled (another BLAS, another dtype), for the numpy recursion."""
+        if self.blas is None or rhs.dtype != self.dtype or rhs.ndim != 2:
+            return None
+        d = self.damping if damping is None else self.dtype.type(damping)
+        return self._packed().solve(np.ascontiguousarray(rhs), d, iters, residual_tol)
 
     def _packed(self) -> CompiledProducts:
         """The compiled products of this linearisation, packed at the first call."""

@@ -13,11 +13,15 @@ arithmetic is a few numpy products:
   Gaussian, A_bk (a_b - mu_b) / sigma^2 / B for the mean and mean_b A_bk (z_b^2 - 1) for the
   log std (z the standardised residual); the mean entropy's gradient likewise,
   -p (log p + H) / B at the logits, or 1 for each log std;
-- the Fisher products are ``NumpyMLPFisher``'s, on every ``fvp_subsample``-th state (the same
-  linearisation when that is every state);
-- the conjugate gradient is ``trust_region.conjugate_gradient`` on numpy arrays;
+- the Fisher products are ``NumpyMLPFisher``'s, on every ``fvp_subsample``-th state (those
+  rows of the same linearisation, ``NumpyMLPFisher.every``);
+- the conjugate gradient is ``trust_region.conjugate_gradient`` on numpy arrays, its whole
+  recursion one compiled call where the products are compiled (``FisherProducts.solve``);
 - the line search's forward passes run on a flat float32 parameter vector in torch's order,
-  and only the accepted weights are copied into the torch policy.
+  and only the accepted weights are copied into the torch policy;
+- in float32 a tanh layer's activation is ``fast_tanh.tanh32`` (within 3.3e-7 of tanh; numpy's
+  own, within 6e-8, was ~3x slower and most of a forward pass on these shapes), here and in the
+  linearisation.
 
 All in the policy's dtype (float32 in training), as the torch path; ``tests/test_numpy_policy.py``
 holds whole steps to the torch reference (weights within 1e-5 relative to their scale) and the
@@ -35,6 +39,7 @@ from torch import nn
 from asrl import trust_region
 from asrl.distributions import LOG_2PI_E
 from asrl.kernels.closed_form import policy_mlp
+from asrl.kernels.fast_tanh import bias_tanh32
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
 from asrl.kernels.numpy_losses import log_softmax
 from asrl.nets import Policy
@@ -149,19 +154,12 @@ class NumpyPolicyBatch:
         return self.lin.vjp(u[:, None, :])
 
     def fisher(self, damping: float, subsample: int) -> Callable[[FloatArray], FloatArray]:
-        """The products at theta_old: asked for before ``search`` (which may move the policy;
-        a subsample's linearisation is taken from the policy's weights when asked)."""
+        """The products at theta_old, on every ``subsample``-th state: asked for before
+        ``search``, which may move the policy."""
         if self.searched:
             raise RuntimeError("the Fisher products are pi_old's: ask for them before the search")
-        lin = self.lin
-        if subsample != 1:
-            lin = NumpyMLPFisher(self.layers, self.tanh, self.obs_t[::subsample], damping,
-                                 self.log_std_param)  # fmt: skip
-
-        def product(v: FloatArray) -> FloatArray:
-            return lin.product(np.ascontiguousarray(v, dtype=self.dtype), damping)
-
-        return product
+        lin = self.lin if subsample == 1 else self.lin.every(subsample)
+        return FisherProducts(lin, damping)
 
     # -- the line search ------------------------------------------------------------------------
     def _outputs(self, theta: FloatArray) -> FloatArray:
@@ -174,11 +172,14 @@ class NumpyPolicyBatch:
             bias = theta[at + nw : at + nw + nb]
             at += nw + nb
             z = h @ w.T
-            z += bias
-            if i < len(self.shapes) - 1:
-                h = np.tanh(z, out=z) if self.tanh else np.maximum(z, 0.0, out=z)
-            else:
+            if i == len(self.shapes) - 1:
+                z += bias
                 h = z
+            elif self.tanh:
+                h = bias_tanh32(z, np.ascontiguousarray(bias))
+            else:
+                z += bias
+                h = np.maximum(z, 0.0, out=z)
         return h
 
     def _gain_kl(self, theta: FloatArray, adv: FloatArray, ent_coef: float) -> tuple[float, float]:
@@ -228,3 +229,20 @@ class NumpyPolicyBatch:
         if ls.accepted:
             set_flat(self.params, torch.from_numpy(accepted[0]))
         return line_search_stats(ls)
+
+
+class FisherProducts:
+    """``V -> (F + damping I) V`` of one linearisation, in the policy's dtype, with ``solve``:
+    ``trust_region.conjugate_gradient`` takes the compiled recursion from it where there is
+    one."""
+
+    def __init__(self, lin: NumpyMLPFisher, damping: float) -> None:
+        self.lin, self.damping = lin, damping
+
+    def __call__(self, v: FloatArray) -> FloatArray:
+        return self.lin.product(np.ascontiguousarray(v, dtype=self.lin.dtype), self.damping)
+
+    def solve(self, rhs: FloatArray, iters: int, residual_tol: float) -> FloatArray | None:
+        """The conjugate gradient's solution in one compiled call, or None (no compiled
+        products, or ``rhs`` not in the policy's dtype)."""
+        return self.lin.solve(rhs, iters, residual_tol, self.damping)

@@ -240,6 +240,12 @@ class PolicyBatch(Protocol):
         """log pi_old(a|s) of the batch's actions, (B,) float64."""
         ...
 
+    def logits(self) -> np.ndarray | None:
+        """A categorical policy's logits at theta_old (B, A) float32, where the batch computed
+        them in numpy (an ensemble's vote takes them instead of a forward pass of its own);
+        else None."""
+        ...
+
     def entropy(self) -> float:
         """The mean entropy of pi_old over the batch."""
         ...
@@ -285,6 +291,9 @@ class TorchPolicyBatch:
 
     def log_prob(self) -> np.ndarray:
         return self.to_numpy(self.dist_old.log_prob(self.actions))
+
+    def logits(self) -> None:
+        return None  # the reference: the vote's forward pass is its own
 
     def entropy(self) -> float:
         return float(self.dist_old.entropy().mean())

@@ -76,6 +76,30 @@ def test_sampled_actions_follow_mu(vote: str) -> None:
     assert np.all(np.abs(freq - mu) < 4 * sd), (freq, mu)
 
 
+@pytest.mark.parametrize("vote", ["linear", "rank"])
+def test_the_update_votes_on_the_logits_its_batches_computed(vote: str) -> None:
+    """mu on the update's batch, from the members' batches at theta_old (no forward pass of
+    its own on the numpy kernels), is the vote of the members frozen now; the torch batches
+    give no logits, and the vote's own forward pass runs."""
+    model = Ensemble(make("Acrobot", num_envs=4), EnsembleConfig(vote=vote, batch_size=64), seed=0)
+    with torch.no_grad():
+        for i, actor in enumerate(model.members):
+            actor.net[-1].bias.copy_(torch.tensor([1.5, 0.0, -1.0]).roll(i))
+    obs = np.random.default_rng(0).normal(size=(300, 6)).astype(np.float32)
+    actions = torch.from_numpy(np.random.default_rng(1).integers(3, size=300))
+    batches = [model.kernels.policy_batch(a, torch.from_numpy(obs), actions)
+               for a in model.members]  # fmt: skip
+    assert all(b.logits() is not None for b in batches)  # the numpy kernels
+    got = model._batch_mu(batches, obs)
+    np.testing.assert_allclose(got, model._mu(obs), rtol=1e-6, atol=1e-7)
+    assert np.abs(got - 1 / 3).max() > 0.1  # far from uniform: the members' preferences show
+    ref_cfg = EnsembleConfig(vote=vote, batch_size=64, fast=False)
+    ref = Ensemble(make("Acrobot", num_envs=4), ref_cfg, seed=0)
+    t_batches = [ref.kernels.policy_batch(a, torch.from_numpy(obs), actions) for a in ref.members]
+    assert all(b.logits() is None for b in t_batches)  # torch: the vote's own forward pass
+    np.testing.assert_allclose(ref._batch_mu(t_batches, obs), ref._mu(obs), rtol=0, atol=0)
+
+
 @pytest.mark.slow
 def test_ensemble_learns_cartpole() -> None:
     cfg = EnsembleConfig.preset("tuned", vote="linear")

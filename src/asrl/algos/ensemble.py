@@ -37,12 +37,12 @@ from asrl.algos.acting import PolicySampler
 from asrl.algos.on_policy import TrustRegionAlgorithm, explained_variance
 from asrl.algos.trpo_config import TrustRegionConfig
 from asrl.distributions import DiagGaussian
-from asrl.kernels.numpy_mlp import VoteSnapshot
+from asrl.kernels.numpy_mlp import VoteSnapshot, member_probs
 from asrl.logger import FINITE, FINITE_UNLESS_SKIPPED, Schema, schema
 from asrl.nets import GaussianActor, Policy, actor_for, gumbel_sample
 from asrl.rollout import Rollout, clip_actions
-from asrl.trust_region import trust_region_step
-from asrl.votes import VOTES
+from asrl.trust_region import PolicyBatch, trust_region_step
+from asrl.votes import VOTES, behaviour_policy
 
 
 @dataclass(frozen=True)
@@ -123,6 +123,16 @@ class Ensemble(TrustRegionAlgorithm):
         """mu(.|s) (B, A) of flat float32 observations."""
         return self._vote().mu(obs)
 
+    def _batch_mu(self, batches: list[PolicyBatch], obs: np.ndarray) -> np.ndarray:
+        """mu(.|s) on the update's batch: the vote of the logits the members' batches computed
+        (the numpy kernels': the same numbers as the rollout's snapshots give), else of a
+        forward pass of the members frozen now."""
+        logits = [b.logits() for b in batches]
+        if any(z is None for z in logits):
+            return self._mu(obs)
+        probs = member_probs([z for z in logits if z is not None])
+        return behaviour_policy(probs, self.config.vote, self.config.temperature)
+
     def _members_gaussian(self, obs: torch.Tensor) -> list[DiagGaussian]:
         with torch.no_grad():
             return [a.dist(obs).detach() for a in self.members if isinstance(a, GaussianActor)]
@@ -189,14 +199,15 @@ class Ensemble(TrustRegionAlgorithm):
             adv = (adv - adv.mean(0)) / (adv.std(0) + 1e-8)
         obs = self._tensor(self._flat_obs(roll))
         actions = self._actions(roll)
+        # every member at theta_old on the batch, before any of them steps
+        batches = [self.kernels.policy_batch(actor, obs, actions) for actor in self.members]
         if self.gaussian:
             log_mu_a = self._mixture_log_prob(obs, actions).cpu().double().numpy()
         else:
-            mu = self._mu(self._flat_obs(roll))
+            mu = self._batch_mu(batches, self._flat_obs(roll))
             mu_a = mu[np.arange(mu.shape[0]), self._flat_actions(roll)].astype(np.float64)
         stats: dict[str, Any] = {}
-        for k, (name, actor) in enumerate(zip(self.env.reward_names, self.members, strict=True)):
-            batch = self.kernels.policy_batch(actor, obs, actions)
+        for k, (name, batch) in enumerate(zip(self.env.reward_names, batches, strict=True)):
             logp_a = batch.log_prob()
             if self.gaussian:  # pi_k / mu as exp of a difference: no underflow of either density
                 rho = np.minimum(np.exp(logp_a - log_mu_a), cfg.ratio_cap)

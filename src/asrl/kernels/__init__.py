@@ -22,7 +22,9 @@ allow it the same arithmetic runs here instead:
   closed forms below with all K vectors in each layer's one matrix product (each product one
   compiled call, ``compiled_fisher``, where ``blas`` finds numpy's BLAS: the same to the bit);
 - ``numpy_policy``: the trust-region family's whole policy step (``NumpyPolicyBatch``: the
-  surrogate gradients, the products above, the conjugate gradient and the line search);
+  surrogate gradients, the products above, the conjugate gradient, whose whole recursion is one
+  compiled call with the compiled products, and the line search); its tanh is ``tanh32`` too;
+- ``pairwise``: numpy's pairwise float32 sums, to the bit, for the compiled kernels;
 - ``fused``: a whole rollout of a built-in classic-control env in one compiled call;
 - ``closed_form``: Fisher-vector products and the K surrogate gradients of a tanh or ReLU MLP
   policy, layer by layer in torch, without double backward.

@@ -80,10 +80,7 @@ class VoteSnapshot:
 
     def probs(self, x: np.ndarray) -> np.ndarray:
         """The members' action distributions (K, B, A), every softmax at once."""
-        logits = np.stack([f(x) for f in self.members])
-        p = np.exp(logits - logits.max(-1, keepdims=True))
-        p /= p.sum(-1, keepdims=True)
-        return p
+        return member_probs([f(x) for f in self.members])
 
     def mu(self, x: np.ndarray) -> np.ndarray:
         """mu(.|s) (B, A)."""
@@ -91,6 +88,15 @@ class VoteSnapshot:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return np.log(np.maximum(self.mu(x), 1e-30))  # type: ignore[no-any-return]
+
+
+def member_probs(logits: list[np.ndarray]) -> np.ndarray:
+    """The action distributions (K, B, A) of K members' logits (B, A), every softmax at once
+    (``VoteSnapshot.probs``, and an ensemble's update on the logits its batches computed)."""
+    z = np.stack(logits)
+    p = np.exp(z - z.max(-1, keepdims=True))
+    p /= p.sum(-1, keepdims=True)
+    return p
 
 
 def mlp_backward(

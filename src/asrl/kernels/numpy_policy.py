@@ -108,6 +108,11 @@ class NumpyPolicyBatch:
     def log_prob(self) -> np.ndarray:
         return self.logp_old.astype(np.float64)
 
+    def logits(self) -> FloatArray | None:
+        """A categorical policy's logits at theta_old on the batch (B, A), as its forward pass
+        computed them; None for a Gaussian one."""
+        return None if self.gaussian else self.lin.out
+
     def _entropy_mean(self, logp_all: FloatArray | None, log_std: FloatArray | None) -> FloatArray:
         """The mean entropy of a categorical's log-probabilities (B, A), or of a Gaussian's log
         std (the same for every state)."""

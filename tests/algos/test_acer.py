@@ -234,6 +234,15 @@ def test_numpy_retrace_equals_torch_retrace() -> None:
     want = retrace_targets(*(torch.from_numpy(a) for a in (r, qa, v, rho, done, boot, last)), 0.99)
     got = numpy_acer.retrace_targets(r, qa, v, rho, done, boot, last, 0.99)
     np.testing.assert_allclose(got, want.numpy(), rtol=1e-6, atol=1e-6)
+    # float32 runs compiled: the numpy recursion's float32 operations, to the bit
+    loop = numpy_acer._retrace_numpy(r, qa, v, rho, done, boot, last, 0.99)
+    np.testing.assert_array_equal(got, loop)
+    assert got.dtype == np.float32
+    # float64 inputs take the numpy recursion, in float64
+    r64 = r.astype(np.float64)
+    got64 = numpy_acer.retrace_targets(r64, qa, v, rho, done, boot, last, 0.99)
+    assert got64.dtype == np.float64
+    np.testing.assert_allclose(got64, got, rtol=1e-5, atol=1e-5)
 
 
 def test_a_segment_batch_bootstraps_only_time_limits_that_are_not_terminations() -> None:

@@ -28,10 +28,13 @@ from typing import Any, ClassVar
 import numpy as np
 from torch import nn
 
+from asrl.jit import load_numba, numba
 from asrl.kernels.numpy_mlp import MLPMirror, mlp_forward
 from asrl.kernels.numpy_optim import NumpyJointOptimizer, NumpyRMSprop
 from asrl.nets import NetSpec
 from asrl.replay import SegmentBatch
+
+load_numba()
 
 EPS = 1e-6
 """Baselines' eps in log(f + eps), c / (rho + eps) and k = -f_avg / (f + eps) (both steps')."""
@@ -48,7 +51,37 @@ def retrace_targets(
     rewards: np.ndarray, q_taken: np.ndarray, values: np.ndarray, rho_bar: np.ndarray,
     done: np.ndarray, boot: np.ndarray, last_values: np.ndarray, gamma: float,
 ) -> np.ndarray:  # fmt: skip
-    """``asrl.algos.acer.retrace_targets`` on (T, N) numpy arrays."""
+    """``asrl.algos.acer.retrace_targets`` on (T, N) numpy arrays; float32 ones (a training
+    step's) in one compiled loop, the same float32 operations in the same order as the numpy
+    recursion (``_retrace32``: its result to the bit)."""
+    arrays = (rewards, q_taken, values, rho_bar, boot, last_values)
+    if all(a.dtype == np.float32 for a in arrays) and done.dtype == np.bool_:
+        return _retrace32(*(np.ascontiguousarray(a) for a in arrays[:4]),  # type: ignore[no-any-return]
+                          np.ascontiguousarray(done), np.ascontiguousarray(boot),
+                          np.ascontiguousarray(last_values), np.float32(gamma))  # fmt: skip
+    return _retrace_numpy(rewards, q_taken, values, rho_bar, done, boot, last_values, gamma)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _retrace32(
+    rewards: np.ndarray, q_taken: np.ndarray, values: np.ndarray, rho_bar: np.ndarray,
+    done: np.ndarray, boot: np.ndarray, last_values: np.ndarray, gamma: np.float32,
+) -> np.ndarray:  # fmt: skip
+    t_len, n = rewards.shape
+    out = np.empty_like(rewards)
+    nxt = last_values.copy()
+    for t in range(t_len - 1, -1, -1):
+        for i in range(n):
+            x = boot[t, i] if done[t, i] else nxt[i]
+            out[t, i] = rewards[t, i] + gamma * x
+            nxt[i] = rho_bar[t, i] * (out[t, i] - q_taken[t, i]) + values[t, i]
+    return out
+
+
+def _retrace_numpy(
+    rewards: np.ndarray, q_taken: np.ndarray, values: np.ndarray, rho_bar: np.ndarray,
+    done: np.ndarray, boot: np.ndarray, last_values: np.ndarray, gamma: float,
+) -> np.ndarray:  # fmt: skip
     out = np.empty_like(rewards)
     nxt = last_values
     for t in range(rewards.shape[0] - 1, -1, -1):

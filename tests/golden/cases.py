@@ -34,9 +34,10 @@ also ended by the step of the last portable update (its actions come from every 
 Measured (AMD EPYC, AVX2), largest relative difference on the first update row: paths 1.9e-3,
 ``generic`` 4.1e-3 (both in Acrobot; 1.7e-4 and 3.9e-4 elsewhere), ``old-blas`` 1.1e-4. In Acrobot's
 TRPO family an action flips or ASR's selection picks another reward and the logs part by O(1) within
-3 updates, so runs there have no portable update row (in the record of 2026-12-24, the compiled PPO
-and A2C steps: 17 of the 138 runs, 15 in Acrobot and ASR-heldout's two on MountainCarContinuous; in
-all 583 of the 940 stored update rows and 1242 of the 2071 episodes are portable). On them the
+3 updates, so runs there have no portable update row (in the record of 2026-12-24, night, the
+trust-region step's tanh32 and compiled conjugate gradient: 17 of the 138 runs, 15 in Acrobot and
+ASR-heldout's two on MountainCarContinuous; in all 587 of the 940 stored update rows and 1254 of the
+2071 episodes are portable). On them the
 stand-ins differ by at most 1e-4 relative in every column but those near zero, where ``ATOL``
 decides (KL and explained variance 4e-4; A2C's policy loss, ~5e-6, 1.4e-2). Three settings left out
 of the calibration (OpenBLAS Sandybridge with torch generic, numpy without SIMD alone, torch generic

@@ -56,9 +56,10 @@ def retrace_targets(
     recursion (``_retrace32``: its result to the bit)."""
     arrays = (rewards, q_taken, values, rho_bar, boot, last_values)
     if all(a.dtype == np.float32 for a in arrays) and done.dtype == np.bool_:
-        return _retrace32(*(np.ascontiguousarray(a) for a in arrays[:4]),  # type: ignore[no-any-return]
-                          np.ascontiguousarray(done), np.ascontiguousarray(boot),
-                          np.ascontiguousarray(last_values), np.float32(gamma))  # fmt: skip
+        r, q, v, rho, b, last = (np.ascontiguousarray(a) for a in arrays)
+        out: np.ndarray = _retrace32(r, q, v, rho, np.ascontiguousarray(done), b, last,
+                                     np.float32(gamma))  # fmt: skip
+        return out
     return _retrace_numpy(rewards, q_taken, values, rho_bar, done, boot, last_values, gamma)
 
 

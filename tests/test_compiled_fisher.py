@@ -10,7 +10,9 @@ import pytest
 import torch
 
 from asrl.kernels.numpy_fisher import NumpyMLPFisher
+from asrl.kernels.numpy_policy import FisherProducts
 from asrl.nets import NetSpec, actor_for, mlp_parts
+from asrl.trust_region import conjugate_gradient
 from blas_marks import LIB, needs_blas
 
 CASES = [  # obs_dim, hidden, activation, actions, gaussian, rows, K
@@ -87,8 +89,6 @@ class NumpyRecursion:
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("iters", [1, 3, 10, 40])
 def test_the_compiled_solve_is_the_numpy_recursion_to_the_bit(case: tuple, iters: int) -> None:  # type: ignore[type-arg]
-    from asrl.trust_region import conjugate_gradient
-
     f = fisher(case, True)
     k = case[-1]
     g = np.random.default_rng(2).normal(size=(k, f.num_params)).astype(np.float32)
@@ -109,8 +109,6 @@ def test_the_compiled_solve_stops_each_column_as_the_recursion_does() -> None:
     range meet its large curvatures first; with a negative damping (F + damping I indefinite)
     a later direction's curvature is <= 0 and the column stops there, in the middle of the
     recursion (at iteration 4 or 5 here): both recursions stop it at the same one, to the bit."""
-    from asrl.trust_region import conjugate_gradient
-
     f = fisher(CASES[1], True)  # K = 4
     u = np.random.default_rng(3).normal(size=(4, f.num_params)).astype(np.float32)
     g = f.product(u, 0.0)
@@ -132,9 +130,6 @@ def test_the_compiled_solve_stops_each_column_as_the_recursion_does() -> None:
 
 @needs_blas
 def test_conjugate_gradient_takes_the_compiled_solve_for_numpy_products_only() -> None:
-    from asrl.kernels.numpy_policy import FisherProducts
-    from asrl.trust_region import conjugate_gradient
-
     f = fisher(CASES[0], True)
     g = np.random.default_rng(4).normal(size=(1, f.num_params)).astype(np.float32)
     products = FisherProducts(f, 0.1)

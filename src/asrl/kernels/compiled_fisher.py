@@ -19,9 +19,9 @@ then takes V (K, P) and returns (F + damping I) V.
 columns, each its own alpha and beta, every product one ``_product``) in one call: the same
 float32 operations in the same order, the row sums numpy's pairwise ones
 (``pairwise.row_sums32``), so its solution is the numpy recursion's to the bit. On classic
-control's paper shapes (205 rows through 64 x 64 tanh, 10 iterations) it removes ~10 numpy
-calls an iteration: a solve takes 0.84 ms against 1.06-1.12 ms alone, of which the ten products
-are ~0.13 ms each.
+control's paper shapes (205 rows through 64 x 64 tanh) it removes ~10 numpy calls an iteration:
+a solve of 6 iterations took 0.84 ms against 1.06-1.12 ms for the numpy recursion, alone, and a
+product alone 0.14 ms, so what is left is the products.
 """
 
 from __future__ import annotations

@@ -22,7 +22,9 @@ from asrl.experiments.sweep import run_sweep
 
 pytestmark = pytest.mark.slow
 
-STEPS = 72_000  # long enough that no run ends between two polls of its checkpoints
+STEPS = 144_000  # long enough that no run ends before the other has checkpointed 6,000 steps
+# (72k was not, once the policy step got faster: one run ended while the other, its Ray task
+# started later, was still short of it)
 SPECS = expand("quick", methods=["trpo"], seeds=[0, 1], steps=STEPS)
 CLI = [sys.executable, "-m", "asrl.cli", "sweep", "--preset", "quick", "--methods", "trpo",
        "--seeds", "0", "1", "--steps", str(STEPS), "--workers", "2", "--backend", "ray",

@@ -97,11 +97,11 @@ def _critic(k: Kernels, cfg: Any, vf: list[int], updates: int) -> float:
     return updates * steps * (k.forward(mb, vf) + k.backward(mb, vf))
 
 
-def _policy_step(k: Kernels, cfg: Any, pi: list[int], vf: list[int], columns: int) -> float:
-    """One trust-region update's policy arithmetic with ``columns`` gradients and CG columns."""
+def _policy_step(k: Kernels, cfg: Any, pi: list[int], columns: int) -> float:
+    """One trust-region policy step's arithmetic with ``columns`` gradients and CG columns."""
     n, sub = cfg.batch_size, math.ceil(cfg.batch_size / cfg.fvp_subsample)
     fvp = k.tangent(sub, pi) + k.backward(sub, pi)
-    return (2 * k.forward(n, pi) + columns * k.backward(n, pi) + k.forward(n, vf)
+    return (2 * k.forward(n, pi) + columns * k.backward(n, pi)
             + columns * (cfg.cg_iters + 1) * fvp)  # fmt: skip
 
 
@@ -129,8 +129,9 @@ def _floor(env_name: str, method: str, steps: int, k: Kernels) -> dict[str, Any]
         pi, vf = _dims(env, hidden, heads)
         updates = math.ceil(steps / cfg.batch_size)
         parts["rollout_policy"] = vector_steps * members * k.forward(cfg.num_envs, pi)
-        parts["policy_steps"] = updates * members * _policy_step(k, cfg, pi, vf, columns)
-        parts["critic"] = _critic(k, cfg, vf, updates)
+        parts["policy_steps"] = updates * members * _policy_step(k, cfg, pi, columns)
+        # the critic's values on the batch (one forward), then its fit
+        parts["critic"] = updates * k.forward(cfg.batch_size, vf) + _critic(k, cfg, vf, updates)
     elif family == "ppo":
         pi, vf = _dims(env, hidden)
         updates = math.ceil(steps / cfg.batch_size)

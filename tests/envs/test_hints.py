@@ -178,6 +178,18 @@ def test_an_unknown_hint_set_or_hints_with_own_potentials_is_refused() -> None:
 def test_scale_by_name_reaches_the_hint_columns() -> None:
     env = make("MountainCar", hints="good+bad", scale={"bad_height": 2.0})
     assert env.reward_names[-1] == "bad_height"
+    # the columns the mapping does not name keep the env's default scale (MountainCar's 100)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    default = make("MountainCar", hints="good+bad")
+    default.reset(seed=0)
+    for _ in range(30):
+        a = rng.integers(0, 3, size=env.num_envs)
+        _, r, *_ = env.step(a)
+        _, r_default, *_ = default.step(a)
+        np.testing.assert_array_equal(r[:, :-1], r_default[:, :-1])
+        shaping, shaping_default = r[:, -1] - r[:, 0], r_default[:, -1] - r_default[:, 0]
+        np.testing.assert_allclose(shaping, shaping_default * 2.0 / 100.0, rtol=1e-4, atol=1e-6)
     with pytest.raises(ValueError, match="unknown potential"):
         make("MountainCar", hints="bad", scale={"height": 2.0})
 

@@ -77,8 +77,10 @@ def gym_next_states(
 
 
 def scale_vector(name: str, scale: float | dict[str, float]) -> np.ndarray:
+    """Each potential's scale: a mapping's columns as named, the others at the env's default."""
     if isinstance(scale, dict):
-        return np.array([scale.get(p, 1.0) for p in POTENTIALS[name]])
+        default = make(name).spec.default_scale
+        return np.array([scale.get(p, default) for p in POTENTIALS[name]])
     return np.full(len(POTENTIALS[name]), float(scale))
 
 

@@ -130,9 +130,10 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
         num_envs: number of envs stepped together.
         seed: seed of the first reset (``reset(seed=...)`` reseeds).
         gamma: discount of the shaping F = gamma * Phi(s') - Phi(s); use the learner's gamma.
-        scale: multiplier of every potential (a float), or per potential name (a mapping);
-            default ``spec.default_scale`` (CartPole 1, MountainCar 100, Acrobot 10,
-            MountainCarContinuous 10).
+        scale: multiplier of every potential (a float), or per potential name (a mapping,
+            the columns it does not name at the default); default ``spec.default_scale``
+            (CartPole 1, MountainCar 100, Acrobot 10, MountainCarContinuous 10), or 1 for your
+            own ``potentials``.
         potentials: your own ``{"name": fn}`` (fn: observations (N, obs_dim) -> (N,)), replacing
             the built-in potentials.
         max_episode_steps: the time limit (default Gymnasium's).
@@ -164,8 +165,10 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
             "potentials": potentials is not None,
             "hints": hints,
         }
-        if scale is None:  # the built-in potentials' tuned scale; your own potentials: 1
-            scale = spec.default_scale if potentials is None else 1.0
+        # the built-in potentials' tuned scale; your own potentials: 1
+        default = spec.default_scale if potentials is None else 1.0
+        if scale is None:
+            scale = default
         # the compiled built-in potentials (``builtin``) and the Python ones after them (yours,
         # or the hint set's additions), one reward column each
         keep, extra = extra_potentials(spec.name, hints, CLASSIC_POTENTIALS[spec.name])
@@ -179,7 +182,7 @@ class ClassicVecEnv(SavableState, MultiRewardVecEnv):
                     f"{spec.name}: unknown potential(s) in scale: {sorted(unknown)}; "
                     f"valid: {list(names)}"
                 )
-            scales = [check_scale(f"{spec.name} ({n})", scale.get(n, 1.0)) for n in names]
+            scales = [check_scale(f"{spec.name} ({n})", scale.get(n, default)) for n in names]
         else:
             scales = [check_scale(spec.name, scale)] * len(names)
         n_kernel = len(spec.potential_names) if self._builtin else 0

@@ -135,18 +135,46 @@ def test_nothing_that_helps_out_of_sample_is_trpos_step() -> None:
     np.testing.assert_array_equal(heldout_weights([-1.0, 0.0, -0.5], np.eye(3)), [1, 0, 0])
 
 
+def _halves(seed: int, k: int = 4, p: int = 9) -> tuple[np.ndarray, ...]:
+    """Two halves' (K, P) surrogate gradients and a Fisher matrix F (P, P), positive definite."""
+    rng = np.random.default_rng(seed)
+    signal = rng.normal(size=(k, p))
+    g1, g2 = (signal + 0.7 * rng.normal(size=(k, p)) for _ in range(2))
+    a = rng.normal(size=(p, p))
+    return g1, g2, a @ a.T + 0.5 * np.eye(p)
+
+
+def _step(g1: np.ndarray, g2: np.ndarray, fisher: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The strategy end to end: directions z = F^-1 g per half and for the whole batch, the
+    cross-fitted m, B = Z'FZ, the weights and the step d = Z w."""
+    z1, z2 = (np.linalg.solve(fisher, g.T).T for g in (g1, g2))
+    z = np.linalg.solve(fisher, ((g1 + g2) / 2).T).T
+    m = crossfit_benefit(g1, g2, z1, z2)
+    b = z @ fisher @ z.T
+    w = heldout_weights(m, b)
+    return w, w @ z, b
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_scaling_a_column_leaves_the_step_unchanged(seed: int) -> None:
-    """Column k's advantages times c: its gradients, directions and m_k times c, its weight
-    divided by c, the step d = Z w (up to the sum-1 normalisation) the same."""
-    rng = np.random.default_rng(seed)
-    z = rng.normal(size=(4, 9))
-    m = z @ rng.normal(size=9) + 0.5
-    c = np.array([1.0, 3.0, 0.2, 7.0])
-    d0 = heldout_weights(m, z @ z.T) @ z
-    zc = c[:, None] * z
-    d1 = heldout_weights(c * m, zc @ zc.T) @ zc
+    """Every column's advantages times its own c_k, the original's included (its gradients and
+    directions times c_k, so m_j times c_0 c_j): the step d = Z w is the same direction."""
+    g1, g2, fisher = _halves(seed)
+    _, d0, _ = _step(g1, g2, fisher)
+    c = np.array([2.5, 3.0, 0.2, 7.0])[:, None]
+    _, d1, _ = _step(c * g1, c * g2, fisher)
+    assert np.linalg.norm(d0) > 0
     np.testing.assert_allclose(d1 / np.linalg.norm(d1), d0 / np.linalg.norm(d0), atol=1e-9)
+
+
+def test_the_original_column_scaled_to_zero_leaves_no_step() -> None:
+    """``snr`` can scale the original column to zero: every m_k is then zero, the weights are
+    the original column's, and its direction is zero, so w'Bw = 0 (ASR skips the update)."""
+    g1, g2, fisher = _halves(0)
+    g1[0], g2[0] = 0.0, 0.0
+    w, d, b = _step(g1, g2, fisher)
+    np.testing.assert_array_equal(w, [1.0, 0.0, 0.0, 0.0])
+    assert float(w @ b @ w) == 0.0 and not d.any()
 
 
 @pytest.mark.parametrize(

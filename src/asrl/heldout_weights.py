@@ -31,11 +31,15 @@ with m_k > 0 (those that, out of sample, improve the original reward) take part:
 restriction a harmful column could enter the optimum as a hedge, cancelling part of another
 direction ((Bw)_k < 0 there), which with a noisy original gradient (a sparse reward's) is an
 artefact of the noise in m. When no column has m_k > 0 the weights are the original column's
-alone, TRPO's step.
+alone: TRPO's step on that column.
 
-Scaling column k's advantages by c > 0 scales g_{h,k}, z_k and m_k by c, and the optimum's w_k by
-1/c: the step d is unchanged, so the strategy does not depend on how the columns are normalised
-(a column scaled to zero, as ``snr`` does to one whose halves disagree, cannot be chosen).
+Scaling column k's advantages by c > 0 scales g_{h,k} and z_k by c, so m_k by c (for k = 0,
+every m_j by c and m_0 by c^2), and the optimum's w_k by 1/c: the step d is unchanged, so the
+strategy does not depend on how the columns are normalised (exactly so without an entropy bonus,
+whose gradient every column carries unscaled). A column scaled to zero, as ``snr`` does to one
+whose halves disagree, cannot be chosen; the *original* column scaled to zero makes every m_k
+zero, and its own direction is zero, so there is no step: ASR counts the update as skipped. On
+a sparse task, where the original column is noise until the first success, that happens often.
 """
 
 from __future__ import annotations

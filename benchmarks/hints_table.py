@@ -13,8 +13,9 @@ original return reaches the threshold (checked at every update), a seed that nev
 counted as never, so a median that falls on such a seed is "never" (``asrl report``'s hints
 table takes the median over the seeds that reached it instead), with the number of seeds that
 reached it; the area under the curve of that last-20 mean, sampled at every tenth of the
-budget, with a 95% percentile bootstrap interval over seeds; and each method's worst slowdown against TRPO over the hint sets (median steps,
-a run that never reaches the threshold counted as the budget). Written to ``<env>_summary.md``.
+budget, with a 95% percentile bootstrap interval over seeds; and each method's worst slowdown
+against TRPO over the hint sets (median steps, a run that never reaches the threshold counted
+as the budget). Written to ``<env>_summary.md``.
 
     .venv/bin/python benchmarks/hints_table.py mcc
     .venv/bin/python benchmarks/hints_table.py confirm/mcc     # results/hints/confirm/mcc_*.json

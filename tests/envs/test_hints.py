@@ -175,6 +175,16 @@ def test_an_unknown_hint_set_or_hints_with_own_potentials_is_refused() -> None:
         make("CartPole", hints="bad", potentials={"x": lambda o: o[:, 0]})
 
 
+def test_the_helpers_name_an_env_without_hint_sets() -> None:
+    from asrl.envs.hints import extra_potentials
+
+    with pytest.raises(ValueError, match="Catcher: no hint sets but 'good'"):
+        hint_names("Catcher", "bad")
+    with pytest.raises(ValueError, match="unknown hint set 'worst'"):
+        hint_names("MountainCar", "worst")
+    assert extra_potentials("Catcher", "good", {}) == (True, {})
+
+
 def test_scale_by_name_reaches_the_hint_columns() -> None:
     env = make("MountainCar", hints="good+bad", scale={"bad_height": 2.0})
     assert env.reward_names[-1] == "bad_height"

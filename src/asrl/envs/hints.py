@@ -124,18 +124,22 @@ def extra_potentials(env: str, hints: str, good: Mapping[str, Fn]) -> tuple[bool
 
     ``good`` maps the built-in potentials' names to their functions in [0, 1] of the
     observation batch."""
+    hints = check_hints(env, hints)
     names = list(good)
     if hints == "good":
         return True, {}
-    noise: dict[str, Fn] = {f"noise{j}": NoiseLandscape(env, j) for j in range(len(names))}
-    if hints == "good+noise":
-        return True, noise
-    if hints == "noise":
-        return False, noise
+    if env not in HINT_BOXES:
+        raise ValueError(f"{env}: no hint sets but 'good' (its own potentials); the envs with "
+                         f"hint sets: {', '.join(HINT_BOXES)}")  # fmt: skip
+    if hints in ("good+noise", "noise"):
+        noise: dict[str, Fn] = {f"noise{j}": NoiseLandscape(env, j) for j in range(len(names))}
+        return hints == "good+noise", noise
     if hints == "bad":
         return False, {f"bad_{n}": Negated(good[n]) for n in names}
     useful = SPECS[env].useful_hint
-    assert hints == "good+bad" and useful is not None and useful in good, (hints, useful)
+    if useful is None or useful not in good:
+        raise ValueError(f"{env}: hints='good+bad' negates the env's most useful potential, and "
+                         f"it names none among {names}")  # fmt: skip
     return True, {f"bad_{useful}": Negated(good[useful])}
 
 

@@ -103,6 +103,29 @@ def test_every_hint_is_in_zero_to_one_and_bad_is_one_minus_good(env: str) -> Non
         np.testing.assert_array_equal(bad[f"bad_{name}"](obs), 1.0 - fn(obs).astype(np.float64))
 
 
+@pytest.mark.parametrize("env", CLASSIC)
+def test_the_bad_column_shapes_against_the_good_one(env: str) -> None:
+    """Through the env's reward columns: with Phi_bad = scale - Phi_good, the two shaping terms
+    F = gamma Phi(s') - Phi(s) (Phi(s') = 0 at a termination) sum to -(1 - gamma) scale, and to
+    -scale at a termination, step by step over random actions."""
+    gamma, scale = 0.9, 3.0
+    made = make(env, num_envs=8, seed=0, gamma=gamma, scale=scale, hints="good+bad")
+    names = made.reward_names
+    bad = names.index(next(n for n in names if n.startswith("bad_")))
+    good = names.index(names[bad].removeprefix("bad_"))
+    made.reset(seed=0)
+    terminated_seen = 0
+    for _ in range(400):
+        a = np.stack([made.single_action_space.sample() for _ in range(made.num_envs)])
+        _, r, term, _, _ = made.step(a)
+        f = r[:, [good, bad]].astype(np.float64) - r[:, :1]
+        want = np.where(term, -scale, -(1.0 - gamma) * scale)
+        np.testing.assert_allclose(f.sum(1), want, rtol=0, atol=1e-5 * (1.0 + scale))
+        terminated_seen += int(term.sum())
+    if env == "CartPole":  # random actions end its episodes: the termination branch ran
+        assert terminated_seen > 0
+
+
 @pytest.mark.parametrize("env", CLASSIC + MUJOCO)
 def test_noise_is_seeded_smooth_and_not_constant(env: str) -> None:
     obs = _box_obs(env, 2000, seed=1)

@@ -10,10 +10,10 @@ the same command; ``<stem>+<tag>.json`` beside any of these, more runs of it (ot
 seeds) added later, merged in (a method's seed in two files is an error).
 Printed per method and hint set: the median over all seeds of the steps until the last-20 mean
 original return reaches the threshold (checked at every update), a seed that never reached it
-counted as never, so a median that falls on such a seed is "never" (``asrl report``'s hints
-table takes the median over the seeds that reached it instead), with the number of seeds that
-reached it; the area under the curve of that last-20 mean, sampled at every tenth of the
-budget, with a 95% percentile bootstrap interval over seeds; and each method's worst slowdown
+counted as never, so a median that falls on such a seed is "never" (as ``asrl report``'s hints
+table), with the number of seeds that reached it; the area under the curve of that last-20
+mean, sampled at every tenth of the budget, with a 95% percentile bootstrap interval over
+seeds; and each method's worst slowdown
 against TRPO over the hint sets (median steps, a run that never reaches the threshold counted
 as the budget). Written to ``<env>_summary.md``.
 

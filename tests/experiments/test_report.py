@@ -428,14 +428,21 @@ def test_the_hints_table_against_hand_worked_steps(tmp_path) -> None:
         for hints, e in (("good", 50), ("noise", 150), ("bad", None)):  # 12k, 32k, never
             _fake_run(tmp_path / hints, "MountainCar", "lsrh", seed, returns(e),
                       env_options={"hints": hints})  # fmt: skip
+        # the seeds part: 12k, 32k, never (median 32k: a miss counts, as the slowest); and
+        # 12k, never, never (median never, though one seed reached it)
+        for hints, e in (("good+noise", (50, 150, None)[seed]), ("good+bad", (50, None)[seed > 0])):
+            _fake_run(tmp_path / hints, "MountainCar", "lsrh", seed, returns(e),
+                      env_options={"hints": hints})  # fmt: skip
     text = _report_quietly(tmp_path)
     table = text.split("### MountainCar: hint sets")[1].split("Learning curves")[0]
     header, _, row = (line for line in table.splitlines() if line.startswith("|"))
-    assert header == "| method | good | bad | noise | worst / TRPO |"  # asrl.envs.hints' order
+    # asrl.envs.hints' order
+    assert header == "| method | good | good+noise | good+bad | bad | noise | worst / TRPO |"
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[0] == "lsrh"
-    assert [c.split(";")[0] for c in cells[1:4]] == ["12k (3/3)", "never (0/3)", "32k (3/3)"]
-    assert cells[4] == f"{60_000 / 22_000:.2f}x"  # never: the budget, over TRPO's 22k
+    assert [c.split(";")[0] for c in cells[1:6]] == [
+        "12k (3/3)", "32k (2/3)", "never (1/3)", "never (0/3)", "32k (3/3)"]  # fmt: skip
+    assert cells[6] == f"{60_000 / 22_000:.2f}x"  # never: the budget, over TRPO's 22k
     assert "trpo (no hints, every set's baseline): 22k (3/3)" in table
     assert "Not judged: not the paper's comparison: the runs of MountainCar vary the hint sets" in (
         text)  # fmt: skip

@@ -2,8 +2,10 @@
 (the ``hints`` preset, ``asrl.envs.hints``), each method under each set against TRPO, which
 takes no hints and so is the baseline of every set.
 
-A cell: the median steps to the env's threshold over the seeds that reached it, with how many
-did ("36k (4/5)"), and the AUC over steps (the report's definition) with its 95% bootstrap
+A cell: the median over all seeds of the steps to the env's threshold, a seed that never reached
+it counted as never (so "never" where it is half the seeds or more), with how many reached it
+("36k (4/5)": the third-fastest of five seeds, one of which never reached it), and the AUC over
+steps (the report's definition) with its 95% bootstrap
 interval over seeds. The last column, a method's worst slowdown against TRPO over the hint sets:
 the largest of its medians over the sets, a run that never reached the threshold counted as its
 budget, over TRPO's median counted the same way ("1.74x": 74% more steps than TRPO under the
@@ -55,8 +57,9 @@ def _cell(rs: list[Run], threshold: float | None) -> str:
     text = f"AUC {ci(*bootstrap_ci([auc], np.mean))}"
     if threshold is None:
         return text
-    hits = [s for r in rs if (s := _steps_to(r, threshold)) is not None]
-    med = f"{int(np.median(hits)) // 1000}k" if hits else "never"
+    hits = sorted(s for r in rs if (s := _steps_to(r, threshold)) is not None)
+    median = statistics.median([*hits, *[np.inf] * (len(rs) - len(hits))])
+    med = f"{int(median) // 1000}k" if np.isfinite(median) else "never"
     return f"{med} ({len(hits)}/{len(rs)}); {text}"
 
 

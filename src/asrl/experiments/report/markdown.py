@@ -143,7 +143,8 @@ def _report_lines(root: Path, runs: list[Run], damaged: list[tuple[Path, str]], 
             hinted.append(env)
             lines += [f"### {env}: hint sets", "",
                       "Each method under each hint set (`asrl.envs.hints`) against TRPO, which "
-                      "takes no hints: median steps to the threshold (seeds that reached it); "
+                      "takes no hints: median steps to the threshold over all seeds, a seed "
+                      "that never reached it counted as never (seeds that reached it); "
                       "AUC over steps [95% bootstrap CI]; the last column, the method's worst "
                       "median over the sets (never reached: the budget) over TRPO's.", "",
                       *hints_table(env_runs, threshold), ""]  # fmt: skip

@@ -18,10 +18,11 @@ implementation needs:
   ``K (cg_iters + 1)`` products (the batched CG's K columns and ``Z'FZ``), a critic of K heads.
 - **ENSEMBLE** (K members): K TRPO policy steps an update, K forward passes a rollout step (the
   vote), one critic of K heads.
-- **PPO**: ``epochs x minibatches`` steps of the policy's and the critic's forward and backward
-  on ``batch_size / minibatches`` rows an update, the critic's forward a rollout step.
+- **PPO**: the critic's values on the batch (one forward) and ``epochs x minibatches`` steps of
+  the policy's and the critic's forward and backward on ``batch_size / minibatches`` rows an
+  update.
 - **A2C**: one forward and backward of policy and critic on ``n_steps x num_envs`` rows an
-  update, the policy's and critic's forward a rollout step.
+  update, and the critic's bootstrap values on ``num_envs`` rows.
 - **ACER**: per training step (one a segment of ``n_steps x num_envs`` rows, then
   ``replay_ratio`` replays on average once the buffer holds ``replay_start`` transitions): the
   policy's, the Q network's and the average policy's forward passes and the policy's and Q's
@@ -43,10 +44,13 @@ method) the floor's parts, the env's stepping, asrl's time and the ratio; then t
 floor and asrl's estimate in minutes at ``--workers`` (runs packed perfectly).
 
     .venv/bin/python benchmarks/sweep_estimate.py --preset paper-classic --steps 300000 \\
-        --out /tmp/rates.json
-    .venv/bin/python benchmarks/paper_bound.py --rates /tmp/rates.json
+        --out rates.json
+    .venv/bin/python benchmarks/paper_bound.py --rates rates.json
 
-Run both alone on the machine.
+Run both alone on the machine. ``--preset`` prices another preset's runs with their own
+settings (config preset, overrides, budgets, env options); ASR's ``snr`` column scaling and the
+held-out strategy are refused, as their extra half-batch gradients and CG columns are not
+counted.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ import numpy as np
 
 from asrl.algos import METHODS
 from asrl.envs import make
-from asrl.experiments.spec import PRESETS, expand
+from asrl.experiments.spec import PRESETS, RunSpec, expand
 from classic_bound import Kernels, best_time
 
 
@@ -105,18 +109,23 @@ def _policy_step(k: Kernels, cfg: Any, pi: list[int], columns: int) -> float:
             + columns * (cfg.cg_iters + 1) * fvp)  # fmt: skip
 
 
-def floor(env_name: str, method: str, steps: int, k: Kernels) -> dict[str, Any]:
-    """The kernel floor of one ``paper`` run of ``method`` on ``env_name``, in seconds, by part
-    (``peak_s``: the same work with ``PeakKernels``)."""
-    fl = _floor(env_name, method, steps, k)
-    fl["peak_s"] = _floor(env_name, method, steps, PeakKernels(k))["floor_s"]
+def floor(run: RunSpec, k: Kernels) -> dict[str, Any]:
+    """The kernel floor of one run of a preset (its config preset, overrides, budget and env
+    options), in seconds, by part (``peak_s``: the same work with ``PeakKernels``)."""
+    fl = _floor(run, k)
+    fl["peak_s"] = _floor(run, PeakKernels(k))["floor_s"]
     return fl
 
 
-def _floor(env_name: str, method: str, steps: int, k: Kernels) -> dict[str, Any]:
-    spec = METHODS[method]
-    cfg = spec.config("paper", {}, env_name)
-    env = make(env_name, num_envs=cfg.num_envs)
+def _floor(run: RunSpec, k: Kernels) -> dict[str, Any]:
+    env_name, method, steps = run.env, run.method, run.steps
+    cfg = METHODS[method].config(run.preset, dict(run.overrides), env_name)
+    unpriced = {"advantage_norm": "snr", "strategy": "heldout"}
+    for key, value in unpriced.items():
+        if getattr(cfg, key, None) == value:
+            raise ValueError(f"{env_name} {method}: {key}={value!r} takes more gradients and "
+                             "CG columns than this floor counts")  # fmt: skip
+    env = make(env_name, num_envs=cfg.num_envs, **dict(run.env_options))
     kk = int(env.num_rewards)
     hidden = list(cfg.hidden)
     vector_steps = steps // cfg.num_envs
@@ -137,24 +146,25 @@ def _floor(env_name: str, method: str, steps: int, k: Kernels) -> dict[str, Any]
         updates = math.ceil(steps / cfg.batch_size)
         mb = cfg.batch_size // cfg.minibatches
         per_mb = k.forward(mb, pi) + k.backward(mb, pi) + k.forward(mb, vf) + k.backward(mb, vf)
-        parts["rollout_policy"] = vector_steps * (k.forward(cfg.num_envs, pi)
-                                                  + k.forward(cfg.num_envs, vf))  # fmt: skip
-        parts["minibatch_steps"] = updates * cfg.epochs * cfg.minibatches * per_mb
+        parts["rollout_policy"] = vector_steps * k.forward(cfg.num_envs, pi)
+        # the critic's values on the batch (one forward), then the minibatch steps
+        parts["minibatch_steps"] = updates * (k.forward(cfg.batch_size, vf)
+                                              + cfg.epochs * cfg.minibatches * per_mb)  # fmt: skip
     elif family == "a2c":
         pi, vf = _dims(env, hidden)
         n = cfg.n_steps * cfg.num_envs
         updates = math.ceil(steps / n)
-        parts["rollout_policy"] = vector_steps * (k.forward(cfg.num_envs, pi)
-                                                  + k.forward(cfg.num_envs, vf))  # fmt: skip
-        parts["updates"] = updates * (k.forward(n, pi) + k.backward(n, pi) + k.forward(n, vf)
-                                      + k.backward(n, vf))  # fmt: skip
+        parts["rollout_policy"] = vector_steps * k.forward(cfg.num_envs, pi)
+        # the step's forward and backward passes (its values among them), the bootstrap values
+        step = k.forward(n, pi) + k.backward(n, pi) + k.forward(n, vf) + k.backward(n, vf)
+        parts["updates"] = updates * (step + k.forward(cfg.num_envs, vf))
     elif family == "acer":
         pi, q = _dims(env, hidden)
         q[-1] = pi[-1]  # Q(s, .) over the actions
         n = cfg.n_steps * cfg.num_envs
         updates = math.ceil(steps / n)
-        warm = math.ceil(cfg.replay_start / n)
-        train_steps = updates + cfg.replay_ratio * max(0, updates - warm)
+        first = math.ceil(cfg.replay_start / n)  # the first update whose buffer is full enough
+        train_steps = updates + cfg.replay_ratio * max(0, updates - first + 1)
         per = (k.forward(n + cfg.num_envs, pi) + k.forward(n + cfg.num_envs, q)
                + k.forward(n, pi) + k.backward(n, pi) + k.backward(n, q))  # fmt: skip
         parts["rollout_policy"] = vector_steps * k.forward(cfg.num_envs, pi)
@@ -192,9 +202,9 @@ def main() -> None:
     k = Kernels()
     results, rows = [], []
     for spec in expand(args.preset, seeds=[0]):
-        fl = floor(spec.env, spec.method, preset.steps, k)
+        fl = floor(spec, k)
         rate = rates.get(f"{spec.env}/{spec.method}")
-        fl["asrl_s"] = preset.steps / rate if rate else None
+        fl["asrl_s"] = spec.steps / rate if rate else None
         results.append(fl)
         parts = ", ".join(f"{n} {v:.2f}" for n, v in fl["parts_s"].items())
         ratio = f"{fl['asrl_s'] / fl['floor_s']:.2f}x" if fl["asrl_s"] else "-"

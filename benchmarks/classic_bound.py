@@ -123,6 +123,16 @@ class Kernels:
         return t + sum(self.mm(rows, b, a) for a, b in pairs[1:])
 
 
+def env_step_s(vec: Any) -> float:
+    """Seconds per ``step`` of the batched discrete-action env ``vec``, from ``reset(seed=0)``,
+    on 256 rows of random actions in turn."""
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, int(vec.single_action_space.n), size=(256, vec.num_envs))
+    i = iter(range(10**12))
+    return best_time(lambda: vec.step(acts[next(i) % 256]))
+
+
 def floor(env: str, k: Kernels) -> dict[str, Any]:
     """The kernel floor of one TRPO ``zoo`` run on ``env``, in seconds, by part."""
     from asrl.algos import METHODS
@@ -144,11 +154,7 @@ def floor(env: str, k: Kernels) -> dict[str, Any]:
     critic = updates * critic_steps * (k.forward(mb, vf) + k.backward(mb, vf))
     fvps = updates * (cfg.cg_iters + 1) * (k.tangent(batch, pi) + k.backward(batch, pi))
     policy = updates * (3 * k.forward(batch, pi) + k.backward(batch, pi) + k.forward(batch, vf))
-    vec.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = rng.integers(0, actions, size=(256, cfg.num_envs))
-    i = iter(range(10**12))
-    env_step = best_time(lambda: vec.step(acts[next(i) % 256]))
+    env_step = env_step_s(vec)
     vector_steps = steps // cfg.num_envs
     parts = {"critic": critic, "fisher_products": fvps, "policy_gradient_line_search": policy,
              "rollout_policy": vector_steps * k.forward(cfg.num_envs, pi)}  # fmt: skip

@@ -61,6 +61,7 @@ import _common  # first: pins OMP_NUM_THREADS=1 before numpy / torch are importe
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ import numpy as np
 from asrl.algos import METHODS
 from asrl.envs import make
 from asrl.experiments.spec import PRESETS, RunSpec, expand
-from classic_bound import Kernels, best_time
+from classic_bound import Kernels, env_step_s
 
 
 class PeakKernels(Kernels):
@@ -175,12 +176,7 @@ def _floor(run: RunSpec, k: Kernels) -> dict[str, Any]:
           "parts_s": parts, "floor_s": sum(parts.values())}  # fmt: skip
     if isinstance(k, PeakKernels):
         return fl
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = rng.integers(0, int(env.single_action_space.n), size=(256, cfg.num_envs))
-    i = iter(range(10**12))
-    env_step = best_time(lambda: env.step(acts[next(i) % 256]))
-    return {**fl, "env_steps_s": vector_steps * env_step}
+    return {**fl, "env_steps_s": vector_steps * env_step_s(env)}
 
 
 def main() -> None:
@@ -198,7 +194,7 @@ def main() -> None:
     info = _common.environment(["numba"])
     _common.print_environment(info)
     preset = PRESETS[args.preset]
-    rates = json.loads(open(args.rates).read())["rates"] if args.rates else {}
+    rates = json.loads(Path(args.rates).read_text())["rates"] if args.rates else {}
     k = Kernels()
     results, rows = [], []
     for spec in expand(args.preset, seeds=[0]):
